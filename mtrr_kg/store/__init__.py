@@ -1,0 +1,1 @@
+"""Graph back ends, the relational history, and the batched writer between them."""

@@ -1,0 +1,68 @@
+"""The transport interface. Topic names and payloads are those of docs/protocol.md on every transport.
+
+Handlers receive the raw payload bytes: decoding and schema checks belong to ``mtrr_kg.protocol``, so
+that a malformed message is refused with the same explanation whatever carried it.
+"""
+
+from __future__ import annotations
+
+import json
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from itertools import count
+from typing import Any
+
+Handler = Callable[[str, bytes], None]
+
+_ids = count(1)
+
+
+def topic_matches(pattern: str, topic: str) -> bool:
+    """MQTT topic filter matching (``+`` one level, ``#`` the rest), as a broker does it."""
+    pat = pattern.split("/")
+    top = topic.split("/")
+    for i, p in enumerate(pat):
+        if p == "#":
+            return True
+        if i >= len(top) or (p != "+" and p != top[i]):
+            return False
+    return len(pat) == len(top)
+
+
+def encode(payload: Mapping[str, Any] | bytes) -> bytes:
+    """JSON-encode a payload (UTF-8, no NaN): the wire form on every transport."""
+    if isinstance(payload, bytes):
+        return payload
+    return json.dumps(payload, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode()
+
+
+@dataclass(frozen=True)
+class Subscription:
+    pattern: str
+    handler: Handler = field(compare=False)
+    qos: int = 1
+    id: int = field(default_factory=lambda: next(_ids))
+
+
+class Transport(ABC):
+    """Publish/subscribe on MQTT-style topics.
+
+    ``publish`` returns once the transport has taken the message (for MQTT QoS 1: queued in the client
+    session). Handlers must not block: they run on the transport's delivery path.
+    """
+
+    @abstractmethod
+    def publish(self, topic: str, payload: Mapping[str, Any] | bytes, qos: int = 1) -> None:
+        """Send ``payload`` (a JSON object, or bytes already encoded) on ``topic``."""
+
+    @abstractmethod
+    def subscribe(self, pattern: str, handler: Handler, qos: int = 1) -> Subscription:
+        """Call ``handler(topic, payload)`` for each message on topics matching ``pattern``."""
+
+    @abstractmethod
+    def unsubscribe(self, subscription: Subscription) -> None:
+        """Stop one subscription; unknown subscriptions are ignored."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Disconnect; pending QoS 1 messages stay in the broker session where the transport has one."""

@@ -1,0 +1,136 @@
+"""Every IRI the code uses, defined once.
+
+The ontology (``ontology/mtrr.ttl``) declares each ``MTRR`` term listed here; a conformance test
+checks that. Data IRIs (missions' named graphs, reports) are minted here too, deterministically from
+mission ids and message ids, so that a replayed report lands on the same node and is never written twice.
+"""
+
+from __future__ import annotations
+
+from urllib.parse import quote
+
+from rdflib import Namespace, URIRef
+from rdflib.namespace import OWL, PROV, RDF, RDFS, XSD
+
+__all__ = [
+    "DATA",
+    "FLEET_GRAPH",
+    "GEO",
+    "GRAPH",
+    "MTRR",
+    "OWL",
+    "PROV",
+    "RDF",
+    "RDFS",
+    "SH",
+    "SOSA",
+    "SSN",
+    "XSD",
+    "data_iri",
+    "mission_graph",
+]
+
+MTRR_NS = "https://w3id.org/mtrr#"
+MTRR = Namespace(MTRR_NS)
+SOSA = Namespace("http://www.w3.org/ns/sosa/")
+SSN = Namespace("http://www.w3.org/ns/ssn/")
+GEO = Namespace("http://www.opengis.net/ont/geosparql#")
+SH = Namespace("http://www.w3.org/ns/shacl#")
+
+#: Base of every node the manager mints (reports, dispatches, inferred events, runs).
+DATA = Namespace("https://w3id.org/mtrr/id/")
+#: Base of the named graphs: one per mission, one for the fleet.
+GRAPH = Namespace("https://w3id.org/mtrr/graph/")
+FLEET_GRAPH = URIRef(GRAPH["fleet"])
+
+
+def _part(value: str) -> str:
+    # Percent-encode everything but unreserved characters: user-supplied ids (mission ids, msg_ids)
+    # can hold any text, and the minted IRI must stay a valid IRI that cannot break out of a query.
+    return quote(value, safe="-._~")
+
+
+def mission_graph(mission_id: str) -> URIRef:
+    """The named graph holding one mission: its plan, statuses, observations and inferred events."""
+    return URIRef(f"{GRAPH}mission/{_part(mission_id)}")
+
+
+def data_iri(kind: str, *parts: str) -> URIRef:
+    """A deterministic IRI for a minted node, e.g. ``data_iri("sv", vehicle, msg_id)``.
+
+    The same arguments always give the same IRI; each part is percent-encoded.
+    """
+    return URIRef(str(DATA) + "/".join([_part(kind), *(_part(p) for p in parts)]))
+
+
+# --- Terms of the plan vocabulary (DESIGN.md: the input contract) and of the operational model. ---
+# Classes
+Vehicle = MTRR.Vehicle
+AUV = MTRR.AUV
+USV = MTRR.USV
+Capability = MTRR.Capability
+Mission = MTRR.Mission
+MissionPlan = MTRR.MissionPlan
+Action = MTRR.Action
+HighLevelAction = MTRR.HighLevelAction
+LowLevelAction = MTRR.LowLevelAction
+TaskType = MTRR.TaskType
+TaskStatusReport = MTRR.TaskStatusReport
+StateVector = MTRR.StateVector
+VehicleEventReport = MTRR.VehicleEventReport
+InferredEvent = MTRR.InferredEvent
+Dispatch = MTRR.Dispatch
+MissionRun = MTRR.MissionRun
+
+# Plan properties
+codename = MTRR.codename
+hasCapability = MTRR.hasCapability
+maxDepth = MTRR.maxDepth
+missionId = MTRR.missionId
+hasPlan = MTRR.hasPlan
+assignedVehicle = MTRR.assignedVehicle
+referencePoint = MTRR.referencePoint
+operatingArea = MTRR.operatingArea
+hasAction = MTRR.hasAction
+taskType = MTRR.taskType
+assignedTo = MTRR.assignedTo
+sequence = MTRR.sequence
+parentAction = MTRR.parentAction
+target = MTRR.target
+speed = MTRR.speed
+depth = MTRR.depth
+altitude = MTRR.altitude
+dependsOn = MTRR.dependsOn
+
+# Report and state properties
+reportedBy = MTRR.reportedBy
+inMission = MTRR.inMission
+aboutAction = MTRR.aboutAction
+status = MTRR.status
+progress = MTRR.progress
+time = MTRR.time
+msgId = MTRR.msgId
+latitude = MTRR.latitude
+longitude = MTRR.longitude
+heading = MTRR.heading
+battery = MTRR.battery
+salinity = MTRR.salinity
+temperature = MTRR.temperature
+eventType = MTRR.eventType
+severity = MTRR.severity
+description = MTRR.description
+currentState = MTRR.currentState
+missionState = MTRR.missionState
+taskState = MTRR.taskState
+dispatchedAction = MTRR.dispatchedAction
+dispatchedTo = MTRR.dispatchedTo
+dispatchLevel = MTRR.dispatchLevel
+
+# Individuals
+OnboardPlanning = MTRR.OnboardPlanning
+RUNNING = MTRR.RUNNING
+COMPLETED = MTRR.COMPLETED
+FAILED = MTRR.FAILED
+ABORTED = MTRR.ABORTED
+
+TASK_STATUSES = ("RUNNING", "COMPLETED", "FAILED", "ABORTED")
