@@ -134,3 +134,82 @@ FAILED = MTRR.FAILED
 ABORTED = MTRR.ABORTED
 
 TASK_STATUSES = ("RUNNING", "COMPLETED", "FAILED", "ABORTED")
+
+# --- Added with the ontology (issue 2: model and validation). Append-only block. ---
+# Classes
+Report = MTRR.Report
+TaskStatus = MTRR.TaskStatus
+MissionState = MTRR.MissionState
+TaskState = MTRR.TaskState
+PlanningVehicle = MTRR.PlanningVehicle
+LegacyVehicle = MTRR.LegacyVehicle
+ClearedEvent = MTRR.ClearedEvent
+LowBattery = MTRR.LowBattery
+OutOfOperatingArea = MTRR.OutOfOperatingArea
+DepthLimitExceeded = MTRR.DepthLimitExceeded
+LostContact = MTRR.LostContact
+TaskOverdue = MTRR.TaskOverdue
+PlumeDetected = MTRR.PlumeDetected
+VehicleUnableToFulfill = MTRR.VehicleUnableToFulfill
+
+# Properties
+requiresCapability = MTRR.requiresCapability
+requiresVehicleClass = MTRR.requiresVehicleClass  # an annotation property: its values are classes
+runOf = MTRR.runOf
+startedAt = MTRR.startedAt
+endedAt = MTRR.endedAt
+aboutVehicle = MTRR.aboutVehicle
+basedOn = MTRR.basedOn
+clearedAt = MTRR.clearedAt
+
+# Capabilities
+SideScanSonar = MTRR.SideScanSonar
+MultibeamSonar = MTRR.MultibeamSonar
+CTDSensor = MTRR.CTDSensor
+AcousticRelay = MTRR.AcousticRelay
+Camera = MTRR.Camera
+
+# Task types
+TRANSIT = MTRR.TRANSIT
+SURVEY = MTRR.SURVEY
+BATHYMETRY = MTRR.BATHYMETRY
+HOVER = MTRR.HOVER
+RELAY = MTRR.RELAY
+SAMPLE_WATER = MTRR.SAMPLE_WATER
+INSPECT = MTRR.INSPECT
+GOTO_WAYPOINT = MTRR.GOTO_WAYPOINT
+FOLLOW_ROW = MTRR.FOLLOW_ROW
+SURFACE = MTRR.SURFACE
+
+# Mission lifecycle states (model.MissionState value -> individual)
+MissionActive = MTRR.MissionActive
+MissionPaused = MTRR.MissionPaused
+MissionCompleted = MTRR.MissionCompleted
+MissionAborted = MTRR.MissionAborted
+MissionFailed = MTRR.MissionFailed
+MISSION_STATES = {
+    "ACTIVE": MissionActive,
+    "PAUSED": MissionPaused,
+    "COMPLETED": MissionCompleted,
+    "ABORTED": MissionAborted,
+    "FAILED": MissionFailed,
+}
+
+# Task lifecycle states (model.TaskState value -> individual)
+TaskPending = MTRR.TaskPending
+TaskDispatched = MTRR.TaskDispatched
+TaskRunning = MTRR.TaskRunning
+TaskCompleted = MTRR.TaskCompleted
+TaskFailed = MTRR.TaskFailed
+TaskAborted = MTRR.TaskAborted
+TaskSkipped = MTRR.TaskSkipped
+TASK_STATES = {
+    "PENDING": TaskPending,
+    "DISPATCHED": TaskDispatched,
+    "RUNNING": TaskRunning,
+    "COMPLETED": TaskCompleted,
+    "FAILED": TaskFailed,
+    "ABORTED": TaskAborted,
+    "SKIPPED": TaskSkipped,
+}
+# --- End of the issue-2 block. ---
