@@ -1,0 +1,210 @@
+"""The embedded graph store: pyoxigraph on disk (a RocksDB folder), the default back end.
+
+No server, no network: every call is an in-process function call. Queries and updates receive bound
+parameters as an inline VALUES block at the start of their top-level WHERE group, built by the checked
+serializer of :mod:`mtrr_kg.store.terms` — the same mechanism as the remote back ends, so a query
+means the same on every store. (pyoxigraph 0.5 ``substitutions`` were tried first: they refuse any
+variable that is not in the SELECT projection, e.g. a bound ``?vehicle`` or ``?g``, and updates
+cannot take them at all.)
+
+Durability: RocksDB writes are atomic (each ``add``/``load``/``update`` applies whole or not at
+all) but not fsync'd on return; :meth:`OxigraphStore.flush` forces them to disk. A crash can lose the
+last writes, never half of one, which is why the history database is the journal of record.
+Only one process may open a folder at a time (RocksDB holds a lock on it).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, ClassVar
+
+import pyoxigraph as ox
+from rdflib import Graph, Literal, URIRef
+
+from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, StoreUnavailable
+from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
+from mtrr_kg.store.terms import (
+    bind_into_where,
+    check_variable,
+    from_ox,
+    query_form,
+    rdf_format,
+    to_ox_graph,
+    to_ox_quad,
+)
+
+__all__ = ["OxigraphStore"]
+
+#: ``add`` switches from one transaction (``extend``) to the bulk loader above this many quads.
+BULK_THRESHOLD = 200_000
+
+_COUNT_GRAPH = "SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }"  # ?g bound by VALUES
+
+
+def bind(text: str, bindings: Bindings | None) -> str:
+    """``text`` with ``bindings`` joined as an inline VALUES block; QueryError for a bad binding."""
+    if not bindings:
+        return text
+    for name, term in bindings.items():
+        check_variable(name)
+        if not isinstance(term, (URIRef, Literal)):
+            raise QueryError(f"parameter {name!r}: only IRIs and literals can be bound, not {term!r}")
+    return bind_into_where(text, bindings)
+
+
+class OxigraphStore(GraphStore):
+    """pyoxigraph ``Store`` behind the :class:`GraphStore` interface.
+
+    ``path`` is the store folder (created if missing); ``None`` gives an in-memory store (see
+    :class:`mtrr_kg.store.memory.MemoryStore`). Raises StoreUnavailable when the folder cannot be
+    opened (locked by another process, unreadable).
+    """
+
+    durable_writes: ClassVar[bool] = False
+    embedded: ClassVar[bool] = True
+
+    def __init__(self, path: str | os.PathLike[str] | None, url: str | None = None) -> None:
+        self.path = None if path is None else Path(path)
+        self.url = url or ("memory:" if path is None else f"oxigraph:{path}")
+        try:
+            self._store: ox.Store | None = ox.Store(None if path is None else str(path))
+        except OSError as exc:
+            raise StoreUnavailable(
+                f"cannot open the graph store folder {path}: {exc}",
+                hint="another mtrr process may hold it open; stop it or use a remote store",
+            ) from exc
+
+    # --- plumbing
+    @property
+    def store(self) -> ox.Store:
+        """The underlying pyoxigraph store; StoreError once closed."""
+        if self._store is None:
+            raise StoreError(f"the graph store {self.url} is closed")
+        return self._store
+
+    def _query(self, query: str, bindings: Bindings | None, expected: tuple[str, ...]) -> Any:
+        form = query_form(query)
+        if form not in expected:
+            raise QueryError(
+                f"expected a {' or '.join(expected)} query, got {'an update' if form == 'UPDATE' else form}"
+            )
+        try:
+            return self.store.query(bind(query, bindings))
+        except (SyntaxError, RuntimeError) as exc:
+            raise QueryError(f"SPARQL syntax error: {exc}") from exc
+        except OSError as exc:
+            raise StoreError(f"query failed on {self.url}: {exc}") from exc
+
+    # --- writes
+    def add(self, quads: Iterable[Quad]) -> int:
+        """Add quads atomically (one transaction); above BULK_THRESHOLD quads the bulk loader is used,
+        which is faster but not atomic if the disk fails midway."""
+        try:
+            converted = [to_ox_quad(s, p, o, g) for s, p, o, g in quads]
+        except (TypeError, ValueError) as exc:
+            raise QueryError(f"invalid quad: {exc}") from exc
+        try:
+            if len(converted) > BULK_THRESHOLD:
+                self.store.bulk_extend(converted)
+            else:
+                self.store.extend(converted)
+        except OSError as exc:
+            raise StoreError(f"write failed on {self.url}: {exc}") from exc
+        return len(converted)
+
+    def load(self, data: str | bytes, format: str = "nquads", graph: URIRef | None = None) -> None:
+        """Parse and store RDF text in one transaction, with no per-term Python work.
+
+        Raises RdfSyntaxError for text that does not parse (nothing is stored then)."""
+        info = rdf_format(format)
+        try:
+            self.store.load(data, info.ox_format, to_graph=None if graph is None else to_ox_graph(graph))
+        except SyntaxError as exc:
+            raise RdfSyntaxError(f"{info.name} data does not parse: {exc}") from exc
+        except OSError as exc:
+            raise StoreError(f"load failed on {self.url}: {exc}") from exc
+
+    def update(self, update: str, bindings: Bindings | None = None) -> None:
+        text = bind(update, bindings)
+        try:
+            self.store.update(text)
+        except (SyntaxError, RuntimeError) as exc:
+            raise QueryError(f"SPARQL update syntax error: {exc}") from exc
+        except OSError as exc:
+            raise StoreError(f"update failed on {self.url}: {exc}") from exc
+
+    def clear(self, graph: URIRef | None = None) -> None:
+        try:
+            if graph is None:
+                self.store.clear()
+            else:
+                self.store.remove_graph(to_ox_graph(graph))
+        except OSError as exc:
+            raise StoreError(f"clear failed on {self.url}: {exc}") from exc
+
+    # --- reads
+    def select(self, query: str, bindings: Bindings | None = None) -> list[Row]:
+        solutions = self._query(query, bindings, ("SELECT",))
+        names = [v.value for v in solutions.variables]
+        rows: list[Row] = []
+        for solution in solutions:
+            row: Row = {}
+            for index, name in enumerate(names):
+                value = solution[index]
+                if value is not None:
+                    row[name] = from_ox(value)
+            rows.append(row)
+        return rows
+
+    def ask(self, query: str, bindings: Bindings | None = None) -> bool:
+        return bool(self._query(query, bindings, ("ASK",)))
+
+    def construct(self, query: str, bindings: Bindings | None = None) -> Graph:
+        triples = self._query(query, bindings, ("CONSTRUCT", "DESCRIBE"))
+        graph = Graph()
+        for triple in triples:
+            graph.add((from_ox(triple.subject), from_ox(triple.predicate), from_ox(triple.object)))
+        return graph
+
+    def export(self, format: str = "nquads", graph: URIRef | None = None) -> bytes:
+        info = rdf_format(format)
+        if graph is None and not info.datasets:
+            raise ConfigError(f"{info.name} holds one graph: name the graph to export, or use nquads/trig")
+        try:
+            if graph is None:
+                data = self.store.dump(format=info.ox_format)
+            else:
+                data = self.store.dump(format=info.ox_format, from_graph=to_ox_graph(graph))
+        except OSError as exc:
+            raise StoreError(f"export failed on {self.url}: {exc}") from exc
+        return data or b""
+
+    def count(self, graph: URIRef | None = None) -> int:
+        try:
+            if graph is None:
+                return len(self.store)
+            result = self.store.query(bind(_COUNT_GRAPH, {"g": graph}))
+            assert isinstance(result, ox.QuerySolutions)
+            solution = next(iter(result))
+            count = solution[0]
+            assert isinstance(count, ox.Literal)
+            return int(count.value)
+        except OSError as exc:
+            raise StoreError(f"count failed on {self.url}: {exc}") from exc
+
+    def flush(self) -> None:
+        """Force buffered RocksDB writes to disk (a no-op in memory)."""
+        if self.path is None:
+            return
+        try:
+            self.store.flush()
+        except OSError as exc:
+            raise StoreError(f"flush failed on {self.url}: {exc}") from exc
+
+    def close(self) -> None:
+        """Release the folder (and its lock); the store is unusable afterwards."""
+        if self._store is not None and self.path is not None:
+            self.flush()
+        self._store = None

@@ -1,0 +1,374 @@
+"""Terms at the store boundary: rdflib ⇄ pyoxigraph conversion and a checked SPARQL/N-Quads serializer.
+
+Two jobs, both on the hot path, so both are kept cheap (no rdflib parsing, small caches for the few
+IRIs that repeat: predicates, datatypes, graphs):
+
+* :func:`to_ox` / :func:`from_ox` convert single terms between rdflib (the interface's model) and
+  pyoxigraph (the embedded engine).
+* :func:`sparql_term` serializes a term for a SPARQL text or an N-Quads line, *checking* it first:
+  an IRI holding a character that IRIs forbid (``<>"{}|^`\\``, control characters, whitespace) or
+  that is not absolute is refused with :class:`~mtrr_kg.errors.QueryError`, and a literal's lexical
+  form is escaped, so a bound value can never break out of the text it is placed in.
+
+:func:`values_block` and :func:`bind_into_where` are how remote endpoints (and updates, which
+pyoxigraph cannot bind) receive bound parameters: an inline ``VALUES`` block joined at the start of
+every top-level ``WHERE`` group.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+
+import pyoxigraph as ox
+from rdflib import BNode, Literal, URIRef
+from rdflib.namespace import RDF, XSD
+from rdflib.term import Node
+
+from mtrr_kg.errors import ConfigError, QueryError
+
+__all__ = [
+    "FORMAT_NAMES",
+    "OxTerm",
+    "RdfFormatInfo",
+    "bind_into_where",
+    "check_iri",
+    "check_variable",
+    "format_for_path",
+    "from_ox",
+    "nquads",
+    "query_form",
+    "rdf_format",
+    "sparql_term",
+    "to_ox",
+    "to_ox_graph",
+    "to_ox_quad",
+    "values_block",
+]
+
+OxTerm = ox.NamedNode | ox.BlankNode | ox.Literal
+
+# IRIREF of SPARQL 1.1 / N-Quads, plus a scheme so the IRI is absolute (a relative IRI would be
+# resolved against whatever base the engine has, which is never what a caller binding a value means).
+_IRI_RE = re.compile(r'[A-Za-z][A-Za-z0-9+.\-]*:[^\x00-\x20<>"{}|^`\\]*')
+_LANG_RE = re.compile(r"[A-Za-z]{1,8}(-[A-Za-z0-9]{1,8})*")
+_BNODE_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_\-.]*")
+_VAR_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_XSD_STRING = str(XSD.string)
+_RDF_LANGSTRING = str(RDF.langString)
+_ESCAPES = str.maketrans({"\\": "\\\\", '"': '\\"', "\n": "\\n", "\r": "\\r"})
+
+
+def check_iri(value: str) -> str:
+    """Return ``value`` if it is an absolute IRI that is safe in SPARQL and N-Quads, else raise QueryError."""
+    if not _IRI_RE.fullmatch(value):
+        raise QueryError(
+            f"not a valid absolute IRI: {value!r}",
+            hint='IRIs need a scheme (https:, urn:) and cannot hold spaces or any of <>"{}|^`\\',
+        )
+    return value
+
+
+@lru_cache(maxsize=4096)
+def _named_node(value: str) -> ox.NamedNode:
+    try:
+        return ox.NamedNode(value)
+    except ValueError as exc:
+        raise QueryError(f"not a valid IRI: {value!r} ({exc})") from exc
+
+
+@lru_cache(maxsize=4096)
+def _uriref(value: str) -> URIRef:
+    return URIRef(value)
+
+
+def to_ox(term: Node) -> OxTerm:
+    """Convert an rdflib term to pyoxigraph; QueryError for anything else (variables, quoted graphs)."""
+    if isinstance(term, URIRef):
+        return _named_node(str(term))
+    if isinstance(term, Literal):
+        lexical = str(term)
+        if term.language:
+            return ox.Literal(lexical, language=term.language)
+        if term.datatype is not None and str(term.datatype) != _XSD_STRING:
+            return ox.Literal(lexical, datatype=_named_node(str(term.datatype)))
+        return ox.Literal(lexical)
+    if isinstance(term, BNode):
+        return ox.BlankNode(str(term))
+    raise QueryError(f"cannot store {term!r}: only IRIs, literals and blank nodes are RDF terms")
+
+
+def to_ox_graph(graph: Node | None) -> ox.NamedNode | ox.BlankNode | ox.DefaultGraph:
+    """A graph name for pyoxigraph: an IRI or blank node, or the default graph for ``None``."""
+    if graph is None:
+        return ox.DefaultGraph()
+    term = to_ox(graph)
+    if isinstance(term, ox.Literal):
+        raise QueryError(f"a literal cannot name a graph: {graph!r}")
+    return term
+
+
+def to_ox_quad(s: Node, p: Node, o: Node, g: Node | None) -> ox.Quad:
+    """One quad for pyoxigraph; QueryError for a literal subject or a non-IRI predicate."""
+    subject = to_ox(s)
+    predicate = to_ox(p)
+    if isinstance(subject, ox.Literal) or not isinstance(predicate, ox.NamedNode):
+        raise QueryError(f"invalid quad: ({s!r}, {p!r}, {o!r}, {g!r})")
+    return ox.Quad(subject, predicate, to_ox(o), to_ox_graph(g))
+
+
+def from_ox(term: object) -> Node:
+    """Convert a pyoxigraph term to rdflib. ``xsd:string`` literals come back as plain literals."""
+    if isinstance(term, ox.NamedNode):
+        return _uriref(term.value)
+    if isinstance(term, ox.Literal):
+        if term.language:
+            return Literal(term.value, lang=term.language)
+        datatype = term.datatype.value
+        if datatype == _XSD_STRING:
+            return Literal(term.value)
+        return Literal(term.value, datatype=_uriref(datatype))
+    if isinstance(term, ox.BlankNode):
+        return BNode(term.value)
+    raise QueryError(f"unsupported term in a result: {term!r} (RDF-star triples are not supported)")
+
+
+def sparql_term(term: Node, *, allow_bnode: bool = False) -> str:
+    """Serialize ``term`` for SPARQL or N-Quads text after checking it (see the module docstring).
+
+    Blank nodes are refused unless ``allow_bnode`` (they are fine in data, but in a query a blank
+    node label is a fresh variable, so binding one would silently match anything).
+    """
+    if isinstance(term, URIRef):
+        return f"<{check_iri(str(term))}>"
+    if isinstance(term, Literal):
+        quoted = '"' + str(term).translate(_ESCAPES) + '"'
+        if term.language:
+            if not _LANG_RE.fullmatch(term.language):
+                raise QueryError(f"not a valid language tag: {term.language!r}")
+            return f"{quoted}@{term.language}"
+        if term.datatype is not None and str(term.datatype) not in (_XSD_STRING, _RDF_LANGSTRING):
+            return f"{quoted}^^<{check_iri(str(term.datatype))}>"
+        return quoted
+    if isinstance(term, BNode):
+        if not allow_bnode:
+            raise QueryError("a blank node cannot be bound as a query parameter; bind an IRI instead")
+        if not _BNODE_RE.fullmatch(str(term)):
+            raise QueryError(f"not a valid blank node label: {str(term)!r}")
+        return f"_:{term}"
+    raise QueryError(f"cannot serialize {term!r}: not an IRI, literal or blank node")
+
+
+def nquads(quads: Iterable[tuple[Node, Node, Node, Node | None]]) -> str:
+    """N-Quads text for ``quads`` (graph ``None`` → default graph), every term checked."""
+    lines = []
+    for s, p, o, g in quads:
+        subject = sparql_term(s, allow_bnode=True)
+        predicate = sparql_term(p)
+        obj = sparql_term(o, allow_bnode=True)
+        if g is None:
+            lines.append(f"{subject} {predicate} {obj} .\n")
+        else:
+            lines.append(f"{subject} {predicate} {obj} {sparql_term(g)} .\n")
+    return "".join(lines)
+
+
+def check_variable(name: str) -> str:
+    """Return ``name`` if it is a valid SPARQL variable name (without ``?``), else raise QueryError."""
+    if not _VAR_RE.fullmatch(name):
+        raise QueryError(f"not a valid parameter name: {name!r} (letters, digits and _ only)")
+    return name
+
+
+def values_block(bindings: Mapping[str, Node]) -> str:
+    """An inline ``VALUES (?a ?b) { (t1 t2) }`` block for ``bindings``, every term checked."""
+    names = [check_variable(name) for name in bindings]
+    terms = [sparql_term(bindings[name]) for name in bindings]
+    return "VALUES (" + " ".join(f"?{n}" for n in names) + ") { (" + " ".join(terms) + ") }"
+
+
+# --- A small SPARQL lexer: just enough to find keywords and braces outside strings, IRIs and comments.
+_TOKEN_RE = re.compile(
+    r"""
+      (?P<comment>\#[^\n]*)
+    | (?P<string>'''(?:[^'\\]|\\.|'(?!''))*'''|\"\"\"(?:[^"\\]|\\.|"(?!""))*\"\"\"
+                 |'(?:[^'\\\n]|\\.)*'|"(?:[^"\\\n]|\\.)*")
+    | (?P<iri><[^\x00-\x20<>"{}|^`\\]*>)
+    | (?P<var>[?$][A-Za-z0-9_]+)
+    | (?P<word>[A-Za-z_][A-Za-z0-9_\-.]*(?::[^\s{}()\[\];,]*)?|:[^\s{}()\[\];,]*)
+    | (?P<open>\{)
+    | (?P<close>\})
+    | (?P<semi>;)
+    | (?P<lparen>\()
+    | (?P<rparen>\))
+    | (?P<space>\s+)
+    | (?P<other>.)
+    """,
+    re.VERBOSE | re.DOTALL,
+)
+
+QUERY_FORMS = frozenset({"SELECT", "ASK", "CONSTRUCT", "DESCRIBE"})
+UPDATE_KEYWORDS = frozenset(
+    {"INSERT", "DELETE", "LOAD", "CLEAR", "DROP", "CREATE", "ADD", "MOVE", "COPY", "WITH"}
+)
+
+
+def _tokens(text: str) -> Iterable[tuple[str, str, int]]:
+    """(kind, value, offset) for each significant token; comments and whitespace dropped."""
+    for match in _TOKEN_RE.finditer(text):
+        kind = match.lastgroup or "other"
+        if kind not in ("comment", "space"):
+            yield kind, match.group(), match.start()
+
+
+def query_form(text: str) -> str:
+    """The form of a SPARQL text: ``SELECT``, ``ASK``, ``CONSTRUCT``, ``DESCRIBE`` or ``UPDATE``.
+
+    A text is a query only if its first keyword after the prologue is a query form and no update
+    keyword or operation separator (``;``) appears outside braces; anything else is ``UPDATE``, so
+    a text that smuggles an update after a query is never taken for a read.
+    """
+    form = None
+    for kind, value, _ in _top_level(text):
+        word = value.upper() if kind == "word" else None
+        if kind == "semi" or word in UPDATE_KEYWORDS:
+            return "UPDATE"
+        if form is None and word in QUERY_FORMS:
+            form = word
+        elif form is None and word not in ("BASE", "PREFIX") and kind == "word" and not value.endswith(":"):
+            return "UPDATE"
+    return form or "UPDATE"
+
+
+def _top_level(text: str) -> Iterable[tuple[str, str, int]]:
+    """Tokens at brace depth 0, and each depth-0 ``{`` itself (as kind ``open``).
+
+    A ``;`` inside parentheses (``GROUP_CONCAT(?x; separator=",")``) is reported as kind ``other``.
+    """
+    depth = 0
+    parens = 0
+    for kind, value, offset in _tokens(text):
+        if kind == "lparen":
+            parens += 1
+        elif kind == "rparen":
+            parens = max(parens - 1, 0)
+        if kind == "semi" and parens:
+            kind = "other"
+        if kind == "open":
+            if depth == 0:
+                yield kind, value, offset
+            depth += 1
+        elif kind == "close":
+            depth = max(depth - 1, 0)
+        elif depth == 0:
+            yield kind, value, offset
+
+
+def bind_into_where(text: str, bindings: Mapping[str, Node]) -> str:
+    """Join ``bindings`` as an inline VALUES block at the start of every top-level WHERE group.
+
+    For a query without the ``WHERE`` keyword (``SELECT * { … }``, ``ASK { … }``) the query pattern
+    is the first top-level group (the second for ``CONSTRUCT { template } { pattern }``). The forms
+    that cannot hold a VALUES block (``INSERT DATA``, ``DELETE WHERE``, ``CONSTRUCT WHERE``) are
+    refused with QueryError. FILTERs see the bound values when they sit in the top-level group.
+    """
+    if not bindings:
+        return text
+    block = values_block(bindings)
+    positions: list[int] = []
+    tokens = list(_top_level(text))
+    form = query_form(text)
+    previous = ""
+    after_where = False
+    groups = 0
+    for kind, value, offset in tokens:
+        word = value.upper() if kind == "word" else ""
+        if word == "WHERE":
+            if previous in ("DELETE", "CONSTRUCT"):
+                raise QueryError(
+                    f"{previous} WHERE cannot take bound parameters; write "
+                    f"{'DELETE { … } WHERE { … }' if previous == 'DELETE' else 'CONSTRUCT { … } WHERE { … }'}"
+                )
+            after_where = True
+        elif kind == "open":
+            groups += 1
+            implicit = form in ("SELECT", "ASK", "DESCRIBE") and groups == 1
+            implicit = implicit or (form == "CONSTRUCT" and groups == 2)
+            if after_where or (implicit and not positions):
+                positions.append(offset + 1)
+            after_where = False
+        previous = word
+    if form != "UPDATE":
+        positions = positions[:1]
+    if not positions:
+        raise QueryError(
+            "the update has no WHERE clause to bind parameters into (INSERT DATA cannot be bound)"
+        )
+    parts = []
+    last = 0
+    for position in positions:
+        parts.append(text[last:position])
+        parts.append(f" {block} ")
+        last = position
+    parts.append(text[last:])
+    return "".join(parts)
+
+
+# --- RDF serialization formats by name (the back ends and ``mtrr kg`` share them).
+
+
+@dataclass(frozen=True)
+class RdfFormatInfo:
+    """One serialization: its canonical name, the pyoxigraph format, its media type, dataset support."""
+
+    name: str
+    ox_format: ox.RdfFormat
+    media_type: str
+    datasets: bool
+
+
+_FORMATS = {
+    "nquads": RdfFormatInfo("nquads", ox.RdfFormat.N_QUADS, "application/n-quads", True),
+    "trig": RdfFormatInfo("trig", ox.RdfFormat.TRIG, "application/trig", True),
+    "ntriples": RdfFormatInfo("ntriples", ox.RdfFormat.N_TRIPLES, "application/n-triples", False),
+    "turtle": RdfFormatInfo("turtle", ox.RdfFormat.TURTLE, "text/turtle", False),
+    "jsonld": RdfFormatInfo("jsonld", ox.RdfFormat.JSON_LD, "application/ld+json", True),
+    "xml": RdfFormatInfo("xml", ox.RdfFormat.RDF_XML, "application/rdf+xml", False),
+}
+_ALIASES = {
+    "nq": "nquads",
+    "n-quads": "nquads",
+    "nt": "ntriples",
+    "n-triples": "ntriples",
+    "ttl": "turtle",
+    "json-ld": "jsonld",
+    "rdfxml": "xml",
+    "rdf": "xml",
+    "owl": "xml",
+}
+
+#: Names accepted by :func:`rdf_format` (canonical names and aliases).
+FORMAT_NAMES = tuple(sorted([*_FORMATS, *_ALIASES]))
+
+
+def rdf_format(name: str) -> RdfFormatInfo:
+    """The format called ``name`` (``nquads``/``nq``, ``trig``, ``ntriples``/``nt``, ``turtle``/``ttl``,
+    ``jsonld``, ``xml``); ConfigError naming it otherwise."""
+    key = name.lower()
+    info = _FORMATS.get(_ALIASES.get(key, key))
+    if info is None:
+        raise ConfigError(f"unknown RDF format {name!r}; use one of: {', '.join(sorted(_FORMATS))}")
+    return info
+
+
+def format_for_path(path: str) -> RdfFormatInfo:
+    """The format implied by a file name's extension (``.ttl``, ``.nq``, ``.trig``, ``.jsonld``…)."""
+    suffix = path.rsplit(".", 1)[-1] if "." in path else ""
+    try:
+        return rdf_format(suffix)
+    except ConfigError:
+        raise ConfigError(
+            f"cannot tell the RDF format of {path!r} from its extension; give --format"
+        ) from None
