@@ -1,0 +1,303 @@
+"""The MQTT transport (paho-mqtt 2.x, MQTT v5): the same topics and payloads as the in-process bus.
+
+Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
+
+- **Threads.** paho's network thread (``loop_start``) runs every handler. Handlers must be quick and must
+  not wait for other MQTT traffic; ``publish`` and ``subscribe`` may be called from a handler.
+- **QoS.** The caller passes the QoS (see ``mtrr_kg.protocol.QOS``: 1 for tasks, control, task status,
+  events, operator commands and replies; 0 for state vectors). Topics and filters ending in ``/state``
+  always use ``state_qos`` (default 0), so the high-rate stream stays cheap unless configured otherwise.
+- **Sessions.** With ``clean_start=False`` (the default) and ``session_expiry`` seconds, the broker keeps
+  the client's subscriptions and queues QoS 1 messages while it is away, and delivers them when a client
+  with the same ``client_id`` comes back. QoS 1 messages published while the connection is down are
+  queued in the client and sent on reconnect; QoS 0 ones are dropped and counted in ``dropped``.
+- **Reconnect.** paho reconnects with exponential backoff (``reconnect_delay_set``, 0.5 s up to 30 s);
+  on every (re)connection every subscription is re-sent.
+- **Acknowledgement.** By default a QoS 1 message is acknowledged when its handlers have run. With
+  ``ack_after_handler=True`` (paho ``manual_ack``) it is acknowledged only if every handler *returned*
+  (or raised :class:`~mtrr_kg.errors.MessageError`: a malformed message would fail again); if a handler
+  raised anything else the message stays unacknowledged, and the broker delivers it again after the next
+  reconnection. A manager that commits to its history inside the handler thus gets
+  "acknowledged ⇒ durable". Unacknowledged messages count against the broker's in-flight window.
+- **Errors.** A bad URL is a ConfigError; ``connect`` raises TransportError when the broker cannot be
+  reached, refuses the credentials, or does not answer within ``timeout``.
+"""
+
+from __future__ import annotations
+
+import logging
+import ssl
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+from urllib.parse import urlsplit
+
+import paho.mqtt.client as paho
+from paho.mqtt.enums import CallbackAPIVersion, MQTTErrorCode, MQTTProtocolVersion
+from paho.mqtt.packettypes import PacketTypes
+from paho.mqtt.properties import Properties
+from paho.mqtt.reasoncodes import ReasonCode
+
+from mtrr_kg.config import BrokerSettings
+from mtrr_kg.errors import ConfigError, MessageError, TransportError
+from mtrr_kg.transport.base import Handler, Subscription, Transport, encode, topic_matches
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PORTS = {"mqtt": 1883, "mqtts": 8883}
+
+
+@dataclass(frozen=True)
+class BrokerAddress:
+    """A parsed broker URL."""
+
+    host: str
+    port: int
+    tls: bool
+
+
+def parse_broker_url(url: str) -> BrokerAddress:
+    """``mqtt://host[:port]`` or ``mqtts://host[:port]`` (TLS); ConfigError for anything else."""
+    parts = urlsplit(url)
+    if parts.scheme not in DEFAULT_PORTS:
+        raise ConfigError(f"broker URL {url!r}: scheme must be mqtt:// or mqtts://")
+    if parts.username or parts.password:
+        raise ConfigError(
+            f"broker URL {url!r}: credentials do not belong in the URL",
+            hint="set MTRR_BROKER_USERNAME and MTRR_BROKER_PASSWORD",
+        )
+    if not parts.hostname:
+        raise ConfigError(f"broker URL {url!r}: no host")
+    if parts.path not in ("", "/") or parts.query or parts.fragment:
+        raise ConfigError(f"broker URL {url!r}: only scheme, host and port are allowed")
+    try:
+        port = parts.port or DEFAULT_PORTS[parts.scheme]
+    except ValueError:
+        raise ConfigError(f"broker URL {url!r}: bad port") from None
+    return BrokerAddress(parts.hostname, port, parts.scheme == "mqtts")
+
+
+def _is_state(pattern: str) -> bool:
+    return pattern.endswith("/state")
+
+
+class MqttTransport(Transport):
+    """Transport over an MQTT v5 broker. Call :meth:`connect` before use; :meth:`close` at the end."""
+
+    def __init__(
+        self,
+        settings: BrokerSettings,
+        *,
+        client_id: str,
+        clean_start: bool = False,
+        session_expiry: int = 3600,
+        state_qos: int = 0,
+        ack_after_handler: bool = False,
+    ) -> None:
+        self.settings = settings
+        self.address = parse_broker_url(settings.url)
+        self.client_id = client_id
+        self.clean_start = clean_start
+        self.session_expiry = session_expiry
+        self.state_qos = state_qos
+        self.ack_after_handler = ack_after_handler
+        #: Counters: messages delivered to handlers, published, dropped (QoS 0 while disconnected).
+        self.received = 0
+        self.published = 0
+        self.dropped = 0
+        self._subs: list[Subscription] = []
+        self._lock = threading.Lock()
+        self._connected = threading.Event()
+        self._answered = threading.Event()  # the first CONNACK, accepted or not
+        self._connect_result: ReasonCode | None = None
+        self._pending_subacks: dict[int, threading.Event] = {}
+        self._closed = False
+        self._client = paho.Client(
+            CallbackAPIVersion.VERSION2,
+            client_id=client_id,
+            protocol=MQTTProtocolVersion.MQTTv5,
+            manual_ack=ack_after_handler,
+        )
+        self._client.reconnect_delay_set(min_delay=1, max_delay=30)
+        self._client.max_queued_messages_set(0)  # unbounded client queue while offline
+        if settings.username is not None:
+            self._client.username_pw_set(settings.username, settings.password)
+        if self.address.tls:
+            self._client.tls_set(ca_certs=settings.ca_file, cert_reqs=ssl.CERT_REQUIRED)
+        self._client.on_connect = self._on_connect
+        self._client.on_disconnect = self._on_disconnect
+        self._client.on_message = self._on_message
+        self._client.on_subscribe = self._on_subscribe
+
+    # --- connection -----------------------------------------------------------------------------
+
+    @property
+    def url(self) -> str:
+        return self.settings.url
+
+    @property
+    def connected(self) -> bool:
+        return self._client.is_connected()
+
+    def connect(self, timeout: float = 10.0) -> None:
+        """Connect and start the network thread; TransportError if not connected within ``timeout``."""
+        properties = Properties(PacketTypes.CONNECT)  # type: ignore[no-untyped-call]
+        properties.SessionExpiryInterval = self.session_expiry
+        self._client.connect_timeout = timeout
+        try:
+            self._client.connect(
+                self.address.host,
+                self.address.port,
+                keepalive=30,
+                clean_start=self.clean_start,
+                properties=properties,
+            )
+        except (OSError, ssl.SSLError) as exc:
+            raise TransportError(f"cannot reach the MQTT broker at {self.url}: {exc}") from None
+        self._client.loop_start()
+        answered = self._answered.wait(timeout)
+        result = self._connect_result
+        if answered and result is not None and not result.is_failure:
+            return
+        self._client.disconnect()
+        self._client.loop_stop()
+        if result is not None and result.is_failure:
+            hint = "check MTRR_BROKER_USERNAME / MTRR_BROKER_PASSWORD" if result.value in (134, 135) else None
+            raise TransportError(f"MQTT broker at {self.url} refused the connection: {result}", hint=hint)
+        raise TransportError(f"MQTT broker at {self.url} did not answer within {timeout} s")
+
+    def close(self) -> None:
+        """Disconnect cleanly; the broker keeps the session for ``session_expiry`` seconds."""
+        if self._closed:
+            return
+        self._closed = True
+        self._client.disconnect()
+        self._client.loop_stop()
+
+    def __enter__(self) -> MqttTransport:
+        if not self.connected:
+            self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- Transport ----------------------------------------------------------------------------------
+
+    def publish(self, topic: str, payload: Mapping[str, Any] | bytes, qos: int = 1) -> None:
+        """Queue ``payload`` in the client; QoS 0 messages are dropped (and counted) while offline."""
+        if _is_state(topic):
+            qos = self.state_qos
+        info = self._client.publish(topic, encode(payload), qos=qos)
+        if info.rc == MQTTErrorCode.MQTT_ERR_NO_CONN:
+            if qos == 0:
+                self.dropped += 1
+                return
+        elif info.rc != MQTTErrorCode.MQTT_ERR_SUCCESS:
+            raise TransportError(f"publish on {topic} failed: {paho.error_string(info.rc)}")
+        self.published += 1
+
+    def subscribe(self, pattern: str, handler: Handler, qos: int = 1, timeout: float = 10.0) -> Subscription:
+        """Subscribe and, when connected and not called from a handler, wait for the broker's SUBACK."""
+        if _is_state(pattern):
+            qos = self.state_qos
+        sub = Subscription(pattern, handler, qos)
+        with self._lock:
+            first = all(s.pattern != pattern for s in self._subs)
+            self._subs.append(sub)
+        if first and self.connected:
+            self._send_subscribe(
+                pattern, qos, wait=threading.current_thread() is not self._network_thread(), timeout=timeout
+            )
+        return sub
+
+    def unsubscribe(self, subscription: Subscription) -> None:
+        with self._lock:
+            before = len(self._subs)
+            self._subs = [s for s in self._subs if s.id != subscription.id]
+            last = before != len(self._subs) and all(s.pattern != subscription.pattern for s in self._subs)
+        if last:
+            self._client.unsubscribe(subscription.pattern)
+
+    # --- internals -----------------------------------------------------------------------------------
+
+    def _network_thread(self) -> threading.Thread | None:
+        thread: threading.Thread | None = getattr(self._client, "_thread", None)
+        return thread
+
+    def _send_subscribe(self, pattern: str, qos: int, *, wait: bool, timeout: float) -> None:
+        done = threading.Event()
+        with self._lock:
+            rc, mid = self._client.subscribe(pattern, qos=qos)
+            if rc != MQTTErrorCode.MQTT_ERR_SUCCESS or mid is None:
+                if rc == MQTTErrorCode.MQTT_ERR_NO_CONN:
+                    return  # re-sent by _on_connect
+                raise TransportError(f"subscribe to {pattern} failed: {paho.error_string(rc)}")
+            self._pending_subacks[mid] = done
+        if wait and not done.wait(timeout):
+            raise TransportError(f"broker at {self.url} did not acknowledge the subscription to {pattern}")
+
+    def _on_connect(
+        self,
+        client: paho.Client,
+        userdata: Any,
+        flags: paho.ConnectFlags,
+        reason: ReasonCode,
+        properties: Properties | None,
+    ) -> None:
+        self._connect_result = reason
+        self._answered.set()
+        if reason.is_failure:
+            log.error("MQTT broker %s refused the connection: %s", self.url, reason)
+            return
+        with self._lock:
+            patterns = {s.pattern: s.qos for s in self._subs}
+        for pattern, qos in patterns.items():
+            self._send_subscribe(pattern, qos, wait=False, timeout=0)
+        log.info("connected to %s (session present: %s)", self.url, flags.session_present)
+        self._connected.set()
+
+    def _on_disconnect(
+        self,
+        client: paho.Client,
+        userdata: Any,
+        flags: paho.DisconnectFlags,
+        reason: ReasonCode,
+        properties: Properties | None,
+    ) -> None:
+        if not self._closed:
+            log.warning("disconnected from %s (%s); reconnecting", self.url, reason)
+
+    def _on_subscribe(
+        self,
+        client: paho.Client,
+        userdata: Any,
+        mid: int,
+        reasons: list[ReasonCode],
+        properties: Properties | None,
+    ) -> None:
+        with self._lock:
+            done = self._pending_subacks.pop(mid, None)
+        for r in reasons:
+            if r.is_failure:
+                log.error("broker refused a subscription: %s", r)
+        if done is not None:
+            done.set()
+
+    def _on_message(self, client: paho.Client, userdata: Any, message: paho.MQTTMessage) -> None:
+        topic = message.topic
+        with self._lock:
+            handlers = [s.handler for s in self._subs if topic_matches(s.pattern, topic)]
+        ok = True
+        for handler in handlers:
+            try:
+                handler(topic, bytes(message.payload))
+            except MessageError as exc:
+                log.warning("refused message on %s: %s", topic, exc)
+            except Exception:
+                ok = False
+                log.exception("handler failed on %s; message left unacknowledged", topic)
+        self.received += 1
+        if self.ack_after_handler and message.qos > 0 and ok:
+            client.ack(message.mid, message.qos)
