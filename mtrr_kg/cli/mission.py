@@ -1,0 +1,149 @@
+"""``mtrr mission start|status|abort|pause|resume``: drive a running ``mtrr serve`` over the broker."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import click
+
+from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
+from mtrr_kg.cli.options import broker_options
+from mtrr_kg.config import BrokerSettings
+from mtrr_kg.errors import InputError
+from mtrr_kg.operator import OperatorClient
+from mtrr_kg.plan import read_rdf
+from mtrr_kg.protocol import Reply
+
+
+def _send(
+    broker: str, username: str | None, timeout: float, command: str, mission: str | None, **args: Any
+) -> Reply:
+    from mtrr_kg.transport.mqtt import MqttTransport
+
+    settings = BrokerSettings.from_env(broker, username)
+    transport = MqttTransport(
+        settings, client_id=f"mtrr-operator-{os.getpid()}", clean_start=True, session_expiry=0
+    )
+    transport.connect(timeout=timeout)
+    try:
+        return OperatorClient(transport, timeout=timeout).request(command, mission, **args)
+    finally:
+        transport.close()
+
+
+def _read(path: str) -> str:
+    """The file's Turtle text, parsed here first so that unreadable input exits 2 before any traffic."""
+    read_rdf(Path(path))
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read: {exc}") from None
+
+
+def _show(reply: Reply, as_json: bool) -> None:
+    if as_json:
+        click.echo(json.dumps({"ok": reply.ok, "error": reply.error, "result": reply.result}, indent=2))
+    elif reply.ok:
+        result = dict(reply.result)
+        if "explanation" in result:
+            click.echo(result["explanation"])
+        for m in result.get("missions", [result] if "state" in result else []):
+            click.echo(f"mission {m['mission']}: {m['state']} ({m['mode']} mode)")
+            for codename, v in sorted(m["vehicles"].items()):
+                click.echo(
+                    f"  {codename:<10} {v['level']:<4} {v['plan']:<9} {v['done']}/{v['tasks']} done"
+                    + (f", current {v['current']}" if v["current"] else "")
+                )
+    if not reply.ok:
+        if not as_json:
+            click.echo(f"mtrr: error: {reply.error}", err=True)
+        raise SystemExit(EXIT_FAILED)
+
+
+_timeout = click.option(
+    "--timeout", default=10.0, show_default=True, help="Seconds to wait for the manager's reply."
+)
+_json = click.option("--json", "as_json", is_flag=True, help="Print the reply as JSON.")
+
+
+@click.group("mission")
+def command() -> None:
+    """Start, inspect, abort, pause and resume missions on a running `mtrr serve`."""
+
+
+@command.command("start")
+@click.argument("plan", type=click.Path(dir_okay=False))
+@click.option(
+    "--fleet", type=click.Path(dir_okay=False), help="Fleet description (Turtle) of the plan's vehicles."
+)
+@click.option(
+    "--mode",
+    type=click.Choice(["task", "full"]),
+    default="task",
+    show_default=True,
+    help="task: one task at a time, the next on COMPLETED; full: each vehicle's whole plan at once.",
+)
+@broker_options
+@_timeout
+@_json
+@handle_errors
+def start(
+    plan: str, fleet: str | None, mode: str, broker: str, username: str | None, timeout: float, as_json: bool
+) -> None:
+    """Validate PLAN and start it. Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
+    args: dict[str, Any] = {"plan": _read(plan), "mode": mode}
+    if fleet:
+        args["fleet"] = _read(fleet)
+    reply = _send(broker, username, timeout, "start", None, **args)
+    _show(reply, as_json)
+
+
+@command.command("status")
+@click.argument("mission", required=False)
+@broker_options
+@_timeout
+@_json
+@handle_errors
+def status(mission: str | None, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+    """Show one mission, or every mission of the running manager."""
+    _show(_send(broker, username, timeout, "status", mission), as_json)
+
+
+@command.command("abort")
+@click.argument("mission")
+@click.option("--vehicle", help="Abort only this vehicle's plan (codename); the others go on.")
+@broker_options
+@_timeout
+@_json
+@handle_errors
+def abort(
+    mission: str, vehicle: str | None, broker: str, username: str | None, timeout: float, as_json: bool
+) -> None:
+    """Abort MISSION, or one vehicle's plan in it."""
+    args = {"vehicle": vehicle} if vehicle else {}
+    _show(_send(broker, username, timeout, "abort", mission, **args), as_json)
+
+
+@command.command("pause")
+@click.argument("mission")
+@broker_options
+@_timeout
+@_json
+@handle_errors
+def pause(mission: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+    """Stop dispatching MISSION's next tasks (reports are still stored)."""
+    _show(_send(broker, username, timeout, "pause", mission), as_json)
+
+
+@command.command("resume")
+@click.argument("mission")
+@broker_options
+@_timeout
+@_json
+@handle_errors
+def resume(mission: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+    """Continue a paused MISSION where it stopped."""
+    _show(_send(broker, username, timeout, "resume", mission), as_json)

@@ -1,0 +1,133 @@
+"""``mtrr serve``: the long-running manager on an MQTT broker."""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+from types import FrameType
+
+import click
+
+from mtrr_kg.cli.common import handle_errors
+from mtrr_kg.cli.options import broker_options, store_options
+from mtrr_kg.config import BrokerSettings
+
+
+class JsonFormatter(logging.Formatter):
+    """One JSON object per log line (time, level, logger, message), for log shippers."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        out = {
+            "time": self.formatTime(record, "%Y-%m-%dT%H:%M:%S%z"),
+            "level": record.levelname,
+            "logger": record.name,
+            "message": record.getMessage(),
+        }
+        if record.exc_info:
+            out["exception"] = self.formatException(record.exc_info)
+        return json.dumps(out)
+
+
+def setup_logging(fmt: str, level: str) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(
+        JsonFormatter()
+        if fmt == "json"
+        else logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
+    )
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(level.upper())
+
+
+@click.command("serve")
+@broker_options
+@store_options
+@click.option(
+    "--mode",
+    type=click.Choice(["task", "full"]),
+    default="task",
+    show_default=True,
+    help="Default assignment mode for started missions.",
+)
+@click.option(
+    "--client-id",
+    default="mtrr-manager",
+    show_default=True,
+    envvar="MTRR_CLIENT_ID",
+    help="MQTT client id; keep it stable so the broker session survives restarts [MTRR_CLIENT_ID].",
+)
+@click.option("--batch-size", default=500, show_default=True, help="Graph writer: entries per batch.")
+@click.option(
+    "--flush-interval", default=0.2, show_default=True, help="Graph writer: seconds before a partial batch."
+)
+@click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
+@click.option("--log-level", default="info", show_default=True)
+@handle_errors
+def command(
+    broker: str,
+    username: str | None,
+    data: str | None,
+    graph_url: str | None,
+    history_url: str | None,
+    mode: str,
+    client_id: str,
+    batch_size: int,
+    flush_interval: float,
+    log_format: str,
+    log_level: str,
+) -> None:
+    """Run the mission manager: vehicles and operator talk to it over the broker.
+
+    Restores the active missions found in the stores, then serves until SIGTERM or SIGINT, on which
+    it flushes the graph writer and exits cleanly.
+    """
+    from mtrr_kg.station import Station
+    from mtrr_kg.transport.mqtt import MqttTransport
+
+    setup_logging(log_format, log_level)
+    log = logging.getLogger("mtrr.serve")
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        log.info("signal %s: stopping", signal.Signals(signum).name)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    # Acknowledge each QoS 1 message only once its handler committed it to history.
+    transport = MqttTransport(
+        BrokerSettings.from_env(broker, username),
+        client_id=client_id,
+        clean_start=False,
+        ack_after_handler=True,
+    )
+    transport.connect()
+    try:
+        station = Station.open(
+            transport,
+            data=data,
+            graph_url=graph_url,
+            history_url=history_url,
+            mode="full" if mode == "full" else "task",
+            batch_size=batch_size,
+            max_delay=flush_interval,
+        )
+    except Exception:
+        transport.close()
+        raise
+    station.manager.propagate_store_errors = True
+    log.info("serving on %s (restored: %s)", broker, ", ".join(station.restored) or "none")
+    click.echo(f"mtrr serve: ready on {broker}", err=True)
+    try:
+        while not stop.wait(1.0):
+            station.manager.persist_timings()
+    finally:
+        t0 = time.perf_counter()
+        station.close()
+        transport.close()
+        log.info("stopped cleanly (final flush %.1f ms)", (time.perf_counter() - t0) * 1000)

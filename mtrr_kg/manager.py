@@ -1,0 +1,856 @@
+"""The MTRR activities on the knowledge graph: start, task report, environment report, event report,
+abort — plus pause/resume, several missions at once, and resuming after a restart.
+
+:class:`MissionManager` is a steppable core: every activity is a plain method call that returns when
+it is done, so a test drives it with the in-process bus and an in-memory store, no threads or sockets.
+Transports call the ``on_*`` handlers, which parse and check the wire message first
+(:mod:`mtrr_kg.protocol`) and never raise: a bad message is refused with a notification.
+
+Ordering and durability (see docs/operations.md):
+
+- a report is committed to history (the journal of record) before anything reacts to it; the graph is
+  fed from history by the batched writer, so a crash between the two loses nothing;
+- the next task is published after the COMPLETED report that releases it is committed, and its
+  dispatch is recorded right after publishing; on restart, a current task without a dispatch record
+  is (re)sent, so no task is skipped (the window for a double send is between publish and record);
+- duplicated reports (same ``msg_id``) change nothing; stale ones (for a task that is not current) are
+  recorded, marked not accepted, and dispatch nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Literal
+
+from rdflib import BNode, Graph, URIRef
+from rdflib.term import Node
+
+from mtrr_kg import protocol, vocab
+from mtrr_kg.errors import (
+    InputError,
+    MessageError,
+    MissionError,
+    MissionRefused,
+    MtrrError,
+    StoreError,
+    UnknownMission,
+)
+from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
+from mtrr_kg.model import (
+    EventReport,
+    Mission,
+    MissionState,
+    Notification,
+    StateVector,
+    Task,
+    TaskState,
+    TaskStatus,
+    TaskStatusReport,
+    Vehicle,
+)
+from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
+from mtrr_kg.queries import load_query, run_update
+from mtrr_kg.store.base import GraphStore
+from mtrr_kg.store.history import History
+from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.timing import Stopwatch, TimingLedger
+from mtrr_kg.transport.base import Subscription, Transport
+from mtrr_kg.validation import PreconditionState, ValidationReport, validate_plan
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["task", "full"]
+Clock = Callable[[], datetime]
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+@dataclass(frozen=True)
+class StartResult:
+    """What a start did: accepted or refused (with the reasons and the validation report)."""
+
+    mission_id: str | None
+    accepted: bool
+    reasons: tuple[str, ...] = ()
+    report: ValidationReport | None = None
+    timings: Mapping[str, float] = field(default_factory=dict)
+    first_tasks: Mapping[str, str | None] = field(default_factory=dict)  # codename → task id
+
+    def explain(self) -> str:
+        """A human explanation: the validation problems, or what was dispatched."""
+        if self.accepted:
+            sent = ", ".join(f"{v}: {t or 'nothing'}" for v, t in sorted(self.first_tasks.items()))
+            return f"mission {self.mission_id!r} started; first tasks: {sent}"
+        text = f"mission {self.mission_id!r} refused:" if self.mission_id else "mission refused:"
+        return "\n".join([text, *(f"  - {r}" for r in self.reasons)])
+
+
+@dataclass
+class MissionRuntime:
+    """A mission the manager is running: its plan, its virtual vehicles and its state."""
+
+    mission: Mission
+    mode: Mode
+    state: MissionState
+    vehicles: dict[str, VirtualVehicle]  # vehicle IRI → virtual vehicle
+
+    @property
+    def mission_id(self) -> str:
+        return self.mission.mission_id
+
+    def by_codename(self, codename: str) -> VirtualVehicle | None:
+        for vv in self.vehicles.values():
+            if vv.codename == codename:
+                return vv
+        return None
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "mission": self.mission_id,
+            "state": self.state.value,
+            "mode": self.mode,
+            "vehicles": {
+                vv.codename: {
+                    "level": vv.level,
+                    "plan": vv.plan_state,
+                    "current": (cur.task if (cur := vv.current()) else None),
+                    "done": sum(1 for s in vv.states.values() if s is TaskState.COMPLETED),
+                    "tasks": len(vv.tasks),
+                }
+                for vv in self.vehicles.values()
+            },
+        }
+
+
+@dataclass(frozen=True)
+class _Decision:
+    """What a task status report will do, computed before anything is written."""
+
+    accepted: bool
+    note: str | None = None
+    task_state: TaskState | None = None
+    plan_end: str | None = None  # PlanState when the vehicle plan ends
+
+
+class _Rollback(Exception):
+    """Raised inside a history batch to discard it (a duplicate report)."""
+
+
+class MissionManager:
+    """The mission manager. Thread-safe: every activity holds one lock, so transport threads and
+    operator calls may interleave; each activity is short (no blocking I/O but the stores).
+
+    Args:
+        graph: the graph store (plans, fleet, observations).
+        history: the relational history (journal of record).
+        transport: the bus to vehicles and operator.
+        writer: the batched graph writer fed from history; when None, the manager builds one that a
+            caller drives with ``writer.pump()``/``flush()`` (tests) or ``start()`` (serve).
+        mode: default assignment mode, ``task`` (one task at a time, the trial's mode) or ``full``.
+        clock: the time source (tests pass a fake one).
+    """
+
+    def __init__(
+        self,
+        graph: GraphStore,
+        history: History,
+        transport: Transport,
+        *,
+        writer: GraphWriter | None = None,
+        mode: Mode = "task",
+        clock: Clock = utcnow,
+    ) -> None:
+        self.graph = graph
+        self.history = history
+        self.transport = transport
+        self.writer = writer if writer is not None else GraphWriter(history, graph)
+        self.mode: Mode = mode
+        self.clock = clock
+        self.missions: dict[str, MissionRuntime] = {}
+        self.fleet: dict[str, Vehicle] = {}  # known vehicles, IRI → record
+        self._fleet_graph = Graph()  # their descriptions, for validation of later plans
+        self._vehicle_mission: dict[str, str] = {}  # codename → active mission id
+        self._subs: list[Subscription] = []
+        self._lock = threading.RLock()
+        self.ledger = TimingLedger()
+        self._observers: list[Callable[[Notification], None]] = []
+        #: When True, a store failure inside a transport handler propagates to the transport, so an
+        #: MQTT message is left unacknowledged and redelivered (``mtrr serve``); otherwise it is logged.
+        self.propagate_store_errors = False
+
+    # ------------------------------------------------------------------ wiring
+    def attach(self) -> None:
+        """Subscribe to every vehicle's reports. Reports from vehicles in no active mission still
+        arrive (state vectors are stored; task reports are refused with a reason)."""
+        if self._subs:
+            return
+        self._subs = [
+            self.transport.subscribe(protocol.ALL_TASK_STATUS, self.on_task_status, qos=1),
+            self.transport.subscribe(protocol.ALL_STATE, self.on_state, qos=protocol.QOS["state"]),
+            self.transport.subscribe(protocol.ALL_EVENTS, self.on_event, qos=1),
+        ]
+
+    def detach(self) -> None:
+        for sub in self._subs:
+            self.transport.unsubscribe(sub)
+        self._subs = []
+
+    def observe(self, callback: Callable[[Notification], None]) -> None:
+        """Call ``callback`` with every notification sent to the operator (displays, tests)."""
+        self._observers.append(callback)
+
+    def close(self) -> None:
+        """Persist timings and flush the graph writer (shutdown)."""
+        with self._lock:
+            self.persist_timings()
+            self.writer.flush()
+
+    # ------------------------------------------------------------------ fleet
+    def load_fleet(self, fleet: Graph) -> dict[str, Vehicle]:
+        """Register vehicle descriptions (validated by the fleet shapes) and store them in the fleet
+        graph. Returns the vehicles read. Raises :class:`MissionRefused` when the fleet is invalid."""
+        from mtrr_kg.validation import validate_fleet
+
+        with self._lock:
+            report = validate_fleet(fleet)
+            if not report.conforms:
+                raise MissionRefused("the fleet description does not conform:\n" + report.text())
+            vehicles = parse_fleet(fleet)
+            self._store_fleet(fleet, vehicles)
+            return vehicles
+
+    def _store_fleet(self, fleet: Graph, vehicles: Mapping[str, Vehicle]) -> None:
+        described = Graph()
+        for iri in vehicles:
+            for p, o in fleet.predicate_objects(URIRef(iri)):
+                described.add((URIRef(iri), p, o))
+        # Replace each vehicle's description: a reloaded fleet may drop a capability.
+        for iri in vehicles:
+            run_update(self.graph, "store/delete-vehicle", fleetGraph=vocab.FLEET_GRAPH, vehicle=URIRef(iri))
+            self._fleet_graph.remove((URIRef(iri), None, None))
+        self.graph.add((s, p, o, vocab.FLEET_GRAPH) for s, p, o in described)
+        for triple in described:
+            self._fleet_graph.add(triple)
+        self.fleet.update(vehicles)
+
+    # ------------------------------------------------------------------ activity 1: start
+    def start_mission(
+        self,
+        plan: Graph | str | Path,
+        fleet: Graph | str | Path | None = None,
+        *,
+        mode: Mode | None = None,
+    ) -> StartResult:
+        """Start a mission, in the seed's order: validate (shapes + preconditions), store coordinates,
+        plan and vehicles in the graph (one commit) and in history, build a virtual vehicle per
+        vehicle, route its reports, publish its first task (``task`` mode) or whole plan (``full``).
+
+        ``plan`` and ``fleet`` are rdflib graphs, Turtle files (Path) or Turtle text (str). Without a
+        fleet, the vehicles must be known from an earlier ``load_fleet`` or start. A refusal is
+        returned (``accepted`` False, with reasons), never raised; unreadable input raises
+        :class:`~mtrr_kg.errors.InputError`.
+        """
+        with self._lock:
+            return self._start(plan, fleet, mode or self.mode)
+
+    def _start(
+        self, plan_in: Graph | str | Path, fleet_in: Graph | str | Path | None, mode: Mode
+    ) -> StartResult:
+        watch = Stopwatch()
+        now = self.clock()
+        plan = _as_graph(plan_in, "plan")
+        fleet = _as_graph(fleet_in, "fleet") if fleet_in is not None else None
+        # --- validate
+        try:
+            mission = parse_mission(plan)
+        except InputError as exc:
+            return self._refused(None, [str(exc)], None)
+        known = Graph()
+        for triple in self._fleet_graph:
+            known.add(triple)
+        if fleet is not None:
+            for triple in fleet:
+                known.add(triple)
+        state = PreconditionState(
+            used_mission_ids=frozenset({m.mission_id for m in self.history.missions()} | set(self.missions)),
+            busy_vehicles={
+                iri: mid
+                for mid, rt in self.missions.items()
+                if rt.state.is_active
+                for iri, vv in rt.vehicles.items()
+                if not vv.finished
+            },
+        )
+        report = validate_plan(plan, known, state=state)
+        if not report.conforms:
+            return self._refused(mission.mission_id, [p.message for p in report.problems], report)
+        vehicles_all = parse_fleet(known)
+        missing = [v for v in mission.vehicles if v not in vehicles_all]
+        if missing:
+            return self._refused(
+                mission.mission_id,
+                [
+                    f"vehicle {v} is not described in the fleet (give --fleet or load it first)"
+                    for v in missing
+                ],
+                report,
+            )
+        vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles}
+        watch.lap("validate")
+
+        # --- store: coordinates, plan, vehicles in the graph, one commit
+        mgraph = vocab.mission_graph(mission.mission_id)
+        skolem = _skolemizer(mission.mission_id)
+        coords, rest = _split_coordinates(plan, URIRef(mission.iri))
+        coord_quads = [(skolem(s), p, skolem(o), mgraph) for s, p, o in coords]
+        watch.lap("store_coordinates")
+        plan_quads = [(skolem(s), p, skolem(o), mgraph) for s, p, o in rest]
+        watch.lap("store_plan")
+        vehicle_desc = Graph()
+        for iri in vehicles:
+            for p, o in known.predicate_objects(URIRef(iri)):
+                vehicle_desc.add((URIRef(iri), p, o))
+        watch.lap("store_vehicles")
+        try:
+            self.graph.add(coord_quads + plan_quads)
+        except StoreError as exc:
+            return self._refused(mission.mission_id, [f"the graph store refused the plan: {exc}"], report)
+        watch.lap("store_plan")
+        for iri in vehicles:
+            run_update(self.graph, "store/delete-vehicle", fleetGraph=vocab.FLEET_GRAPH, vehicle=URIRef(iri))
+        self.graph.add((s, p, o, vocab.FLEET_GRAPH) for s, p, o in vehicle_desc)
+        self._remember_fleet(vehicle_desc, vehicles)
+        watch.lap("store_vehicles")
+
+        # The history keeps the plan and the vehicles' descriptions as Turtle: on restart they are
+        # re-stored if the (not fsync'd) embedded graph lost them.
+        record = Graph()
+        for triple in plan:
+            record.add(triple)
+        for triple in vehicle_desc:
+            record.add(triple)
+        plan_text = record.serialize(format="turtle")
+        try:
+            self.history.record_mission(
+                mission, vehicles, mode=mode, plan_text=plan_text, state=MissionState.ACTIVE, time=now
+            )
+        except StoreError as exc:
+            self.graph.clear(mgraph)  # no partial write: the graph copy goes too
+            return self._refused(mission.mission_id, [f"the history refused the mission: {exc}"], report)
+        watch.lap("store_plan")
+
+        # --- parse vehicles: one virtual vehicle each, by the dispatch query
+        vvs = build_virtual_vehicles(self.graph, mission.mission_id, vehicles)
+        rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs)
+        watch.lap("parse_vehicles")
+
+        # --- subscribe: route the vehicles' reports to this mission
+        self.missions[mission.mission_id] = rt
+        for vv in vvs.values():
+            if not vv.finished:
+                self._vehicle_mission[vv.codename] = mission.mission_id
+        watch.lap("subscribe")
+
+        # --- publish the first actions
+        first: dict[str, str | None] = {}
+        for vv in vvs.values():
+            if mode == "full":
+                first[vv.codename] = self._dispatch_full(rt, vv)
+            else:
+                task = vv.pending_dispatch()
+                first[vv.codename] = task.task if task else None
+                if task is not None:
+                    self._dispatch(rt, vv)
+        watch.lap("publish_first")
+        laps = watch.finish()
+        self._persist_start_timings(mission.mission_id, laps)
+        self.notify(
+            "mission_started",
+            mission.mission_id,
+            None,
+            {"mode": mode, "vehicles": sorted(vv.codename for vv in vvs.values())},
+        )
+        self.writer.notify()
+        self._check_mission_end(rt)
+        return StartResult(mission.mission_id, True, (), report, laps, first)
+
+    def _remember_fleet(self, desc: Graph, vehicles: Mapping[str, Vehicle]) -> None:
+        for iri in vehicles:
+            self._fleet_graph.remove((URIRef(iri), None, None))
+        for triple in desc:
+            self._fleet_graph.add(triple)
+        self.fleet.update(vehicles)
+
+    def _refused(
+        self, mission_id: str | None, reasons: list[str], report: ValidationReport | None
+    ) -> StartResult:
+        self.notify("mission_refused", mission_id, None, {"reasons": reasons})
+        return StartResult(mission_id, False, tuple(reasons), report)
+
+    def _persist_start_timings(self, mission_id: str, laps: Mapping[str, float]) -> None:
+        now = self.clock()
+        with self.history.batch() as b:
+            for sub, ms in laps.items():
+                b.record_timing(mission_id, "start", sub, ms, now)
+
+    # ------------------------------------------------------------------ dispatch
+    def _dispatch(self, rt: MissionRuntime, vv: VirtualVehicle) -> None:
+        """Publish the vehicle's current task, then record the dispatch."""
+        task = vv.mark_dispatched()
+        self.transport.publish(protocol.tasks_topic(vv.codename), protocol.task_message(task), qos=1)
+        now = self.clock()
+        with self.history.batch() as b:
+            b.record_dispatch(rt.mission_id, vv.vehicle.iri, task, now)
+            b.set_task_state(rt.mission_id, task.task, TaskState.DISPATCHED, now)
+
+    def _dispatch_full(self, rt: MissionRuntime, vv: VirtualVehicle) -> str | None:
+        """Full-plan mode: publish every task at once; the vehicle reports each in order."""
+        if not vv.tasks:
+            return None
+        self.transport.publish(
+            protocol.tasks_topic(vv.codename), protocol.full_plan_message(rt.mission_id, vv.tasks), qos=1
+        )
+        vv.dispatched = True
+        now = self.clock()
+        with self.history.batch() as b:
+            for task in vv.tasks:
+                b.record_dispatch(rt.mission_id, vv.vehicle.iri, task, now)
+                b.set_task_state(rt.mission_id, task.task, TaskState.DISPATCHED, now)
+        return vv.tasks[0].task
+
+    # ------------------------------------------------------------------ activity 2: task reports
+    def on_task_status(self, topic: str, payload: bytes) -> None:
+        """Transport handler for ``mtrr/vehicles/{v}/task_status``; never raises."""
+        try:
+            report = protocol.parse_task_status(topic, payload)
+        except MessageError as exc:
+            self._refuse_message(topic, exc)
+            return
+        self._guard(self.handle_task_status, report)
+
+    def handle_task_status(self, report: TaskStatusReport) -> str:
+        """Store a task status report and react: notify the operator of what matters, publish the
+        vehicle's next task on COMPLETED, complete the mission when every vehicle plan is over.
+
+        Returns what happened: ``accepted``, ``duplicate``, ``stale`` or ``refused``.
+        """
+        with self._lock:
+            return self._task_status(report)
+
+    def _task_status(self, r: TaskStatusReport) -> str:
+        watch = Stopwatch()
+        rt = self.missions.get(r.mission)
+        vv = rt.by_codename(r.vehicle) if rt else None
+        task = vv.task(r.task) if vv else None
+        watch.lap("vehicle_info")
+        if rt is None or vv is None or task is None:
+            reason = (
+                f"unknown mission {r.mission!r}"
+                if rt is None
+                else f"vehicle {r.vehicle} is not in mission {r.mission!r}"
+                if vv is None
+                else f"task {r.task} is not in the plan of {r.vehicle} in mission {r.mission!r}"
+            )
+            if not self.history.append_status(r, accepted=False, note=reason):
+                return "duplicate"
+            self.notify(
+                "report_refused", r.mission if rt else None, r.vehicle, {"reason": reason, "task": r.task}
+            )
+            return "refused"
+        decision = _decide(rt, vv, task, r.status)
+        now = self.clock()
+        try:
+            with self.history.batch() as b:
+                if not b.append_status(r, accepted=decision.accepted, note=decision.note):
+                    raise _Rollback
+                if decision.task_state is not None:
+                    b.set_task_state(rt.mission_id, task.task, decision.task_state, now)
+                    if decision.plan_end is not None:
+                        for t in vv.tasks[vv.cursor + 1 :]:
+                            if not vv.states[t.task].is_final:
+                                b.set_task_state(rt.mission_id, t.task, TaskState.SKIPPED, now)
+        except _Rollback:
+            return "duplicate"
+        watch.lap("store_status")
+        self.writer.notify()
+        if not decision.accepted:
+            self.ledger.add(rt.mission_id, "task_report", watch.finish())
+            return "stale"
+        # Apply the decision to the in-memory plan controller (history already has it).
+        ended = False
+        if r.status is TaskStatus.RUNNING:
+            vv.states[task.task] = TaskState.RUNNING
+        elif r.status is TaskStatus.COMPLETED:
+            if rt.mode == "full":
+                vv.states[task.task] = TaskState.COMPLETED
+                while (
+                    vv.cursor < len(vv.tasks) and vv.states[vv.tasks[vv.cursor].task] is TaskState.COMPLETED
+                ):
+                    vv.cursor += 1
+                if vv.cursor >= len(vv.tasks):
+                    vv.plan_state = PlanState.COMPLETED
+            else:
+                vv.complete_current()
+            ended = vv.finished
+        else:
+            vv.end(decision.plan_end or PlanState.FAILED, decision.task_state or TaskState.FAILED)
+            ended = True
+        watch.lap("other")
+        if r.status is TaskStatus.FAILED:
+            self.notify("task_failed", rt.mission_id, vv.codename, {"task": task.task, "type": task.type})
+        elif r.status is TaskStatus.ABORTED:
+            self.notify("task_aborted", rt.mission_id, vv.codename, {"task": task.task, "type": task.type})
+        if ended:
+            self.notify(
+                "vehicle_plan_finished",
+                rt.mission_id,
+                vv.codename,
+                {"outcome": vv.plan_state, "tasks": len(vv.tasks)},
+            )
+        watch.lap("notify")
+        if (
+            r.status is TaskStatus.COMPLETED
+            and rt.mode == "task"
+            and rt.state is MissionState.ACTIVE
+            and vv.pending_dispatch()
+        ):
+            self._dispatch(rt, vv)
+        watch.lap("next_action")
+        if ended:
+            self._release(vv)
+            self._check_mission_end(rt)
+        self.ledger.add(rt.mission_id, "task_report", watch.finish())
+        return "accepted"
+
+    # ------------------------------------------------------------------ activity 3: environment
+    def on_state(self, topic: str, payload: bytes) -> None:
+        """Transport handler for ``mtrr/vehicles/{v}/state``; never raises."""
+        try:
+            vector = protocol.parse_state_vector(topic, payload)
+        except MessageError as exc:
+            self._refuse_message(topic, exc)
+            return
+        self._guard(self.handle_state_vector, vector)
+
+    def handle_state_vector(self, vector: StateVector) -> bool:
+        """Store a state vector in history (committed: acknowledged) and hand it to the graph writer,
+        which moves the vehicle's current state with its next flush. Returns False for a duplicate."""
+        with self._lock:
+            watch = Stopwatch()
+            mission_id = self._vehicle_mission.get(vector.vehicle)
+            stored = self.history.append_state_vectors([(vector, mission_id)]) == 1
+            watch.lap("history")
+            self.writer.notify()
+            watch.lap("graph")
+            if vector.salinity is not None:
+                # Salinity is a property of the same node (no second write, unlike the seed, where
+                # it took a separate ontology call); what is left here is the plume rules' hook.
+                watch.lap("salinity")
+            self.ledger.add(mission_id, "env_report", watch.finish())
+            return stored
+
+    # ------------------------------------------------------------------ activity 4: events
+    def on_event(self, topic: str, payload: bytes) -> None:
+        """Transport handler for ``mtrr/vehicles/{v}/events``; never raises."""
+        try:
+            event = protocol.parse_event(topic, payload)
+        except MessageError as exc:
+            self._refuse_message(topic, exc)
+            return
+        self._guard(self.handle_event, event)
+
+    def handle_event(self, event: EventReport) -> bool:
+        """Store a vehicle's event report and notify the operator. Returns False for a duplicate."""
+        with self._lock:
+            watch = Stopwatch()
+            mission_id = self._vehicle_mission.get(event.vehicle)
+            if not self.history.append_event(event, mission_id):
+                return False
+            watch.lap("store_event")
+            self.writer.notify()
+            self.notify(
+                "vehicle_event",
+                mission_id,
+                event.vehicle,
+                {"type": event.type, "severity": event.severity, "description": event.description},
+            )
+            watch.lap("notify")
+            self.ledger.add(mission_id, "event_report", watch.finish())
+            return True
+
+    # ------------------------------------------------------------------ activity 5: abort, pause
+    def abort(
+        self, mission_id: str, vehicle: str | None = None, *, reason: str = "operator"
+    ) -> dict[str, Any]:
+        """Abort one vehicle's plan (``vehicle`` = codename; the others go on) or the whole mission:
+        ABORT on each vehicle's control topic, states recorded; later reports for the aborted tasks
+        dispatch nothing. Raises :class:`UnknownMission` / :class:`MissionError`."""
+        with self._lock:
+            rt = self._runtime(mission_id)
+            if not rt.state.is_active:
+                raise MissionError(f"mission {mission_id!r} is {rt.state.value}: nothing to abort")
+            if vehicle is not None:
+                vv = rt.by_codename(vehicle)
+                if vv is None:
+                    raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+                if vv.finished:
+                    raise MissionError(
+                        f"the plan of {vehicle} in mission {mission_id!r} is already {vv.plan_state}"
+                    )
+                targets = [vv]
+            else:
+                targets = [vv for vv in rt.vehicles.values() if not vv.finished]
+            now = self.clock()
+            for vv in targets:
+                self.transport.publish(
+                    protocol.control_topic(vv.codename), protocol.control_message(mission_id, "ABORT"), qos=1
+                )
+                cur = vv.current()
+                rest = [t for t in vv.tasks[vv.cursor + 1 :] if not vv.states[t.task].is_final]
+                vv.end(PlanState.ABORTED, TaskState.ABORTED)
+                with self.history.batch() as b:
+                    if cur is not None:
+                        b.set_task_state(mission_id, cur.task, TaskState.ABORTED, now)
+                    for t in rest:
+                        b.set_task_state(mission_id, t.task, TaskState.SKIPPED, now)
+                self._release(vv)
+                self.notify("vehicle_plan_aborted", mission_id, vv.codename, {"reason": reason})
+            if vehicle is None:
+                self._set_state(rt, MissionState.ABORTED, reason)
+                self.notify("mission_aborted", mission_id, None, {"reason": reason})
+                self.writer.notify()
+            else:
+                self._check_mission_end(rt)
+            return rt.summary()
+
+    def pause(self, mission_id: str) -> dict[str, Any]:
+        """Stop dispatching: reports are still stored; completed tasks wait for ``resume``."""
+        with self._lock:
+            rt = self._runtime(mission_id)
+            if rt.state is not MissionState.ACTIVE:
+                raise MissionError(
+                    f"mission {mission_id!r} is {rt.state.value}: only an active mission pauses"
+                )
+            self._set_state(rt, MissionState.PAUSED, "operator")
+            self.notify("mission_paused", mission_id, None, {})
+            return rt.summary()
+
+    def resume(self, mission_id: str) -> dict[str, Any]:
+        """Continue where the mission stopped: publish each vehicle's next task that waited."""
+        with self._lock:
+            rt = self._runtime(mission_id)
+            if rt.state is not MissionState.PAUSED:
+                raise MissionError(
+                    f"mission {mission_id!r} is {rt.state.value}: only a paused mission resumes"
+                )
+            self._set_state(rt, MissionState.ACTIVE, "operator")
+            for vv in rt.vehicles.values():
+                if rt.mode == "task" and vv.pending_dispatch():
+                    self._dispatch(rt, vv)
+            self.notify("mission_resumed", mission_id, None, {})
+            return rt.summary()
+
+    def status(self, mission_id: str | None = None) -> list[dict[str, Any]]:
+        """Summaries of one mission or of every mission this manager runs or ran since it started."""
+        with self._lock:
+            if mission_id is not None:
+                return [self._runtime(mission_id).summary()]
+            return [rt.summary() for rt in self.missions.values()]
+
+    # ------------------------------------------------------------------ restart
+    def restore(self) -> list[str]:
+        """Reload every active (or paused) mission from history and the graph, and continue: a
+        current task without a dispatch record is sent now. Returns the restored mission ids."""
+        with self._lock:
+            restored: list[str] = []
+            for rec in self.history.missions([MissionState.ACTIVE, MissionState.PAUSED]):
+                if rec.id in self.missions:
+                    continue
+                self._restore_one(rec.id, rec.plan_text, rec.mode, rec.state)
+                restored.append(rec.id)
+            self.writer.notify()
+            return restored
+
+    def _restore_one(self, mission_id: str, plan_text: str, mode: str, state: MissionState) -> None:
+        record = read_rdf(plan_text, name=f"history of mission {mission_id!r}")
+        mission = parse_mission(record)
+        vehicles_all = parse_fleet(record)
+        vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles if iri in vehicles_all}
+        mgraph = vocab.mission_graph(mission_id)
+        if not self.graph.ask(load_query("store/mission-stored").text, {"missionGraph": mgraph}):
+            # The embedded store lost the plan before it reached disk: store it again from history.
+            skolem = _skolemizer(mission_id)
+            coords, rest = _split_coordinates(record, URIRef(mission.iri))
+            fleet_triples = {t for iri in vehicles for t in record.triples((URIRef(iri), None, None))}
+            self.graph.add(
+                (skolem(s), p, skolem(o), mgraph)
+                for s, p, o in [*coords, *rest]
+                if (s, p, o) not in fleet_triples
+            )
+        desc = Graph()
+        for iri in vehicles:
+            for p, o in record.predicate_objects(URIRef(iri)):
+                desc.add((URIRef(iri), p, o))
+        for iri in vehicles:
+            run_update(self.graph, "store/delete-vehicle", fleetGraph=vocab.FLEET_GRAPH, vehicle=URIRef(iri))
+        self.graph.add((s, p, o, vocab.FLEET_GRAPH) for s, p, o in desc)
+        self._remember_fleet(desc, vehicles)
+        vvs = build_virtual_vehicles(self.graph, mission_id, vehicles)
+        states = self.history.task_states(mission_id)
+        sent = {d.task for d in self.history.dispatches(mission_id)}
+        for vv in vvs.values():
+            vv.restore(states, sent)
+        rt = MissionRuntime(mission, "full" if mode == "full" else "task", state, vvs)
+        self.missions[mission_id] = rt
+        for vv in vvs.values():
+            if not vv.finished:
+                self._vehicle_mission[vv.codename] = mission_id
+        if state is MissionState.ACTIVE:
+            for vv in vvs.values():
+                if vv.pending_dispatch():
+                    if mode == "full":
+                        self._dispatch_full(rt, vv)
+                    else:
+                        self._dispatch(rt, vv)
+        self.notify("mission_restored", mission_id, None, rt.summary()["vehicles"])
+        self._check_mission_end(rt)
+
+    # ------------------------------------------------------------------ helpers
+    def notify(
+        self, kind: str, mission: str | None, vehicle: str | None, detail: Mapping[str, Any]
+    ) -> Notification:
+        """Record a notification and send it to the operator."""
+        n = Notification(self.clock(), mission, vehicle, kind, dict(detail))
+        self.history.append_notification(n)
+        self.transport.publish(protocol.NOTIFICATIONS, protocol.notification_message(n), qos=1)
+        for cb in self._observers:
+            cb(n)
+        return n
+
+    def persist_timings(self) -> None:
+        """Write the accumulated per-report timings to history (aggregated rows)."""
+        rows = self.ledger.drain()
+        if not rows:
+            return
+        now = self.clock()
+        with self.history.batch() as b:
+            for mission, activity, sub, total, count in rows:
+                b.record_timing(mission, activity, sub, total, now, count=count)
+
+    def _runtime(self, mission_id: str) -> MissionRuntime:
+        rt = self.missions.get(mission_id)
+        if rt is None:
+            raise UnknownMission(f"no mission {mission_id!r} in this manager")
+        return rt
+
+    def _set_state(self, rt: MissionRuntime, state: MissionState, reason: str | None) -> None:
+        self.history.set_mission_state(rt.mission_id, state, self.clock(), reason)
+        rt.state = state
+        if not state.is_active:
+            for vv in rt.vehicles.values():
+                self._release(vv)
+
+    def _release(self, vv: VirtualVehicle) -> None:
+        if self._vehicle_mission.get(vv.codename) == vv.mission_id:
+            del self._vehicle_mission[vv.codename]
+
+    def _check_mission_end(self, rt: MissionRuntime) -> None:
+        if not rt.state.is_active or not all(vv.finished for vv in rt.vehicles.values()):
+            return
+        failed = sorted(vv.codename for vv in rt.vehicles.values() if vv.plan_state == PlanState.FAILED)
+        state = MissionState.FAILED if failed else MissionState.COMPLETED
+        self._set_state(rt, state, "every vehicle plan is over")
+        self.notify(
+            "mission_completed" if state is MissionState.COMPLETED else "mission_failed",
+            rt.mission_id,
+            None,
+            {v.codename: v.plan_state for v in rt.vehicles.values()},
+        )
+        self.persist_timings()
+        self.writer.flush()
+
+    def _refuse_message(self, topic: str, exc: MessageError) -> None:
+        log.warning("refused message on %s: %s", topic, exc)
+        try:
+            vehicle = protocol.vehicle_of(topic)[0]
+        except MessageError:
+            vehicle = None
+        self._guard(self.notify, "message_refused", None, vehicle, {"topic": topic, "reason": str(exc)})
+
+    def _guard(self, func: Callable[..., Any], *args: Any) -> None:
+        # A transport handler must never die: a store outage or a bug in one report is logged and
+        # notified, and the manager goes on with the next message.
+        try:
+            func(*args)
+        except StoreError as exc:
+            log.error("%s failed: %s", getattr(func, "__name__", func), exc)
+            if self.propagate_store_errors:
+                raise
+        except MtrrError as exc:
+            log.error("%s failed: %s", getattr(func, "__name__", func), exc)
+        except Exception:
+            log.exception("unexpected error in %s", getattr(func, "__name__", func))
+
+
+# ---------------------------------------------------------------------- pure helpers
+def _decide(rt: MissionRuntime, vv: VirtualVehicle, task: Task, status: TaskStatus) -> _Decision:
+    """What a report for ``task`` does, given the plan controller's state (pure)."""
+    if not rt.state.is_active:
+        return _Decision(False, f"mission is {rt.state.value}")
+    if vv.finished:
+        return _Decision(False, f"the vehicle plan is {vv.plan_state}")
+    state = vv.states[task.task]
+    if state.is_final:
+        return _Decision(False, f"task is already {state.value}")
+    cur = vv.current()
+    if rt.mode == "task" and (cur is None or cur.task != task.task):
+        return _Decision(False, "task is not the vehicle's current task")
+    if status is TaskStatus.RUNNING:
+        return _Decision(True, None, TaskState.RUNNING)
+    if status is TaskStatus.COMPLETED:
+        return _Decision(True, None, TaskState.COMPLETED)
+    if status is TaskStatus.FAILED:
+        return _Decision(True, None, TaskState.FAILED, PlanState.FAILED)
+    return _Decision(True, None, TaskState.ABORTED, PlanState.ABORTED)
+
+
+def _as_graph(source: Graph | str | Path, what: str) -> Graph:
+    if isinstance(source, Graph):
+        return source
+    if isinstance(source, Path):
+        return read_rdf(source)
+    return read_rdf(source, name=f"{what} text")
+
+
+def _split_coordinates(
+    plan: Graph, mission: URIRef
+) -> tuple[list[tuple[Node, Node, Node]], list[tuple[Node, Node, Node]]]:
+    """The mission's reference point and operating area (links and geometry nodes), and the rest."""
+    coords: set[tuple[Node, Node, Node]] = set()
+    for prop in (vocab.referencePoint, vocab.operatingArea):
+        for geom in plan.objects(mission, prop):
+            coords.add((mission, prop, geom))
+            coords.update(plan.triples((geom, None, None)))
+    rest = [t for t in plan if t not in coords]
+    return sorted(coords), rest
+
+
+def _skolemizer(mission_id: str) -> Callable[[Node], Node]:
+    """Replace blank nodes by IRIs scoped to the mission, so stored plans have stable node names."""
+    names: dict[BNode, URIRef] = {}
+
+    def skolem(term: Node) -> Node:
+        if isinstance(term, BNode):
+            if term not in names:
+                names[term] = vocab.data_iri("node", mission_id, str(len(names) + 1))
+            return names[term]
+        return term
+
+    return skolem

@@ -1,0 +1,164 @@
+"""The operator command channel: ``mtrr/operator/commands`` in, ``mtrr/operator/replies/{id}`` out.
+
+:class:`CommandChannel` is the manager side: it turns each command into one manager call and replies
+with the result or the error; it never raises into the transport. :class:`OperatorClient` is the
+operator side (``mtrr mission …``): it sends a command and waits for the reply on a transport whose
+handlers run on another thread (MQTT).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from mtrr_kg import protocol
+from mtrr_kg.errors import MessageError, MtrrError, TransportError
+from mtrr_kg.manager import MissionManager
+from mtrr_kg.protocol import CommandRejected, OperatorCommand, Reply
+from mtrr_kg.transport.base import Subscription, Transport
+
+log = logging.getLogger(__name__)
+
+_request_ids = itertools.count(1)
+
+
+class CommandChannel:
+    """Serves operator commands for one manager.
+
+    Commands: ``start`` (``plan`` Turtle text, optional ``fleet`` Turtle text and ``mode``),
+    ``abort`` (``mission``, optional ``vehicle``), ``pause``, ``resume``, ``status`` (optional
+    ``mission``), ``list``. A refused start is a reply with ``ok`` false and the explanation.
+    """
+
+    def __init__(self, manager: MissionManager, transport: Transport) -> None:
+        self.manager = manager
+        self.transport = transport
+        self._sub: Subscription | None = None
+        self._handlers: dict[str, Callable[[OperatorCommand], Mapping[str, Any]]] = {
+            "start": self._start,
+            "abort": self._abort,
+            "pause": lambda c: self.manager.pause(_need_mission(c)),
+            "resume": lambda c: self.manager.resume(_need_mission(c)),
+            "status": self._status,
+            "list": self._status,
+        }
+
+    def attach(self) -> None:
+        if self._sub is None:
+            self._sub = self.transport.subscribe(protocol.COMMANDS, self.on_command, qos=1)
+
+    def detach(self) -> None:
+        if self._sub is not None:
+            self.transport.unsubscribe(self._sub)
+            self._sub = None
+
+    def on_command(self, topic: str, payload: bytes) -> None:
+        """Transport handler; replies to every command that names a request id, never raises."""
+        try:
+            command = protocol.parse_command(payload)
+        except CommandRejected as exc:
+            log.warning("refused operator command: %s", exc)
+            if exc.request_id is not None:
+                self._reply(exc.request_id, False, exc.message, {})
+            return
+        except MessageError as exc:
+            log.warning("refused operator command: %s", exc)
+            return
+        self._reply(command.request_id, *self.execute(command))
+
+    def execute(self, command: OperatorCommand) -> tuple[bool, str | None, Mapping[str, Any]]:
+        """Run one command: (ok, error, result)."""
+        handler = self._handlers.get(command.command)
+        if handler is None:
+            return (
+                False,
+                f"unknown command {command.command!r} (known: {', '.join(sorted(self._handlers))})",
+                {},
+            )
+        try:
+            result = handler(command)
+        except MtrrError as exc:
+            return False, str(exc), {}
+        except Exception as exc:  # the channel must outlive any bug in one command
+            log.exception("operator command %s failed", command.command)
+            return False, f"internal error: {exc}", {}
+        if result.get("accepted") is False:
+            return False, str(result.get("explanation")), result
+        return True, None, result
+
+    def _reply(self, request_id: str, ok: bool, error: str | None, result: Mapping[str, Any]) -> None:
+        self.transport.publish(
+            protocol.reply_topic(request_id), protocol.reply_message(request_id, ok, error, result), qos=1
+        )
+
+    def _start(self, c: OperatorCommand) -> Mapping[str, Any]:
+        plan = c.args.get("plan")
+        if not isinstance(plan, str):
+            raise MessageError("operator command 'start': field 'plan' (Turtle text) is required")
+        fleet = c.args.get("fleet")
+        mode = c.args.get("mode", self.manager.mode)
+        if mode not in ("task", "full"):
+            raise MessageError(f"operator command 'start': field 'mode' must be task or full, not {mode!r}")
+        result = self.manager.start_mission(plan, fleet if isinstance(fleet, str) else None, mode=mode)
+        return {
+            "accepted": result.accepted,
+            "mission": result.mission_id,
+            "explanation": result.explain(),
+            "reasons": list(result.reasons),
+            "first_tasks": dict(result.first_tasks),
+            "timings_ms": {k: round(v, 3) for k, v in result.timings.items()},
+        }
+
+    def _abort(self, c: OperatorCommand) -> Mapping[str, Any]:
+        vehicle = c.args.get("vehicle")
+        return self.manager.abort(_need_mission(c), vehicle if isinstance(vehicle, str) else None)
+
+    def _status(self, c: OperatorCommand) -> Mapping[str, Any]:
+        return {"missions": self.manager.status(c.mission)}
+
+
+def _need_mission(c: OperatorCommand) -> str:
+    if not c.mission:
+        raise MessageError(f"operator command {c.command!r}: field 'mission' is required")
+    return c.mission
+
+
+class OperatorClient:
+    """Sends operator commands and waits for replies (for transports that deliver on their own thread)."""
+
+    def __init__(self, transport: Transport, *, timeout: float = 10.0) -> None:
+        self.transport = transport
+        self.timeout = timeout
+
+    def request(self, command: str, mission: str | None = None, **args: Any) -> Reply:
+        """Send ``command`` and return the manager's reply; TransportError when none comes in time."""
+        request_id = f"op-{os.getpid()}-{int(time.time() * 1000)}-{next(_request_ids)}"
+        got: list[Reply] = []
+        done = threading.Event()
+
+        def on_reply(topic: str, payload: bytes) -> None:
+            try:
+                got.append(protocol.parse_reply(topic, payload))
+            except MessageError as exc:
+                log.warning("unreadable reply: %s", exc)
+                return
+            done.set()
+
+        sub = self.transport.subscribe(protocol.reply_topic(request_id), on_reply, qos=1)
+        try:
+            self.transport.publish(
+                protocol.COMMANDS, protocol.command_message(request_id, command, mission, **args), qos=1
+            )
+            if not done.wait(self.timeout):
+                raise TransportError(
+                    f"no reply to {command!r} within {self.timeout:g} s: "
+                    "is `mtrr serve` running on this broker?"
+                )
+            return got[0]
+        finally:
+            self.transport.unsubscribe(sub)

@@ -1,0 +1,82 @@
+"""The control station: a manager assembled with its stores, its graph writer and its transport.
+
+``mtrr serve`` and ``mtrr demo`` both build one; a library user can too. Opening a station restores
+the active missions found in the stores (a restart continues where the last run stopped).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+from mtrr_kg import config
+from mtrr_kg.manager import MissionManager, Mode
+from mtrr_kg.operator import CommandChannel
+from mtrr_kg.store.base import GraphStore
+from mtrr_kg.store.graph import open_graph_store
+from mtrr_kg.store.history import History
+from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.transport.base import Transport
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Station:
+    """A running manager and what it owns. ``close()`` flushes the graph and releases everything."""
+
+    graph: GraphStore
+    history: History
+    writer: GraphWriter
+    manager: MissionManager
+    channel: CommandChannel
+    transport: Transport
+    restored: list[str]
+
+    @classmethod
+    def open(
+        cls,
+        transport: Transport,
+        *,
+        data: str | Path | None = None,
+        graph_url: str | None = None,
+        history_url: str | None = None,
+        mode: Mode = "task",
+        batch_size: int = 500,
+        max_delay: float = 0.2,
+        threaded_writer: bool = True,
+    ) -> Station:
+        """Open the stores (creating the data folder for the default ones), replay the graph past its
+        watermark, restore active missions, and subscribe to vehicles and operator commands."""
+        folder = config.data_dir(data)
+        g_url = config.graph_url(graph_url, folder)
+        h_url = config.history_url(history_url, folder)
+        if g_url.startswith("oxigraph:") or h_url.startswith("sqlite:///"):
+            folder.mkdir(parents=True, exist_ok=True)
+        graph = open_graph_store(g_url)
+        try:
+            history = History(h_url)
+        except Exception:
+            graph.close()
+            raise
+        writer = GraphWriter(history, graph, batch_size=batch_size, max_delay=max_delay)
+        writer.flush()  # replay what the graph lacks before anything new arrives
+        manager = MissionManager(graph, history, transport, writer=writer, mode=mode)
+        restored = manager.restore()
+        manager.attach()
+        channel = CommandChannel(manager, transport)
+        channel.attach()
+        if threaded_writer:
+            writer.start()
+        log.info("station open: graph %s, history %s, restored %s", g_url, h_url, restored or "nothing")
+        return cls(graph, history, writer, manager, channel, transport, restored)
+
+    def close(self) -> None:
+        """Stop intake, flush timings and the graph writer, close the stores."""
+        self.channel.detach()
+        self.manager.detach()
+        self.writer.stop()
+        self.manager.close()
+        self.history.close()
+        self.graph.close()
