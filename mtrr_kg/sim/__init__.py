@@ -1,0 +1,13 @@
+"""Simulated vehicles that speak the same protocol as real ones (docs/simulator.md).
+
+- :mod:`mtrr_kg.sim.vehicle`: one vehicle's kinematics, battery and task handling;
+- :mod:`mtrr_kg.sim.plume`: the Gaussian salinity plume of the trials;
+- :mod:`mtrr_kg.sim.fleet`: the fleet on a transport, steppable, with fault injection.
+"""
+
+from mtrr_kg.sim.fleet import Faults, LogEntry, SimFleet
+from mtrr_kg.sim.geo import LocalFrame
+from mtrr_kg.sim.plume import GaussianPlume
+from mtrr_kg.sim.vehicle import SimVehicle
+
+__all__ = ["Faults", "GaussianPlume", "LocalFrame", "LogEntry", "SimFleet", "SimVehicle"]
