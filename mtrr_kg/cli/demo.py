@@ -1,0 +1,128 @@
+"""``mtrr demo``: a simulated four-vehicle mission end to end, with a live display."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from mtrr_kg.cli.common import handle_errors
+from mtrr_kg.demo import DemoSummary, run_demo
+from mtrr_kg.sim.fleet import SimFleet
+from mtrr_kg.station import Station
+
+
+def _live_table(station: Station, sim: SimFleet, mission_id: str) -> Table:
+    rt = station.manager.missions[mission_id]
+    table = Table(title=f"mission {mission_id}: {rt.state.value}   (simulated t = {sim.t:,.0f} s)")
+    for col in ("vehicle", "level", "task", "type", "done", "lat", "lon", "depth m", "battery %"):
+        table.add_column(col)
+    for vv in rt.vehicles.values():
+        cur = vv.current()
+        sv = sim.vehicles.get(vv.codename)
+        done = sum(1 for s in vv.states.values() if s.value == "COMPLETED")
+        table.add_row(
+            vv.codename,
+            vv.level,
+            cur.task.rsplit("/", 1)[-1] if cur else vv.plan_state,
+            cur.type if cur else "",
+            f"{done}/{len(vv.tasks)}",
+            f"{sv.lat:.5f}" if sv else "",
+            f"{sv.lon:.5f}" if sv else "",
+            f"{sv.depth:.1f}" if sv else "",
+            f"{sv.battery:.1f}" if sv else "",
+        )
+    return table
+
+
+def _summary(summary: DemoSummary) -> Table:
+    table = Table(title="demo summary")
+    for col in ("mission", "state", "tasks completed per vehicle", "simulated", "wall", "start (ms)"):
+        table.add_column(col)
+    for m in summary.missions:
+        table.add_row(
+            m.mission,
+            m.state,
+            ", ".join(f"{v} {n}" for v, n in sorted(m.tasks.items())),
+            f"{m.sim_seconds:,.0f} s",
+            f"{m.wall_seconds:.2f} s",
+            f"{sum(m.start_timings.values()):.1f}",
+        )
+    return table
+
+
+def _timings(summary: DemoSummary) -> Table:
+    table = Table(title="start of mission, by sub-activity (ms)")
+    subs = list(summary.missions[0].start_timings) if summary.missions else []
+    table.add_column("mission")
+    for s in subs:
+        table.add_column(s)
+    for m in summary.missions:
+        table.add_row(m.mission, *(f"{m.start_timings.get(s, 0.0):.2f}" for s in subs))
+    return table
+
+
+@click.command("demo")
+@click.option(
+    "--data",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("mtrr-data"),
+    show_default=True,
+    help="Folder for the demo's graph and history, left for `mtrr query`.",
+)
+@click.option("--keep", is_flag=True, help="Keep earlier demo data in the folder (default: reset it).")
+@click.option(
+    "--plan",
+    "plans",
+    multiple=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Plan(s) to run instead of the shipped trial and relay plans.",
+)
+@click.option(
+    "--fleet", type=click.Path(dir_okay=False, path_type=Path), help="Fleet (default: the trial's)."
+)
+@click.option("--no-live", is_flag=True, help="No live display (logs and CI).")
+@handle_errors
+def command(data: Path, keep: bool, plans: tuple[Path, ...], fleet: Path | None, no_live: bool) -> None:
+    """Run the example plans end to end: embedded graph, SQLite history, in-process bus, and the four
+    trial vehicles simulated (AUVs NTNU, PORTO1, PORTO2; USV MAROB)."""
+    console = Console()
+    if not keep:
+        for name in ("graph", "history.sqlite", "history.sqlite-wal", "history.sqlite-shm"):
+            target = data / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+    live = None if no_live or not console.is_terminal else Live(console=console, refresh_per_second=8)
+    steps = [0]
+
+    def on_step(station: Station, sim: SimFleet, mission_id: str) -> None:
+        steps[0] += 1
+        if live is not None and steps[0] % 5 == 0:
+            live.update(_live_table(station, sim, mission_id))
+
+    if live is not None:
+        live.start()
+    try:
+        summary = run_demo(data, plans=list(plans) or None, fleet_path=fleet, on_step=on_step)
+    finally:
+        if live is not None:
+            live.stop()
+    for m in summary.missions:
+        if not m.accepted:
+            console.print(f"[red]{m.explanation}[/red]")
+    console.print(_summary(summary))
+    console.print(_timings(summary))
+    console.print(
+        f"stored: {summary.vectors_stored:,} state vectors, {summary.status_reports:,} task status reports, "
+        f"{summary.events:,} events, {summary.notifications:,} notifications; "
+        f"graph {summary.graph_quads:,} quads"
+    )
+    console.print(f"data left in {data}/ — try: mtrr query --list --graph oxigraph:{data}/graph")
+    if any(not m.accepted or m.state != "COMPLETED" for m in summary.missions):
+        raise SystemExit(1)
