@@ -432,7 +432,10 @@ def _time_of(topic: str, name: str, text: str) -> datetime:
         raise MessageError(f"{topic}: field {name!r}: {_short(text)} is not a valid RFC 3339 time") from None
     if value.tzinfo is None:  # the pattern requires an offset; kept as a guard
         raise MessageError(f"{topic}: field {name!r}: time {text!r} has no timezone")
-    return value.astimezone(UTC)
+    try:
+        return value.astimezone(UTC)
+    except OverflowError:
+        raise MessageError(f"{topic}: field {name!r}: {_short(text)} is out of range in UTC") from None
 
 
 def _vehicle_report(topic: str, payload: bytes, kind: str, schema: str) -> tuple[str, dict[str, Any]]:
