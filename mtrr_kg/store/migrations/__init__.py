@@ -1,0 +1,1 @@
+"""Alembic migrations of the history schema (shipped in the package, run by ``History(url)``)."""

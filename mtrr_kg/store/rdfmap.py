@@ -1,0 +1,263 @@
+"""Reports as RDF: model records → N-Quads lines, with a strict term serializer.
+
+The hot path (state vectors at thousands per second) never builds rdflib terms: each record becomes
+N-Quads text directly, every IRI checked against the N-Triples ``IRIREF`` production and every literal
+escaped, so user text (msg ids, descriptions) can never break out of its term. Minted IRIs come from
+:func:`mtrr_kg.vocab.data_iri` (deterministic, percent-encoded): a replayed report lands on the same
+node, so loading a batch twice adds no fact.
+
+Graph layout of a state vector, in the mission's named graph (``GRAPH["observations"]`` outside a
+mission), one node with direct properties (12–15 triples)::
+
+    <sv> a mtrr:StateVector ; mtrr:reportedBy <vehicle> ; mtrr:inMission <mission> ;
+         mtrr:time "…"^^xsd:dateTime ; mtrr:latitude/longitude/depth/altitude/speed/heading "…"^^xsd:double ;
+         [mtrr:battery/salinity/temperature "…"^^xsd:double] ; mtrr:msgId "…" ;
+         mtrr:trackBucket <https://w3id.org/mtrr/id/track/{codename}/{YYYY-MM-DDTHH:M0}> .
+
+``<sv>`` is ``data_iri("sv", codename, msg_id)``. The track bucket (one per vehicle and 10 minutes of
+UTC time) lets a time-window query find a vehicle's vectors through the object index instead of
+scanning every vector of the vehicle: a window of up to 10 minutes touches at most two buckets
+(:func:`track_buckets`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable
+from datetime import UTC, datetime, timedelta
+
+from rdflib import URIRef
+
+from mtrr_kg import vocab
+from mtrr_kg.model import EventReport, StateVector, Task, TaskStatusReport
+
+#: Named graph of observations made outside any mission.
+OBSERVATIONS_GRAPH = URIRef(vocab.GRAPH["observations"])
+#: Links a state vector to its (vehicle, 10-minute) bucket. To move into vocab.py with the ontology.
+trackBucket = vocab.MTRR.trackBucket
+BUCKET_MINUTES = 10
+
+_IRIREF = re.compile(r"[A-Za-z][A-Za-z0-9+.\-]*:[^\x00-\x20<>\"{}|^`\\]*")
+_ESCAPES = {0x5C: "\\\\", 0x22: '\\"', 0x0A: "\\n", 0x0D: "\\r", 0x09: "\\t", 0x08: "\\b", 0x0C: "\\f"}
+_ESCAPES.update({c: f"\\u{c:04X}" for c in (*range(0x00, 0x20), 0x7F) if c not in _ESCAPES})
+_XSD = str(vocab.XSD)
+_DOUBLE = f"^^<{_XSD}double>"
+_INTEGER = f"^^<{_XSD}integer>"
+_DATETIME = f"^^<{_XSD}dateTime>"
+
+
+def is_iri(value: str) -> bool:
+    """Whether ``value`` is an absolute IRI that N-Triples/SPARQL can carry as ``<value>``."""
+    return _IRIREF.fullmatch(value) is not None
+
+
+def iri(value: str) -> str:
+    """``<value>``; ValueError when ``value`` is not an absolute IRI (spaces, ``>``, quotes, no scheme)."""
+    if _IRIREF.fullmatch(value) is None:
+        raise ValueError(f"not an absolute IRI: {value!r}")
+    return f"<{value}>"
+
+
+def string(value: str) -> str:
+    """A plain string literal, escaped (quotes, backslashes, line breaks, control characters)."""
+    return f'"{value.translate(_ESCAPES)}"'
+
+
+def double(value: float) -> str:
+    """An ``xsd:double`` literal whose lexical form round-trips the float exactly."""
+    x = float(value)
+    if math.isnan(x):
+        lex = "NaN"
+    elif math.isinf(x):
+        lex = "INF" if x > 0 else "-INF"
+    else:
+        lex = repr(x)
+    return f'"{lex}"{_DOUBLE}'
+
+
+def integer(value: int) -> str:
+    return f'"{int(value)}"{_INTEGER}'
+
+
+def date_time(value: datetime) -> str:
+    """An ``xsd:dateTime`` literal in UTC with microseconds (``…Z``); the datetime must be aware."""
+    if value.tzinfo is None:
+        raise ValueError(f"naive datetime {value.isoformat()}: times must be timezone-aware")
+    text = value.astimezone(UTC).replace(tzinfo=None).isoformat()
+    return f'"{text}Z"{_DATETIME}'
+
+
+def term(node: object) -> str:
+    """N-Triples form of an rdflib URIRef or Literal (for VALUES blocks and tests), checked."""
+    from rdflib import Literal
+
+    if isinstance(node, URIRef):
+        return iri(str(node))
+    if isinstance(node, Literal):
+        lex = string(str(node))
+        if node.language:
+            if re.fullmatch(r"[A-Za-z]+(-[A-Za-z0-9]+)*", node.language) is None:
+                raise ValueError(f"bad language tag {node.language!r}")
+            return f"{lex}@{node.language}"
+        if node.datatype is not None:
+            return f"{lex}^^{iri(str(node.datatype))}"
+        return lex
+    raise ValueError(f"cannot serialize {node!r} as an N-Triples term")
+
+
+def mission_graph_of(mission_id: str | None) -> URIRef:
+    """Where a report lives: its mission's named graph, or the observations graph outside missions."""
+    return vocab.mission_graph(mission_id) if mission_id is not None else OBSERVATIONS_GRAPH
+
+
+def _bucket_start(time: datetime) -> datetime:
+    t = time.astimezone(UTC)
+    return t.replace(minute=t.minute - t.minute % BUCKET_MINUTES, second=0, microsecond=0)
+
+
+def track_bucket(codename: str, time: datetime) -> URIRef:
+    """The (vehicle, 10-minute) bucket IRI a vector at ``time`` carries."""
+    return vocab.data_iri("track", codename, _bucket_start(time).strftime("%Y-%m-%dT%H:%M"))
+
+
+def track_buckets(codename: str, start: datetime, end: datetime) -> list[URIRef]:
+    """Every bucket a window ``[start, end]`` touches (two for any 10-minute window), oldest first."""
+    out: list[URIRef] = []
+    t = _bucket_start(start)
+    while t <= end.astimezone(UTC):
+        out.append(track_bucket(codename, t))
+        t += timedelta(minutes=BUCKET_MINUTES)
+    return out
+
+
+# Pre-serialized predicates and classes: constants of the vocabulary, not user values.
+_P = {
+    name: iri(str(getattr(vocab, name)))
+    for name in (
+        "reportedBy",
+        "inMission",
+        "time",
+        "latitude",
+        "longitude",
+        "depth",
+        "altitude",
+        "speed",
+        "heading",
+        "battery",
+        "salinity",
+        "temperature",
+        "msgId",
+        "aboutAction",
+        "status",
+        "progress",
+        "eventType",
+        "severity",
+        "description",
+        "dispatchedAction",
+        "dispatchedTo",
+        "dispatchLevel",
+        "sequence",
+        "missionState",
+        "taskState",
+    )
+}
+_P["bucket"] = iri(str(trackBucket))
+_A = iri(str(vocab.RDF.type))
+_SV = iri(str(vocab.StateVector))
+_STATUS_REPORT = iri(str(vocab.TaskStatusReport))
+_EVENT_REPORT = iri(str(vocab.VehicleEventReport))
+_DISPATCH = iri(str(vocab.Dispatch))
+_STATUS = {name: iri(str(getattr(vocab, name))) for name in vocab.TASK_STATUSES}
+
+
+def state_vector_nquads(v: StateVector, vehicle_iri: str, mission_iri: str | None, graph: URIRef) -> str:
+    """The N-Quads of one state vector (see the module docstring for the layout)."""
+    s = iri(vocab.data_iri("sv", v.vehicle, v.msg_id))
+    g = f" {iri(graph)} .\n"
+    p = _P
+    parts = [
+        s + f" {_A} {_SV}" + g,
+        s + f" {p['reportedBy']} {iri(vehicle_iri)}" + g,
+        s + f" {p['time']} {date_time(v.time)}" + g,
+        s + f" {p['latitude']} {double(v.lat)}" + g,
+        s + f" {p['longitude']} {double(v.lon)}" + g,
+        s + f" {p['depth']} {double(v.depth)}" + g,
+        s + f" {p['altitude']} {double(v.altitude)}" + g,
+        s + f" {p['speed']} {double(v.speed)}" + g,
+        s + f" {p['heading']} {double(v.heading)}" + g,
+        s + f" {p['msgId']} {string(v.msg_id)}" + g,
+        s + f" {p['bucket']} {iri(track_bucket(v.vehicle, v.time))}" + g,
+    ]
+    if mission_iri is not None:
+        parts.append(s + f" {p['inMission']} {iri(mission_iri)}" + g)
+    for name in ("battery", "salinity", "temperature"):
+        value = getattr(v, name)
+        if value is not None:
+            parts.append(s + f" {p[name]} {double(value)}" + g)
+    return "".join(parts)
+
+
+def status_nquads(r: TaskStatusReport, vehicle_iri: str, mission_iri: str, graph: URIRef) -> str:
+    """The N-Quads of one (accepted) task status report, node ``data_iri("status", vehicle, msg_id)``."""
+    s = iri(vocab.data_iri("status", r.vehicle, r.msg_id))
+    g = f" {iri(graph)} .\n"
+    p = _P
+    lines = [
+        f"{s} {_A} {_STATUS_REPORT}{g}",
+        f"{s} {p['reportedBy']} {iri(vehicle_iri)}{g}",
+        f"{s} {p['inMission']} {iri(mission_iri)}{g}",
+        f"{s} {p['aboutAction']} {iri(r.task)}{g}",
+        f"{s} {p['status']} {_STATUS[r.status.value]}{g}",
+        f"{s} {p['time']} {date_time(r.time)}{g}",
+        f"{s} {p['msgId']} {string(r.msg_id)}{g}",
+    ]
+    if r.progress is not None:
+        lines.append(f"{s} {p['progress']} {double(r.progress)}{g}")
+    return "".join(lines)
+
+
+def event_nquads(e: EventReport, vehicle_iri: str, mission_iri: str | None, graph: URIRef) -> str:
+    """The N-Quads of one vehicle event report, node ``data_iri("event", vehicle, msg_id)``."""
+    s = iri(vocab.data_iri("event", e.vehicle, e.msg_id))
+    g = f" {iri(graph)} .\n"
+    p = _P
+    lines = [
+        f"{s} {_A} {_EVENT_REPORT}{g}",
+        f"{s} {p['reportedBy']} {iri(vehicle_iri)}{g}",
+        f"{s} {p['time']} {date_time(e.time)}{g}",
+        f"{s} {p['eventType']} {string(e.type)}{g}",
+        f"{s} {p['severity']} {string(e.severity)}{g}",
+        f"{s} {p['description']} {string(e.description)}{g}",
+        f"{s} {p['msgId']} {string(e.msg_id)}{g}",
+    ]
+    if mission_iri is not None:
+        lines.append(f"{s} {p['inMission']} {iri(mission_iri)}{g}")
+    return "".join(lines)
+
+
+def dispatch_nquads(
+    node: URIRef, task: Task, vehicle_iri: str, mission_iri: str, time: datetime, graph: URIRef
+) -> str:
+    """The N-Quads of one dispatch (a task sent to a vehicle) as node ``node``."""
+    s = iri(node)
+    g = f" {iri(graph)} .\n"
+    p = _P
+    return "".join(
+        [
+            f"{s} {_A} {_DISPATCH}{g}",
+            f"{s} {p['inMission']} {iri(mission_iri)}{g}",
+            f"{s} {p['dispatchedAction']} {iri(task.task)}{g}",
+            f"{s} {p['dispatchedTo']} {iri(vehicle_iri)}{g}",
+            f"{s} {p['dispatchLevel']} {string(task.level)}{g}",
+            f"{s} {p['sequence']} {integer(task.seq)}{g}",
+            f"{s} {p['time']} {date_time(time)}{g}",
+        ]
+    )
+
+
+def values_block(variables: Iterable[str], rows: Iterable[Iterable[str]]) -> str:
+    """A SPARQL ``VALUES`` block from already-serialized terms (each made by this module)."""
+    names = " ".join(f"?{v}" for v in variables)
+    body = "\n".join("(" + " ".join(row) + ")" for row in rows)
+    return f"VALUES ({names}) {{\n{body}\n}}"
