@@ -266,52 +266,117 @@ def _top_level(text: str) -> Iterable[tuple[str, str, int]]:
             yield kind, value, offset
 
 
-def bind_into_where(text: str, bindings: Mapping[str, Node]) -> str:
-    """Join ``bindings`` as an inline VALUES block at the start of every top-level WHERE group.
+def _top_groups(text: str) -> list[tuple[int, int, str]]:
+    """Each top-level ``{ … }`` as (offset of ``{``, offset of its ``}``, the keyword(s) before it)."""
+    groups: list[tuple[int, int, str]] = []
+    depth = 0
+    parens = 0
+    opened = 0
+    before = ""
+    last_words: list[str] = []
+    for kind, value, offset in _tokens(text):
+        if kind == "open":
+            if depth == 0:
+                opened = offset
+                before = " ".join(last_words[-2:])
+            depth += 1
+        elif kind == "close":
+            depth -= 1
+            if depth == 0:
+                groups.append((opened, offset, before))
+                last_words = ["}"]
+            depth = max(depth, 0)
+        elif depth == 0:
+            if kind == "lparen":
+                parens += 1
+            elif kind == "rparen":
+                parens = max(parens - 1, 0)
+            last_words.append(value.upper() if kind == "word" else value)
+    return groups
 
-    For a query without the ``WHERE`` keyword (``SELECT * { … }``, ``ASK { … }``) the query pattern
-    is the first top-level group (the second for ``CONSTRUCT { template } { pattern }``). The forms
-    that cannot hold a VALUES block (``INSERT DATA``, ``DELETE WHERE``, ``CONSTRUCT WHERE``) are
-    refused with QueryError. FILTERs see the bound values when they sit in the top-level group.
+
+def _substitute(body: str, terms: Mapping[str, str]) -> str:
+    """Replace each bound ``?var`` inside a group's body by its serialized term (SEP-0007 style).
+
+    Left alone, so the VALUES block binds them instead: a variable right after ``AS``, and the
+    projection and solution modifiers of a nested sub-SELECT (where a term is not allowed).
+    """
+    out: list[str] = []
+    last = 0
+    depth = 0
+    in_projection = False
+    projection_parens = 0
+    select_at: set[int] = set()
+    modifiers_at: set[int] = set()
+    previous = ""
+    for kind, value, offset in _tokens(body):
+        if kind == "word" and value.upper() == "SELECT":
+            in_projection = True
+            projection_parens = 0
+            select_at.add(depth)
+        elif kind == "open":
+            in_projection = False
+            depth += 1
+        elif kind == "close":
+            select_at.discard(depth)
+            modifiers_at.discard(depth)
+            depth -= 1
+            if depth in select_at:
+                modifiers_at.add(depth)
+        elif kind == "lparen" and in_projection:
+            projection_parens += 1
+        elif kind == "rparen" and in_projection:
+            projection_parens -= 1
+        elif kind == "var" and value[1:] in terms and previous != "AS":
+            projected = in_projection and projection_parens == 0
+            if not projected and depth not in modifiers_at:
+                out.append(body[last:offset])
+                out.append(terms[value[1:]])
+                last = offset + len(value)
+        previous = value.upper() if kind == "word" else value
+    out.append(body[last:])
+    return "".join(out)
+
+
+def bind_into_where(text: str, bindings: Mapping[str, Node]) -> str:
+    """Bind ``bindings`` into a query or update: the checked, serialized terms replace the bound
+    variables inside every top-level WHERE group, and an inline VALUES block at the start of that
+    group binds them for what lies outside it (projection, ORDER BY, GROUP BY, templates).
+
+    Substituting (SEP-0007 semantics, as pyoxigraph ``substitutions``) rather than only joining a
+    VALUES block matters: a VALUES join leaves a bound variable unbound inside OPTIONAL, UNION and
+    sub-groups, which changes answers. For a query without the ``WHERE`` keyword the pattern is
+    the first top-level group (the second for ``CONSTRUCT { template } { pattern }``). The short forms
+    ``DELETE WHERE`` and ``CONSTRUCT WHERE`` get the substitution only; a text with no pattern to bind
+    into (``INSERT DATA``) is refused with QueryError.
     """
     if not bindings:
         return text
     block = values_block(bindings)
-    positions: list[int] = []
-    tokens = list(_top_level(text))
+    terms = {name: sparql_term(term) for name, term in bindings.items()}
     form = query_form(text)
-    previous = ""
-    after_where = False
-    groups = 0
-    for kind, value, offset in tokens:
-        word = value.upper() if kind == "word" else ""
-        if word == "WHERE":
-            if previous in ("DELETE", "CONSTRUCT"):
-                raise QueryError(
-                    f"{previous} WHERE cannot take bound parameters; write "
-                    f"{'DELETE { … } WHERE { … }' if previous == 'DELETE' else 'CONSTRUCT { … } WHERE { … }'}"
-                )
-            after_where = True
-        elif kind == "open":
-            groups += 1
-            implicit = form in ("SELECT", "ASK", "DESCRIBE") and groups == 1
-            implicit = implicit or (form == "CONSTRUCT" and groups == 2)
-            if after_where or (implicit and not positions):
-                positions.append(offset + 1)
-            after_where = False
-        previous = word
+    spans: list[tuple[int, int, bool]] = []  # (open, close, short form)
+    for index, (opened, closed, before) in enumerate(_top_groups(text)):
+        words = before.split()
+        keyword = words[-1] if words else ""
+        if keyword == "WHERE":
+            spans.append((opened, closed, len(words) > 1 and words[-2] in ("DELETE", "CONSTRUCT")))
+        elif (form in ("SELECT", "ASK", "DESCRIBE") and index == 0) or (form == "CONSTRUCT" and index == 1):
+            spans.append((opened, closed, False))
     if form != "UPDATE":
-        positions = positions[:1]
-    if not positions:
+        spans = spans[:1]
+    if not spans:
         raise QueryError(
             "the update has no WHERE clause to bind parameters into (INSERT DATA cannot be bound)"
         )
     parts = []
     last = 0
-    for position in positions:
-        parts.append(text[last:position])
-        parts.append(f" {block} ")
-        last = position
+    for opened, closed, short in spans:
+        parts.append(text[last : opened + 1])
+        if not short:
+            parts.append(f" {block} ")
+        parts.append(_substitute(text[opened + 1 : closed], terms))
+        last = closed
     parts.append(text[last:])
     return "".join(parts)
 
