@@ -106,7 +106,9 @@ class SimFleet:
         self.faults = faults or Faults()
         self.max_substep = max_substep
         self.rng = random.Random(seed)
-        self.run_id = f"{self.rng.getrandbits(32):08x}"
+        # Message ids must not repeat across runs (the manager drops repeats), even with the same
+        # seed: the run id comes from the start time, so a test with a fixed start stays deterministic.
+        self.run_id = f"{int(self.start_time.timestamp() * 1000) % 2**40:010x}"
         self.t = 0.0
         self.vehicles: dict[str, SimVehicle] = {}
         for i, v in enumerate(vehicles):
