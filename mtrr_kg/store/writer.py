@@ -1,0 +1,356 @@
+"""The batched graph writer: feeds the graph from the history's journal, past a watermark.
+
+The history is the journal of record (DESIGN.md, bottom-up flow): a report is acknowledged once its
+history transaction commits, and that transaction also appended a ``graph_journal`` entry. The writer
+copies entries past its watermark into the graph in batches: one N-Quads load for every new node of
+the batch (state vectors, status and event reports, dispatches), one ``DELETE/INSERT`` for the mission
+and task states set in the batch, and one ``DELETE/INSERT`` moving every vehicle's current-state
+pointer (``?vehicle mtrr:currentState ?vector`` in the fleet graph) to its latest vector by time.
+
+Replays are harmless: every node IRI is minted deterministically from msg ids (or, for dispatches, the
+journal sequence number), loading a quad twice adds nothing, and the state and pointer updates set
+values. So the watermark is persisted only *after* the graph accepted the batch - and, for a store
+whose writes are not durable on return (embedded RocksDB), only after ``graph.flush()``, at most every
+``checkpoint_every`` seconds and at :meth:`flush`/:meth:`stop`. A crash anywhere replays from the last
+persisted watermark and the graph ends with exactly the journaled facts.
+
+Two ways to drive it: step by step (:meth:`pump`, :meth:`flush`; no threads, for tests and the core),
+or :meth:`start` a background thread that writes as soon as ``batch_size`` entries are pending or
+``max_delay`` seconds have passed, and retries with capped exponential backoff while the graph raises
+:class:`StoreError` (intake into the history goes on meanwhile; the writer catches up later).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time as _time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from datetime import datetime
+
+from rdflib import URIRef
+
+from mtrr_kg import vocab
+from mtrr_kg.errors import MtrrError, StoreError
+from mtrr_kg.model import Task
+from mtrr_kg.store import rdfmap
+from mtrr_kg.store.base import GraphStore
+from mtrr_kg.store.history import History, JournalEntry, journal
+
+__all__ = ["GraphWriter", "WriterStats"]
+
+log = logging.getLogger(__name__)
+
+VehicleIris = Mapping[str, str] | Callable[[str], str | None]
+
+_PREFIX = f"PREFIX mtrr: <{vocab.MTRR_NS}>\n"
+# Sets one value per (graph, subject, predicate): replaces whatever value was there.
+_SET_VALUES = """DELETE { GRAPH ?g { ?s ?p ?old } }
+INSERT { GRAPH ?g { ?s ?p ?o } }
+WHERE {
+  %s
+  OPTIONAL { GRAPH ?g { ?s ?p ?old } }
+}"""
+# Moves each vehicle's pointer to ?new unless the vector it points to now is newer (late reports).
+_MOVE_POINTER = (
+    _PREFIX
+    + f"""DELETE {{ GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?old }} }}
+INSERT {{ GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?new }} }}
+WHERE {{
+  %s
+  OPTIONAL {{
+    GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?old }}
+    OPTIONAL {{ GRAPH ?og {{ ?old mtrr:time ?ot }} }}
+  }}
+  FILTER (!BOUND(?ot) || ?ot <= ?t)
+}}"""
+)
+
+
+@dataclass
+class WriterStats:
+    """What the writer has done since it was made."""
+
+    batches: int = 0
+    entries: int = 0
+    last_flush_ms: float = 0.0  # time of the last batch's graph writes
+    errors: int = 0  # failed graph writes (each retried)
+    skipped: int = 0  # journal entries that could not be turned into RDF (logged; stay in history)
+    last_error: str | None = None
+
+
+class GraphWriter:
+    """Writes the history's journal into ``graph`` in batches; see the module docstring.
+
+    Args:
+        history: the history holding the journal and the watermark.
+        graph: the graph store to feed.
+        batch_size: most entries per graph write.
+        max_delay: longest a journaled entry waits before the background thread writes it (s).
+        vehicle_iris: codename → vehicle IRI (a mapping or a callable returning None when unknown);
+            otherwise the IRIs recorded with the vector's mission, else ``data_iri("vehicle", codename)``.
+        name: the watermark's name in the history (one per graph fed from the same history).
+        replay: write everything past the persisted watermark now (a StoreError is logged and left to
+            :meth:`start`/:meth:`flush` to retry).
+    """
+
+    def __init__(
+        self,
+        history: History,
+        graph: GraphStore,
+        *,
+        batch_size: int = 500,
+        max_delay: float = 0.2,
+        vehicle_iris: VehicleIris | None = None,
+        name: str = "graph",
+        replay: bool = True,
+        retry_base: float = 0.1,
+        retry_max: float = 5.0,
+        checkpoint_every: float = 1.0,
+    ) -> None:
+        if batch_size < 1:
+            raise ValueError("batch_size must be at least 1")
+        self.history = history
+        self.graph = graph
+        self.batch_size = batch_size
+        self.max_delay = max_delay
+        self.name = name
+        self.retry_base = retry_base
+        self.retry_max = retry_max
+        self.checkpoint_every = checkpoint_every
+        self.stats = WriterStats()
+        self._vehicle_iris = vehicle_iris
+        self._missions: dict[str, tuple[str, dict[str, str]]] = {}  # id → (IRI, codename → IRI)
+        self._lock = threading.RLock()
+        self._cv = threading.Condition()
+        self._pending = 0
+        self._failures = 0
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._persisted = history.watermark(name)
+        self._persisted_at = _time.monotonic()
+        #: The last journal sequence number the graph holds (persisted lazily; see the module docstring).
+        self.watermark = self._persisted
+        history.add_journal_listener(self.notify)
+        if replay:
+            try:
+                self.flush()
+            except StoreError as exc:
+                log.warning("graph writer %s: replay deferred, the graph refused it: %s", name, exc)
+
+    # --- state ---
+    @property
+    def backlog(self) -> int:
+        """Journal entries not yet in the graph."""
+        return self.history.journal_backlog(self.watermark)
+
+    @property
+    def retry_delay(self) -> float:
+        """How long the background thread waits before retrying after the current run of failures."""
+        if self._failures == 0:
+            return 0.0
+        return float(min(self.retry_max, self.retry_base * 2 ** (self._failures - 1)))
+
+    def notify(self, count: int | None = None) -> None:
+        """New journal entries were committed (``count`` of them, when known); wakes the thread early
+        when a full batch is pending. The history calls this itself after each journaling commit."""
+        with self._cv:
+            self._pending += count or 1
+            if self._pending >= self.batch_size:
+                self._cv.notify()
+
+    # --- stepping ---
+    def pump(self) -> int:
+        """Write one batch past the watermark, if any; returns the number of entries written.
+
+        Raises StoreError (counted in ``stats``) when the graph refuses; the watermark stays put.
+        """
+        with self._lock:
+            entries = self.history.journal_after(self.watermark, self.batch_size)
+            if not entries:
+                return 0
+            started = _time.perf_counter()
+            try:
+                self._apply(entries)
+            except StoreError as exc:
+                self._failures += 1
+                self.stats.errors += 1
+                self.stats.last_error = str(exc)
+                raise
+            self._failures = 0
+            self.watermark = entries[-1].seq
+            self.stats.batches += 1
+            self.stats.entries += len(entries)
+            self.stats.last_flush_ms = (_time.perf_counter() - started) * 1000.0
+            with self._cv:
+                self._pending = max(0, self._pending - len(entries))
+            self._checkpoint(force=self.graph.durable_writes)
+            return len(entries)
+
+    def flush(self) -> int:
+        """Write everything pending (mission end, shutdown) and persist the watermark durably.
+
+        Returns the number of entries written; raises StoreError when the graph refuses.
+        """
+        with self._lock:
+            total = 0
+            while n := self.pump():
+                total += n
+            self._checkpoint(force=True)
+            return total
+
+    def _checkpoint(self, *, force: bool) -> None:
+        if self.watermark == self._persisted:
+            return
+        if not force and _time.monotonic() - self._persisted_at < self.checkpoint_every:
+            return
+        if not self.graph.durable_writes:
+            self.graph.flush()  # the graph's copy must be on disk before the watermark says so
+        try:
+            self.history.set_watermark(self.name, self.watermark)
+        except MtrrError as exc:  # the graph has the batch: a later checkpoint (or a replay) covers it
+            log.warning("graph writer %s: watermark %d not persisted yet: %s", self.name, self.watermark, exc)
+            return
+        self._persisted = self.watermark
+        self._persisted_at = _time.monotonic()
+
+    # --- building the batch ---
+    def _mission(self, mission_id: str) -> tuple[str, dict[str, str]]:
+        found = self._missions.get(mission_id)
+        if found is None:
+            rec = self.history.mission(mission_id)
+            if rec is None:  # journaled without a recorded mission: mint its node
+                found = (str(vocab.data_iri("mission", mission_id)), {})
+            else:
+                found = (rec.iri, {code: iri for iri, code in rec.vehicles.items()})
+            self._missions[mission_id] = found
+        return found
+
+    def _vehicle(self, codename: str, mission_id: str | None) -> str:
+        resolver = self._vehicle_iris
+        found: str | None = None
+        if callable(resolver):
+            found = resolver(codename)
+        elif resolver is not None:
+            found = resolver.get(codename)
+        if found is None and mission_id is not None:
+            found = self._mission(mission_id)[1].get(codename)
+        return found if found is not None else str(vocab.data_iri("vehicle", codename))
+
+    def _apply(self, entries: list[JournalEntry]) -> None:
+        chunks: list[str] = []
+        values: dict[tuple[str, str, str], str] = {}  # (graph, subject, predicate) → object, all serialized
+        pointer: dict[str, tuple[datetime, str, str]] = {}  # vehicle IRI → (time, vector, time literal)
+        for e in entries:
+            try:
+                self._entry(e, chunks, values, pointer)
+            except (ValueError, TypeError, KeyError, IndexError) as exc:
+                self.stats.skipped += 1
+                log.error("graph writer %s: journal entry %d (%s) skipped: %s", self.name, e.seq, e.kind, exc)
+        if chunks:
+            self.graph.load("".join(chunks), "nquads")
+        if values:
+            rows = [(g, s, p, o) for (g, s, p), o in values.items()]
+            self.graph.update(_SET_VALUES % rdfmap.values_block(("g", "s", "p", "o"), rows))
+        if pointer:
+            rows2 = [(rdfmap.iri(v), sv, lit) for v, (_, sv, lit) in pointer.items()]
+            self.graph.update(_MOVE_POINTER % rdfmap.values_block(("v", "new", "t"), rows2))
+
+    def _entry(
+        self,
+        e: JournalEntry,
+        chunks: list[str],
+        values: dict[tuple[str, str, str], str],
+        pointer: dict[str, tuple[datetime, str, str]],
+    ) -> None:
+        p, mid = e.payload, e.mission_id
+        graph = rdfmap.mission_graph_of(mid)
+        mission_iri = self._mission(mid)[0] if mid is not None else None
+        if e.kind == journal.SV:
+            v = journal.sv_record(p)
+            vehicle = self._vehicle(v.vehicle, mid)
+            chunks.append(rdfmap.state_vector_nquads(v, vehicle, mission_iri, graph))
+            latest = pointer.get(vehicle)
+            if latest is None or v.time >= latest[0]:
+                node = rdfmap.iri(vocab.data_iri("sv", v.vehicle, v.msg_id))
+                pointer[vehicle] = (v.time, node, rdfmap.date_time(v.time))
+        elif e.kind == journal.STATUS and mid is not None and mission_iri is not None:
+            r = journal.status_record(mid, p)
+            chunks.append(rdfmap.status_nquads(r, self._vehicle(r.vehicle, mid), mission_iri, graph))
+        elif e.kind == journal.EVENT:
+            ev = journal.event_record(p)
+            chunks.append(rdfmap.event_nquads(ev, self._vehicle(ev.vehicle, mid), mission_iri, graph))
+        elif e.kind == journal.DISPATCH and mid is not None and mission_iri is not None:
+            vehicle_iri, task_iri, task_type, level, seq, when = p
+            task = Task(mid, task_iri, task_type, level, seq)
+            node = URIRef(vocab.data_iri("dispatch", mid, str(e.seq)))
+            at = datetime.fromisoformat(when)
+            chunks.append(rdfmap.dispatch_nquads(node, task, vehicle_iri, mission_iri, at, graph))
+        elif e.kind == journal.MISSION and mid is not None:
+            values[(rdfmap.iri(graph), rdfmap.iri(p[0]), rdfmap.iri(vocab.missionState))] = rdfmap.string(
+                p[1]
+            )
+        elif e.kind == journal.TASK and mid is not None:
+            values[(rdfmap.iri(graph), rdfmap.iri(p[0]), rdfmap.iri(vocab.taskState))] = rdfmap.string(p[1])
+        else:
+            raise ValueError(f"unknown journal entry kind {e.kind!r} (mission {mid!r})")
+
+    # --- the background thread ---
+    def start(self) -> None:
+        """Run the writer in a background thread (replaying first what the graph lacks)."""
+        if self._thread is not None and self._thread.is_alive():
+            return
+        self._stopping.clear()
+        self._thread = threading.Thread(target=self._run, name=f"graph-writer-{self.name}", daemon=True)
+        self._thread.start()
+        with self._cv:
+            self._cv.notify()
+
+    def stop(self, timeout: float | None = 30.0) -> None:
+        """Stop the thread and flush. A graph that refuses the final flush is logged, not raised:
+        the entries stay in the journal and are replayed by the next writer."""
+        self._stopping.set()
+        with self._cv:
+            self._cv.notify()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        try:
+            self.flush()
+        except StoreError as exc:
+            log.warning(
+                "graph writer %s: %d entries left for replay: %s", self.name, self._backlog_or(-1), exc
+            )
+        self.history.remove_journal_listener(self.notify)
+
+    def _backlog_or(self, default: int) -> int:
+        try:
+            return self.backlog
+        except MtrrError:
+            return default
+
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            with self._cv:
+                if self._pending < self.batch_size:
+                    self._cv.wait(self.max_delay)
+            if self._stopping.is_set():
+                return
+            try:
+                while self.pump() == self.batch_size and not self._stopping.is_set():
+                    pass
+            except MtrrError as exc:
+                if not isinstance(exc, StoreError):
+                    self.stats.errors += 1
+                    self.stats.last_error = str(exc)
+                    self._failures += 1
+                delay = self.retry_delay
+                log.warning("graph writer %s: write failed, retrying in %.2fs: %s", self.name, delay, exc)
+                self._stopping.wait(delay)
+            except Exception as exc:  # never let the thread die silently: the journal would stall
+                self.stats.errors += 1
+                self.stats.last_error = repr(exc)
+                self._failures += 1
+                log.exception("graph writer %s: unexpected failure", self.name)
+                self._stopping.wait(self.retry_delay)
