@@ -269,6 +269,16 @@ def test_double_precision_round_trip(store: GraphStore) -> None:
     assert rows == [{"s": A}]
 
 
+def test_double_written_by_an_update_keeps_its_precision(store: GraphStore) -> None:
+    store.update(
+        "PREFIX xsd: <http://www.w3.org/2001/XMLSchema#> "
+        f'INSERT DATA {{ GRAPH <{G1}> {{ <{A}> <{P}> "63.4417123456"^^xsd:double }} }}'
+    )
+    (value,) = _objects(store, G1, A)
+    assert isinstance(value, Literal) and value.datatype == XSD.double
+    assert value.toPython() == 63.4417123456
+
+
 def test_datetime_round_trip(store: GraphStore) -> None:
     when = dt.datetime(2026, 3, 1, 12, 30, 15, 250000, tzinfo=dt.UTC)
     store.add([(A, P, Literal(when), G1)])

@@ -329,7 +329,7 @@ class RemoteStore(GraphStore):
 
     # --- writes
     def update(self, update: str, bindings: Bindings | None = None) -> None:
-        text = self._prepare(update, bindings)
+        text = self._prepare(_virtuoso_text(update) if self.virtuoso else update, bindings)
         self._request("POST", self.endpoints.update, what="update", data={"update": text})
 
     def add(self, quads: Iterable[Quad]) -> int:
