@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 from collections.abc import Iterator
+from decimal import Decimal
 from pathlib import Path
 
 import pyoxigraph as ox
@@ -260,9 +261,11 @@ def test_double_precision_round_trip(store: GraphStore) -> None:
     (lat,) = _objects(store, G1, A)
     (lon,) = _objects(store, G1, B)
     assert isinstance(lat, Literal) and isinstance(lon, Literal)
-    assert lat.datatype == XSD.double and lon.datatype == XSD.double
-    assert lat.toPython() == 63.4417123456
-    assert lon.toPython() == 10.4037654321
+    # Virtuoso stores doubles as decimals of the same value (it prints doubles with 6 digits).
+    expected = XSD.double if getattr(store, "keeps_double_datatype", True) else XSD.decimal
+    assert lat.datatype == expected and lon.datatype == expected
+    assert float(lat) == 63.4417123456
+    assert float(lon) == 10.4037654321
     rows = store.select(
         "SELECT ?s WHERE { GRAPH ?g { ?s ?p ?v } FILTER(?v > ?t) }", {"g": G1, "t": Literal(63.44171)}
     )
@@ -275,8 +278,18 @@ def test_double_written_by_an_update_keeps_its_precision(store: GraphStore) -> N
         f'INSERT DATA {{ GRAPH <{G1}> {{ <{A}> <{P}> "63.4417123456"^^xsd:double }} }}'
     )
     (value,) = _objects(store, G1, A)
-    assert isinstance(value, Literal) and value.datatype == XSD.double
-    assert value.toPython() == 63.4417123456
+    assert isinstance(value, Literal)
+    assert value.datatype == (XSD.double if getattr(store, "keeps_double_datatype", True) else XSD.decimal)
+    assert float(value) == 63.4417123456
+
+
+def test_decimal_round_trip(store: GraphStore) -> None:
+    latitude = Literal(Decimal("63.4417123456"))
+    store.add([(A, P, latitude, G1)])
+    store.load(f'<{B}> <{P}> "-10.4037654321"^^<{XSD.decimal}> <{G1}> .\n')
+    assert _objects(store, G1, A) == [latitude]
+    assert _objects(store, G1, B) == [Literal(Decimal("-10.4037654321"))]
+    assert store.select("SELECT ?s WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": G1, "o": latitude}) == [{"s": A}]
 
 
 def test_datetime_round_trip(store: GraphStore) -> None:

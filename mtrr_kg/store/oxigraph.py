@@ -64,6 +64,8 @@ class OxigraphStore(GraphStore):
 
     durable_writes: ClassVar[bool] = False
     embedded: ClassVar[bool] = True
+    #: xsd:double literals read back with their datatype and lexical form.
+    keeps_double_datatype: bool = True
 
     def __init__(self, path: str | os.PathLike[str] | None, url: str | None = None) -> None:
         self.path = None if path is None else Path(path)

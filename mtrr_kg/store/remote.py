@@ -17,9 +17,11 @@ Incoming RDF text is split by graph with pyoxigraph's parser (Rust); no Python t
 Virtuoso (7.2) prints xsd:double with 6 significant digits in every result format that keeps
 datatypes (measured: ``63.4417123456`` comes back as ``63.4417`` in JSON, XML, CSV, N-Triples and
 Graph Store GET), while it keeps xsd:decimal exactly (to about 15 significant digits). So on Virtuoso
-doubles and floats are written as xsd:decimal of the same value, and every xsd:decimal read back is
-returned as xsd:double: numeric comparison, ordering and arithmetic are unchanged, a double
-round-trips to 15 significant digits, and an xsd:decimal written by a user reads back as xsd:double.
+doubles and floats are written as the xsd:decimal of the same value (in ``add``, ``load``, ``update``
+texts and bound parameters): the value round-trips to 15 significant digits and numeric comparison,
+ordering and arithmetic are unchanged, but the literal reads back as xsd:decimal
+(:attr:`RemoteStore.keeps_double_datatype` is False). xsd:decimal — the ontology's range for
+positions and CTD values — round-trips unchanged everywhere.
 """
 
 from __future__ import annotations
@@ -142,6 +144,8 @@ class RemoteStore(GraphStore):
         self.url = url
         self.endpoints = endpoints
         self.virtuoso = endpoints.flavor == "virtuoso"
+        #: False on Virtuoso: an xsd:double is stored, and read back, as the xsd:decimal of its value.
+        self.keeps_double_datatype = not self.virtuoso
         self._client = httpx.Client(
             timeout=httpx.Timeout(endpoints.timeout, connect=min(endpoints.timeout, 5.0)),
             limits=httpx.Limits(max_keepalive_connections=4, keepalive_expiry=30.0),
@@ -226,15 +230,7 @@ class RemoteStore(GraphStore):
         datatype = value.get("datatype")
         if datatype is None or datatype == _XSD_STRING:
             return Literal(lexical)
-        if self.virtuoso and datatype == _XSD_DECIMAL:
-            datatype = _XSD_DOUBLE
         return Literal(lexical, datatype=_iri(datatype))
-
-    def _ox_term(self, term: object) -> Node:
-        node = from_ox(term)
-        if self.virtuoso and isinstance(node, Literal) and node.datatype == XSD.decimal:
-            return Literal(str(node), datatype=XSD.double)
-        return node
 
     def _results(self, content: bytes) -> dict[str, Any]:
         try:
@@ -263,7 +259,7 @@ class RemoteStore(GraphStore):
         content = self._query(query, bindings, ("CONSTRUCT", "DESCRIBE"), "application/n-triples")
         graph = Graph()
         for triple in self._parse(content, ox.RdfFormat.N_TRIPLES):
-            term = self._ox_term
+            term = from_ox
             graph.add((term(triple.subject), term(triple.predicate), term(triple.object)))
         return graph
 
