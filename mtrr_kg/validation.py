@@ -549,7 +549,7 @@ def _problem(data: Graph, r: _Result) -> Problem:
     # A SPARQL constraint on the mission reports the offending action as its value: explain the
     # action, which is what the operator has to fix.
     node = r.focus
-    if r.value is not None and (r.value, V.RDF.type, None) in data and _is_action(data, r.value):
+    if r.value is not None and not _is_action(data, r.focus) and _is_action(data, r.value):
         node = r.value
     kind, action, task_type, vehicle, mission_id = "node", None, None, None, None
     types = set(data.objects(node, V.RDF.type))
