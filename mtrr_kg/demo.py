@@ -84,7 +84,7 @@ def run_demo(
             data=data,
             missions=outcomes,
             vectors_stored=history.count("state_vectors"),
-            status_reports=history.count("task_status_reports"),
+            status_reports=history.count("status_reports"),
             events=history.count("events"),
             notifications=history.count("notifications"),
             graph_quads=station.graph.count(),

@@ -170,7 +170,11 @@ class MissionManager:
         self.graph = graph
         self.history = history
         self.transport = transport
-        self.writer = writer if writer is not None else GraphWriter(history, graph)
+        #: codename → vehicle IRI of every known vehicle (the writer names vectors' vehicles with it).
+        self.codename_iris: dict[str, str] = {}
+        self.writer = (
+            writer if writer is not None else GraphWriter(history, graph, vehicle_iris=self.codename_iris)
+        )
         self.mode: Mode = mode
         self.clock = clock
         self.missions: dict[str, MissionRuntime] = {}
@@ -239,6 +243,7 @@ class MissionManager:
         for triple in described:
             self._fleet_graph.add(triple)
         self.fleet.update(vehicles)
+        self.codename_iris.update({v.codename: iri for iri, v in vehicles.items()})
 
     # ------------------------------------------------------------------ activity 1: start
     def start_mission(
@@ -313,8 +318,11 @@ class MissionManager:
         watch.lap("store_coordinates")
         plan_quads = [(skolem(s), p, skolem(o), mgraph) for s, p, o in rest]
         watch.lap("store_plan")
+        # The assigned vehicles, and every other vehicle of a fleet given with the plan (it joins the
+        # registry, so later plans may name it without a fleet).
+        stored = {**vehicles, **(parse_fleet(fleet) if fleet is not None else {})}
         vehicle_desc = Graph()
-        for iri in vehicles:
+        for iri in stored:
             for p, o in known.predicate_objects(URIRef(iri)):
                 vehicle_desc.add((URIRef(iri), p, o))
         watch.lap("store_vehicles")
@@ -323,10 +331,10 @@ class MissionManager:
         except StoreError as exc:
             return self._refused(mission.mission_id, [f"the graph store refused the plan: {exc}"], report)
         watch.lap("store_plan")
-        for iri in vehicles:
+        for iri in stored:
             run_update(self.graph, "store/delete-vehicle", fleetGraph=vocab.FLEET_GRAPH, vehicle=URIRef(iri))
         self.graph.add((s, p, o, vocab.FLEET_GRAPH) for s, p, o in vehicle_desc)
-        self._remember_fleet(vehicle_desc, vehicles)
+        self._remember_fleet(vehicle_desc, stored)
         watch.lap("store_vehicles")
 
         # The history keeps the plan and the vehicles' descriptions as Turtle: on restart they are
@@ -387,6 +395,7 @@ class MissionManager:
         for triple in desc:
             self._fleet_graph.add(triple)
         self.fleet.update(vehicles)
+        self.codename_iris.update({v.codename: iri for iri, v in vehicles.items()})
 
     def _refused(
         self, mission_id: str | None, reasons: list[str], report: ValidationReport | None
@@ -704,7 +713,7 @@ class MissionManager:
         self._remember_fleet(desc, vehicles)
         vvs = build_virtual_vehicles(self.graph, mission_id, vehicles)
         states = self.history.task_states(mission_id)
-        sent = {d.task for d in self.history.dispatches(mission_id)}
+        sent = {d.task.task for d in self.history.dispatches(mission_id)}
         for vv in vvs.values():
             vv.restore(states, sent)
         rt = MissionRuntime(mission, "full" if mode == "full" else "task", state, vvs)
@@ -766,6 +775,7 @@ class MissionManager:
             return
         failed = sorted(vv.codename for vv in rt.vehicles.values() if vv.plan_state == PlanState.FAILED)
         state = MissionState.FAILED if failed else MissionState.COMPLETED
+        self._roll_up(rt)
         self._set_state(rt, state, "every vehicle plan is over")
         self.notify(
             "mission_completed" if state is MissionState.COMPLETED else "mission_failed",
@@ -775,6 +785,34 @@ class MissionManager:
         )
         self.persist_timings()
         self.writer.flush()
+
+    def _roll_up(self, rt: MissionRuntime) -> None:
+        """Give a final state to the plan's actions that were never dispatched: a high-level action
+        decomposed for a legacy vehicle takes its children's outcome; the other level of a vehicle
+        that plans onboard is SKIPPED (it was not its level)."""
+        dispatched: dict[str, TaskState] = {}
+        children: dict[str, list[TaskState]] = {}
+        for vv in rt.vehicles.values():
+            for task in vv.tasks:
+                dispatched[task.task] = vv.states[task.task]
+                parent = task.params.get("parent")
+                if isinstance(parent, str):
+                    children.setdefault(parent, []).append(vv.states[task.task])
+        now = self.clock()
+        with self.history.batch() as b:
+            for action in rt.mission.actions:
+                if action.iri in dispatched:
+                    continue
+                kids = children.get(action.iri)
+                if not kids:
+                    outcome = TaskState.SKIPPED
+                elif all(k is TaskState.COMPLETED for k in kids):
+                    outcome = TaskState.COMPLETED
+                else:
+                    outcome = next(
+                        (k for k in kids if k in (TaskState.FAILED, TaskState.ABORTED)), TaskState.SKIPPED
+                    )
+                b.set_task_state(rt.mission_id, action.iri, outcome, now)
 
     def _refuse_message(self, topic: str, exc: MessageError) -> None:
         log.warning("refused message on %s: %s", topic, exc)

@@ -60,9 +60,11 @@ class Station:
         except Exception:
             graph.close()
             raise
-        writer = GraphWriter(history, graph, batch_size=batch_size, max_delay=max_delay)
-        writer.flush()  # replay what the graph lacks before anything new arrives
-        manager = MissionManager(graph, history, transport, writer=writer, mode=mode)
+        # The manager's writer replays what the graph lacks past its watermark as it is built.
+        manager = MissionManager(graph, history, transport, mode=mode)
+        writer = manager.writer
+        writer.batch_size = batch_size
+        writer.max_delay = max_delay
         restored = manager.restore()
         manager.attach()
         channel = CommandChannel(manager, transport)

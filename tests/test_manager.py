@@ -152,7 +152,10 @@ def test_fig4_runs_to_completion_in_plan_order(rig: Rig) -> None:
     assert rig.kinds().count("vehicle_plan_finished") == 3
     assert rig.kinds()[-1] == "mission_completed"
     assert rig.history.mission("fig4").state is MissionState.COMPLETED  # type: ignore[union-attr]
-    assert set(rig.history.task_states("fig4").values()) == {TaskState.COMPLETED}
+    states = rig.history.task_states("fig4")
+    assert states[M4 + "porto1-h2"] is TaskState.COMPLETED  # its low-level decomposition completed
+    assert states[M4 + "ntnu-l3"] is TaskState.SKIPPED  # NTNU plans onboard: not its level
+    assert {s for a, s in states.items() if "ntnu-l" not in a} == {TaskState.COMPLETED}
     assert len(rig.history.dispatches("fig4")) == 19
 
 
@@ -206,7 +209,7 @@ def test_stale_report_is_recorded_and_dispatches_nothing(rig: Rig) -> None:
     )
     assert outcome == "stale"
     assert len(rig.fleet["NTNU"].tasks) == 2
-    stale = [r for r in rig.history.status_reports("relay") if r.msg_id == "late-copy"]
+    stale = [r for r in rig.history.status_reports("relay") if r.report.msg_id == "late-copy"]
     assert len(stale) == 1 and not stale[0].accepted
 
 
