@@ -18,7 +18,8 @@ Encoders (``*_message``) turn records into JSON-ready dicts; times are written a
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping
+import re
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any, Literal, cast
@@ -317,11 +318,94 @@ for _schema in SCHEMAS.values():
     Draft202012Validator.check_schema(_schema)
 
 
+# jsonschema takes ~100 µs per state vector, too slow for the intake path. Each schema is therefore
+# also compiled into a plain predicate (for the keywords SCHEMAS uses); only a message it rejects goes
+# through jsonschema, to explain the error. tests/test_protocol.py checks that both always agree.
+Check = Callable[[Any], bool]
+
+_PY_TYPES: dict[str, tuple[type, ...]] = {
+    "object": (dict,),
+    "array": (list,),
+    "string": (str,),
+    "boolean": (bool,),
+    "null": (type(None),),
+    "integer": (int,),
+    "number": (int, float),
+}
+_KEYWORDS = {
+    "$schema", "title", "type", "enum", "const", "minimum", "maximum", "minLength", "maxLength",
+    "pattern", "maxItems", "items", "required", "properties", "allOf",
+}  # fmt: skip
+
+
+def _compile(schema: Mapping[str, Any]) -> Check:
+    """A predicate equivalent to ``schema`` (JSON Schema 2020-12, the keywords in _KEYWORDS)."""
+    unknown = set(schema) - _KEYWORDS
+    if unknown:
+        raise AssertionError(f"protocol schema keyword(s) {sorted(unknown)} are not compiled")
+    declared = schema.get("type")
+    names: list[str] = [declared] if isinstance(declared, str) else list(declared or [])
+    types = frozenset(t for n in names for t in _PY_TYPES[n]) if names else None
+    integral_floats = "integer" in names and "number" not in names  # 1.0 is an integer
+    enum: tuple[Any, ...] | None = None
+    if "enum" in schema or "const" in schema:
+        enum = tuple(schema["enum"]) if "enum" in schema else (schema["const"],)
+    lo, hi = schema.get("minimum"), schema.get("maximum")
+    n_min, n_max = schema.get("minLength"), schema.get("maxLength")
+    rx = re.compile(schema["pattern"]) if "pattern" in schema else None
+    items_max = schema.get("maxItems")
+    item = _compile(schema["items"]) if "items" in schema else None
+    required = tuple(schema.get("required", ()))
+    props = tuple((k, _compile(sub)) for k, sub in schema.get("properties", {}).items())
+    branches = tuple((_compile(b["if"]), _compile(b["then"])) for b in schema.get("allOf", ()))
+
+    def check(v: Any) -> bool:
+        t = type(v)
+        if types is not None and t not in types and not (integral_floats and t is float and v.is_integer()):
+            return False
+        if enum is not None and not any(type(e) is t and e == v for e in enum):
+            return False
+        if t is int or t is float:
+            if (lo is not None and v < lo) or (hi is not None and v > hi):
+                return False
+        elif t is str:
+            if (n_min is not None and len(v) < n_min) or (n_max is not None and len(v) > n_max):
+                return False
+            if rx is not None and rx.search(v) is None:
+                return False
+        elif t is list:
+            if items_max is not None and len(v) > items_max:
+                return False
+            if item is not None and not all(item(x) for x in v):
+                return False
+        elif t is dict:
+            for k in required:
+                if k not in v:
+                    return False
+            for k, c in props:
+                if k in v and not c(v[k]):
+                    return False
+        return not branches or all(then(v) for cond, then in branches if cond(v))
+
+    return check
+
+
+_FAST: dict[str, Check] = {name: _compile(schema) for name, schema in SCHEMAS.items()}
+
+
+def conforms(kind: str, obj: Any) -> bool:
+    """Whether ``obj`` conforms to ``SCHEMAS[kind]`` (the fast predicate)."""
+    return _FAST[kind](obj)
+
+
 # --- Decoding and checking ------------------------------------------------------------------------
 
 
 def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
+
+
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
 
 
 def _depth(value: Any) -> int:
@@ -350,7 +434,7 @@ def decode(topic: str, payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) ->
     except UnicodeDecodeError as exc:
         raise MessageError(f"{topic}: payload is not UTF-8 ({exc.reason} at byte {exc.start})") from None
     try:
-        value = json.loads(text, parse_constant=_reject_constant)
+        value = _DECODER.decode(text)
     except json.JSONDecodeError as exc:
         raise MessageError(
             f"{topic}: invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
@@ -361,7 +445,8 @@ def decode(topic: str, payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) ->
         raise MessageError(f"{topic}: nesting deeper than {MAX_DEPTH} levels") from None
     if not isinstance(value, dict):
         raise MessageError(f"{topic}: payload must be a JSON object, got {_json_type(value)}")
-    if _depth(value) > MAX_DEPTH:
+    nested = any(type(v) is dict or type(v) is list for v in value.values())
+    if nested and _depth(value) > MAX_DEPTH:
         raise MessageError(f"{topic}: nesting deeper than {MAX_DEPTH} levels")
     return value
 
@@ -419,6 +504,8 @@ def _explain(error: ValidationError) -> tuple[str, str]:
 
 
 def _validate(kind: str, topic: str, obj: Mapping[str, Any]) -> None:
+    if _FAST[kind](obj):
+        return
     error = best_match(_VALIDATORS[kind].iter_errors(obj))
     if error is not None:
         where, what = _explain(error)
@@ -562,7 +649,7 @@ def _task_of(mission: str, obj: Mapping[str, Any]) -> Task:
         task=obj["task"],
         type=obj["type"],
         level=cast(Literal["high", "low"], obj["level"]),
-        seq=obj["seq"],
+        seq=int(obj["seq"]),
         params=dict(obj["params"]),
     )
 

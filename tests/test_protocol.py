@@ -360,6 +360,60 @@ def test_fuzz_mutated_valid_payloads(base: dict[str, Any], name: str, value: Any
     _check_only_message_errors(json.dumps({**base, name: value}).encode())
 
 
+VALID_SAMPLES: dict[str, dict[str, Any]] = {
+    "task_status": status_payload(),
+    "state": state_payload(),
+    "event": event_payload(),
+    "task": {
+        "mission": "m",
+        "task": "t",
+        "type": "TRANSIT",
+        "level": "low",
+        "seq": 1,
+        "params": {"speed": 1},
+    },
+    "full_plan": {"mission": "m", "tasks": []},
+    "control": {"mission": "m", "command": "ABORT"},
+    "notification": {
+        "time": "2026-01-01T00:00:00Z",
+        "mission": None,
+        "vehicle": "V",
+        "kind": "k",
+        "detail": {},
+    },
+    "command": {"request_id": "r", "command": "start", "plan": "x"},
+    "reply": {"request_id": "r", "ok": True, "error": None, "result": {}},
+}
+
+
+def test_every_schema_has_a_valid_sample() -> None:
+    assert set(VALID_SAMPLES) == set(protocol.SCHEMAS)
+    for kind, sample in VALID_SAMPLES.items():
+        assert protocol.conforms(kind, sample), kind
+
+
+@settings(max_examples=1500, deadline=None)
+@given(
+    st.sampled_from(sorted(protocol.SCHEMAS)),
+    st.lists(
+        st.tuples(st.sampled_from(FIELDS), json_values | st.sampled_from(["ABORT", "start", "high"])),
+        max_size=3,
+    ),
+    st.booleans(),
+)
+def test_fast_checks_agree_with_jsonschema(kind: str, changes: list[tuple[str, Any]], drop: bool) -> None:
+    from jsonschema import Draft202012Validator
+
+    obj = dict(VALID_SAMPLES[kind])
+    for name, value in changes:
+        if drop and name in obj:
+            del obj[name]
+        else:
+            obj[name] = value
+    expected = Draft202012Validator(protocol.SCHEMAS[kind]).is_valid(obj)
+    assert protocol.conforms(kind, obj) == expected, (kind, obj)
+
+
 # --- docs -----------------------------------------------------------------------------------------
 
 
