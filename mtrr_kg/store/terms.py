@@ -298,7 +298,8 @@ def _top_groups(text: str) -> list[tuple[int, int, str]]:
 def _substitute(body: str, terms: Mapping[str, str]) -> str:
     """Replace each bound ``?var`` inside a group's body by its serialized term (SEP-0007 style).
 
-    Left alone, so the VALUES block binds them instead: a variable right after ``AS``, and the
+    Left alone, so the VALUES block binds them instead: a variable right after ``AS``, the argument
+    of ``BOUND(…)`` (so ``FILTER(!BOUND(?p) || …)`` expresses an optional parameter), and the
     projection and solution modifiers of a nested sub-SELECT (where a term is not allowed).
     """
     out: list[str] = []
@@ -309,6 +310,7 @@ def _substitute(body: str, terms: Mapping[str, str]) -> str:
     select_at: set[int] = set()
     modifiers_at: set[int] = set()
     previous = ""
+    after_bound = False
     for kind, value, offset in _tokens(body):
         if kind == "word" and value.upper() == "SELECT":
             in_projection = True
@@ -327,12 +329,13 @@ def _substitute(body: str, terms: Mapping[str, str]) -> str:
             projection_parens += 1
         elif kind == "rparen" and in_projection:
             projection_parens -= 1
-        elif kind == "var" and value[1:] in terms and previous != "AS":
+        elif kind == "var" and value[1:] in terms and previous != "AS" and not after_bound:
             projected = in_projection and projection_parens == 0
             if not projected and depth not in modifiers_at:
                 out.append(body[last:offset])
                 out.append(terms[value[1:]])
                 last = offset + len(value)
+        after_bound = kind == "lparen" and previous == "BOUND"
         previous = value.upper() if kind == "word" else value
     out.append(body[last:])
     return "".join(out)
