@@ -426,10 +426,24 @@ def test_embedded_store_persists_after_close(tmp_path: Path) -> None:
 def test_embedded_folder_held_open_is_unavailable(tmp_path: Path) -> None:
     first = OxigraphStore(tmp_path / "graph")
     try:
-        with pytest.raises(StoreUnavailable, match="cannot open the graph store folder"):
+        with pytest.raises(StoreUnavailable, match="cannot open the graph store folder") as caught:
             OxigraphStore(tmp_path / "graph")
+        assert "another process holds it open" in str(caught.value)
     finally:
         first.close()
+
+
+def test_embedded_store_creates_missing_parent_folders(tmp_path: Path) -> None:
+    with open_graph_store(f"oxigraph:{tmp_path / 'data' / 'deeper' / 'graph'}") as store:
+        store.add([(A, P, Literal("x"), G1)])
+    assert (tmp_path / "data" / "deeper" / "graph").is_dir()
+
+
+def test_embedded_folder_that_cannot_be_made_is_unavailable(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(StoreUnavailable, match="cannot open the graph store folder"):
+        open_graph_store(f"oxigraph:{blocker / 'graph'}")
 
 
 def test_closed_store_refuses_use() -> None:

@@ -71,11 +71,16 @@ class OxigraphStore(GraphStore):
         self.path = None if path is None else Path(path)
         self.url = url or ("memory:" if path is None else f"oxigraph:{path}")
         try:
+            if self.path is not None:
+                self.path.mkdir(parents=True, exist_ok=True)
             self._store: ox.Store | None = ox.Store(None if path is None else str(path))
         except OSError as exc:
+            locked = "lock" in str(exc).lower()
             raise StoreUnavailable(
                 f"cannot open the graph store folder {path}: {exc}",
-                hint="another mtrr process may hold it open; stop it or use a remote store",
+                hint="another process holds it open; stop it, or share the store through a server"
+                if locked
+                else "check that the folder is writable",
             ) from exc
 
     # --- plumbing
