@@ -119,6 +119,8 @@ def running_mosquitto(tmp_path: Path, *, password_file: Path | None = None) -> I
         f"persistence_location {folder}/",
         "max_queued_messages 100000",
         "max_inflight_messages 100",
+        # Without it the broker's Nagle + delayed ACKs add ~40 ms to every QoS 1 hand-over.
+        "set_tcp_nodelay true",
     ]
     if os.geteuid() == 0:
         # Started as root, mosquitto switches to user "mosquitto", which cannot read pytest's 0700

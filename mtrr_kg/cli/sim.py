@@ -159,7 +159,9 @@ def command(
         BrokerSettings.from_env(broker, username), client_id=client_id, clean_start=True
     )
     transport.connect()
-    fleet = SimFleet(transport, vehicles, state_rate_hz=rate, seed=seed, faults=faults)
+    fleet = SimFleet(
+        transport, vehicles, state_rate_hz=rate, seed=seed, faults=faults, log_state_vectors=False
+    )
     names = ", ".join(f"{v.codename} ({v.kind})" for v in vehicles)
     click.echo(f"simulating {names} on {broker}, x{speedup:g}", err=True)
 

@@ -10,6 +10,7 @@ factor, for ``mtrr sim``.
 
 The fleet keeps a log of every message it received and sent (:attr:`SimFleet.log`), so reliability
 checks can ask which tasks a vehicle was given, in which order (:meth:`SimFleet.tasks_received`).
+Long runs pass ``log_state_vectors=False`` so that the log holds task traffic and events only.
 """
 
 from __future__ import annotations
@@ -95,6 +96,7 @@ class SimFleet:
         faults: Faults | None = None,
         home: tuple[float, float] = HOME,
         max_substep: float = 1.0,
+        log_state_vectors: bool = True,
     ) -> None:
         if state_rate_hz < 0:
             raise ConfigError(f"state rate {state_rate_hz} Hz: must be >= 0 (0 = no periodic state)")
@@ -105,6 +107,7 @@ class SimFleet:
         self.state_rate_hz = state_rate_hz
         self.faults = faults or Faults()
         self.max_substep = max_substep
+        self.log_state_vectors = log_state_vectors
         self.rng = random.Random(seed)
         # Message ids must not repeat across runs (the manager drops repeats), even with the same
         # seed: the run id comes from the start time, so a test with a fixed start stays deterministic.
@@ -198,9 +201,11 @@ class SimFleet:
 
     def _emit(self, topic: str, message: dict[str, Any], qos: int) -> None:
         copies = 2 if self.faults.duplicate_prob and self.rng.random() < self.faults.duplicate_prob else 1
+        keep = self.log_state_vectors or not topic.endswith("/state")
         for _ in range(copies):
             self.transport.publish(topic, message, qos=qos)
-            self.log.append(LogEntry(self.t, "out", topic, message))
+            if keep:
+                self.log.append(LogEntry(self.t, "out", topic, message))
 
     def _send_status(self, report: TaskStatusReport) -> None:
         topic = protocol.status_topic(report.vehicle)

@@ -26,6 +26,7 @@ Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
 from __future__ import annotations
 
 import logging
+import socket
 import ssl
 import threading
 from collections.abc import Mapping
@@ -251,6 +252,11 @@ class MqttTransport(Transport):
         if reason.is_failure:
             log.error("MQTT broker %s refused the connection: %s", self.url, reason)
             return
+        sock = client.socket()
+        if isinstance(sock, socket.socket):
+            # Nagle's algorithm holds a small PUBLISH back until the previous segment is ACKed: with
+            # delayed ACKs that adds ~40 ms per QoS 1 hand-over. Messages here are small and urgent.
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         with self._lock:
             patterns = {s.pattern: s.qos for s in self._subs}
         for pattern, qos in patterns.items():
