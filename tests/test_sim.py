@@ -352,3 +352,48 @@ def test_fleet_runs_over_mosquitto(mosquitto: Broker) -> None:
         manager_side.close()
     assert got[0] == ("PORTO2", TaskStatus.RUNNING)
     assert got[-1] == ("PORTO2", TaskStatus.COMPLETED)
+
+
+# --- mtrr sim -------------------------------------------------------------------------------------
+
+
+def test_parse_silence() -> None:
+    from mtrr_kg.cli.sim import parse_silence
+
+    assert parse_silence(("NTNU:600", "PORTO1:0.5")) == {"NTNU": 600.0, "PORTO1": 0.5}
+    for bad in ("NTNU", ":5", "NTNU:soon"):
+        with pytest.raises(ConfigError, match="CODENAME:SECONDS"):
+            parse_silence((bad,))
+
+
+def test_cli_refuses_unknown_silenced_vehicle() -> None:
+    from click.testing import CliRunner
+
+    from mtrr_kg.cli.sim import command
+    from tests.conftest import EXAMPLES
+
+    result = CliRunner().invoke(
+        command,
+        ["--fleet", str(EXAMPLES / "fleet.ttl"), "--broker", "mqtt://127.0.0.1:1", "--silence", "NOPE:5"],
+    )
+    assert result.exit_code == 1
+    assert "no vehicle with codename NOPE" in result.output
+
+
+@pytest.mark.real
+def test_cli_runs_the_example_fleet(mosquitto: Broker) -> None:
+    from click.testing import CliRunner
+
+    from mtrr_kg.cli.sim import command
+    from tests.conftest import EXAMPLES
+
+    watcher = MqttTransport(BrokerSettings(url=mosquitto.url), client_id="watch", clean_start=True)
+    watcher.connect(5)
+    seen: set[str] = set()
+    watcher.subscribe(protocol.ALL_STATE, lambda t, p: seen.add(protocol.parse_state_vector(t, p).vehicle))
+    args = ["--fleet", str(EXAMPLES / "fleet.ttl"), "--broker", mosquitto.url]
+    result = CliRunner().invoke(command, [*args, "--speedup", "100", "--duration", "60", "--seed", "1"])
+    watcher.close()
+    assert result.exit_code == 0, result.output
+    assert "simulating NTNU (AUV), PORTO1 (AUV), PORTO2 (AUV), MAROB (USV)" in result.output
+    assert seen == {"NTNU", "PORTO1", "PORTO2", "MAROB"}

@@ -106,7 +106,9 @@ def _echo_new(fleet: SimFleet, start: int) -> int:
     type=click.FloatRange(0, 1),
     help="Probability that a vehicle message is held back behind the next one.",
 )
-@click.option("--seed", type=int, default=None, help="Random seed (faults, message ids).")
+@click.option(
+    "--seed", type=int, default=None, help="Random seed for fault injection (same seed, same faults)."
+)
 @click.option(
     "--duration", type=click.FloatRange(min=0), default=None, help="Stop after this many simulated seconds."
 )
@@ -168,8 +170,7 @@ def command(
     def stop(signum: int, frame: FrameType | None) -> None:
         fleet.stop()
 
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     printed = 0
 
     def on_tick(f: SimFleet) -> None:
@@ -180,6 +181,8 @@ def command(
     try:
         fleet.run(speedup, duration=duration, on_tick=on_tick)
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         fleet.close()
         transport.close()
     sent = len(fleet.sent())
