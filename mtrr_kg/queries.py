@@ -339,9 +339,8 @@ def load_query(name: str) -> NamedQuery:
 def list_queries() -> list[NamedQuery]:
     """Every shipped named query, sorted by name. Raises QueryError for a file with a bad header."""
     root = _root()
-    return [
-        load_query(path.relative_to(root).with_suffix("").as_posix()) for path in sorted(root.rglob("*.rq"))
-    ]
+    names = sorted(path.relative_to(root).with_suffix("").as_posix() for path in root.rglob("*.rq"))
+    return [load_query(name) for name in names]
 
 
 def _resolve(name_or_query: str | NamedQuery) -> NamedQuery:
