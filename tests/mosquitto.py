@@ -58,10 +58,11 @@ class Broker:
     conf: Path
     binary: str
     process: subprocess.Popen[bytes] | None = field(default=None, repr=False)
+    tls: bool = False
 
     @property
     def url(self) -> str:
-        return f"mqtt://{self.host}:{self.port}"
+        return f"{'mqtts' if self.tls else 'mqtt'}://{self.host}:{self.port}"
 
     def start(self) -> None:
         """Start (or restart) the broker on the same port and wait for it to listen."""
@@ -101,11 +102,43 @@ def password_file(folder: Path, users: dict[str, str]) -> Path:
     return path
 
 
+@dataclass(frozen=True)
+class TlsFiles:
+    """A throw-away certificate authority and a server certificate for 127.0.0.1 (PEM files)."""
+
+    ca: Path
+    cert: Path
+    key: Path
+
+
+def make_tls_files(folder: Path) -> TlsFiles:
+    """Generate a CA and a server certificate (subjectAltName IP:127.0.0.1) with ``openssl``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    ca, ca_key = folder / "ca.pem", folder / "ca.key"
+    cert, key, csr = folder / "server.pem", folder / "server.key", folder / "server.csr"
+    ext = folder / "san.ext"
+    ext.write_text("subjectAltName=IP:127.0.0.1\n")
+
+    def openssl(*args: str) -> None:
+        subprocess.run(["openssl", *args], check=True, capture_output=True)
+
+    openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=mtrr test CA",
+            "-keyout", str(ca_key), "-out", str(ca))  # fmt: skip
+    openssl("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=127.0.0.1", "-keyout", str(key),
+            "-out", str(csr))  # fmt: skip
+    openssl("x509", "-req", "-in", str(csr), "-CA", str(ca), "-CAkey", str(ca_key), "-CAcreateserial",
+            "-days", "2", "-extfile", str(ext), "-out", str(cert))  # fmt: skip
+    return TlsFiles(ca, cert, key)
+
+
 @contextmanager
-def running_mosquitto(tmp_path: Path, *, password_file: Path | None = None) -> Iterator[Broker]:
+def running_mosquitto(
+    tmp_path: Path, *, password_file: Path | None = None, tls: TlsFiles | None = None
+) -> Iterator[Broker]:
     """Run a private Mosquitto on a free 127.0.0.1 port for the duration of the ``with`` block.
 
-    Raises RuntimeError if the binary is missing or the broker does not start.
+    With ``tls`` the listener speaks TLS only (``broker.url`` is ``mqtts://…``). Raises RuntimeError
+    if the binary is missing or the broker does not start.
     """
     binary = mosquitto_binary()
     if binary is None:
@@ -126,13 +159,15 @@ def running_mosquitto(tmp_path: Path, *, password_file: Path | None = None) -> I
         # Started as root, mosquitto switches to user "mosquitto", which cannot read pytest's 0700
         # temporary folders (password file, persistence): stay the invoking user.
         lines.append("user root")
+    if tls is not None:
+        lines += [f"cafile {tls.ca}", f"certfile {tls.cert}", f"keyfile {tls.key}"]
     if password_file is None:
         lines.append("allow_anonymous true")
     else:
         lines += ["allow_anonymous false", f"password_file {password_file}"]
     conf = folder / "mosquitto.conf"
     conf.write_text("\n".join(lines) + "\n")
-    broker = Broker("127.0.0.1", port, conf, binary)
+    broker = Broker("127.0.0.1", port, conf, binary, tls=tls is not None)
     broker.start()
     try:
         yield broker

@@ -14,7 +14,14 @@ from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import ConfigError, MessageError, TransportError
 from mtrr_kg.transport.mqtt import MqttTransport, parse_broker_url
 from tests.conftest import free_port, unavailable
-from tests.mosquitto import Broker, mosquitto, mosquitto_binary, password_file, running_mosquitto
+from tests.mosquitto import (
+    Broker,
+    make_tls_files,
+    mosquitto,
+    mosquitto_binary,
+    password_file,
+    running_mosquitto,
+)
 
 __all__ = ["mosquitto"]  # the fixture, re-exported for pytest
 
@@ -253,3 +260,47 @@ def test_wrong_or_missing_password_is_a_transport_error(
     with pytest.raises(TransportError, match="refused the connection"):
         bad.connect(timeout=5)
     assert time.monotonic() - start < 4  # refused promptly, not after the timeout
+
+
+@pytest.mark.real
+def test_tls_with_a_private_ca(tmp_path: Path) -> None:
+    if mosquitto_binary() is None:
+        unavailable("mosquitto is not installed")
+    files = make_tls_files(tmp_path / "tls")
+    with running_mosquitto(tmp_path, tls=files) as broker:
+        assert broker.url.startswith("mqtts://")
+        secure = MqttTransport(BrokerSettings(url=broker.url, ca_file=str(files.ca)), client_id="tls")
+        secure.connect(timeout=5)
+        inbox = Inbox()
+        secure.subscribe("mtrr/tls", inbox)
+        secure.publish("mtrr/tls", b"secret")
+        assert inbox.wait(1) == [("mtrr/tls", b"secret")]
+        secure.close()
+        # Without our CA the server certificate is not trusted.
+        untrusted = MqttTransport(BrokerSettings(url=broker.url), client_id="tls2")
+        with pytest.raises(TransportError, match="cannot reach the MQTT broker"):
+            untrusted.connect(timeout=5)
+        # A plain client on the TLS port gets no MQTT answer.
+        plain = MqttTransport(BrokerSettings(url=broker.url.replace("mqtts", "mqtt")), client_id="plain")
+        with pytest.raises(TransportError):
+            plain.connect(timeout=2)
+
+
+@pytest.mark.real
+def test_qos1_published_while_the_broker_is_down_arrives_after_restart(
+    mosquitto: Broker, client_factory: Callable[..., MqttTransport]
+) -> None:
+    inbox = Inbox()
+    sub = client_factory("manager", connect=False)
+    sub.subscribe("mtrr/queued", inbox, qos=1)
+    sub.connect(timeout=5)
+    pub = client_factory("vehicle")
+    mosquitto.stop()
+    time.sleep(0.3)
+    for i in range(3):
+        pub.publish("mtrr/queued", f"{i}".encode(), qos=1)  # queued in the client while offline
+    pub.publish("mtrr/queued", b"lost", qos=0)
+    assert pub.dropped == 1
+    mosquitto.start()
+    items = inbox.wait(3, timeout=30)
+    assert [p for _, p in items] == [b"0", b"1", b"2"]

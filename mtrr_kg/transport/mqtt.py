@@ -11,7 +11,7 @@ Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
   the client's subscriptions and queues QoS 1 messages while it is away, and delivers them when a client
   with the same ``client_id`` comes back. QoS 1 messages published while the connection is down are
   queued in the client and sent on reconnect; QoS 0 ones are dropped and counted in ``dropped``.
-- **Reconnect.** paho reconnects with exponential backoff (``reconnect_delay_set``, 0.5 s up to 30 s);
+- **Reconnect.** paho reconnects with exponential backoff (``reconnect_delay_set``, 1 s up to 30 s);
   on every (re)connection every subscription is re-sent.
 - **Acknowledgement.** By default a QoS 1 message is acknowledged when its handlers have run. With
   ``ack_after_handler=True`` (paho ``manual_ack``) it is acknowledged only if every handler *returned*
