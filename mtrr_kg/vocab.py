@@ -213,3 +213,7 @@ TASK_STATES = {
     "SKIPPED": TaskSkipped,
 }
 # --- End of the issue-2 block. ---
+
+# --- Added with the ontology (issue 2), second append: the state vector's track bucket index. ---
+TrackBucket = MTRR.TrackBucket
+trackBucket = MTRR.trackBucket

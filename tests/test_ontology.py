@@ -7,16 +7,27 @@ from __future__ import annotations
 import json
 import re
 import tempfile
+from datetime import UTC, datetime
 from decimal import Decimal
 from pathlib import Path
 
 import pytest
 from owlready2 import OwlReadyInconsistentOntologyError, World, sync_reasoner_hermit
-from rdflib import BNode, Graph, Literal, URIRef
+from rdflib import BNode, Dataset, Graph, Literal, URIRef
+from rdflib.collection import Collection
 from rdflib.namespace import OWL, RDF, RDFS
 
 from mtrr_kg import vocab
-from mtrr_kg.model import MissionState, TaskState, TaskStatus
+from mtrr_kg.model import (
+    EventReport,
+    MissionState,
+    StateVector,
+    Task,
+    TaskState,
+    TaskStatus,
+    TaskStatusReport,
+)
+from mtrr_kg.store import rdfmap
 from tests.conftest import EXAMPLES, REPO
 
 ONTOLOGY = REPO / "ontology"
@@ -48,7 +59,7 @@ def declared(g: Graph) -> dict[URIRef, set[str]]:
 
 def mtrr_terms_in_text(text: str) -> set[str]:
     """Local names of mtrr: terms in Turtle or SPARQL text, written as CURIEs or full IRIs."""
-    curies = re.findall(r"(?<![\w/#])mtrr:([A-Za-z_][\w-]*)", text)
+    curies = re.findall(r"(?<![\w/#:])mtrr:([A-Za-z_][\w-]*)", text)
     full = re.findall(re.escape(MTRR_NS) + r"([A-Za-z_][\w-]*)", text)
     return set(curies) | set(full)
 
@@ -86,6 +97,79 @@ def test_ontology_with_example_fleet_is_consistent_under_hermit() -> None:
     # The defined class is inferred from the capability, not asserted anywhere.
     assert planning in ntnu.INDIRECT_is_a
     assert planning not in world["https://example.org/trondheim/fleet/PORTO1"].INDIRECT_is_a
+
+
+def _written_by_the_store() -> Graph:
+    """Reports and a dispatch as mtrr_kg.store.rdfmap encodes them (the manager's hot path)."""
+    t = datetime(2026, 5, 4, 10, 0, tzinfo=UTC)
+    vehicle = "https://example.org/trondheim/fleet/NTNU"
+    mission = "https://example.org/trondheim/mission/fig4/mission"
+    action = "https://example.org/trondheim/mission/fig4/ntnu-h1"
+    graph = vocab.mission_graph("fig4")
+    sv = StateVector(
+        "NTNU", t, 63.44, 10.35, 12.0, 30.0, 1.5, 90.0, "m1", battery=80.0, salinity=34.5, temperature=7.5
+    )
+    nquads = "".join(
+        [
+            rdfmap.state_vector_nquads(sv, vehicle, mission, graph),
+            rdfmap.status_nquads(
+                TaskStatusReport("NTNU", "fig4", action, TaskStatus.RUNNING, t, "m2", 40.0),
+                vehicle,
+                mission,
+                graph,
+            ),
+            rdfmap.event_nquads(
+                EventReport("NTNU", t, "leak", "critical", "water in hull", "m3"), vehicle, mission, graph
+            ),
+            rdfmap.dispatch_nquads(
+                vocab.data_iri("dispatch", "fig4", "1"),
+                Task("fig4", action, "TRANSIT", "high", 1),
+                vehicle,
+                mission,
+                t,
+                graph,
+            ),
+        ]
+    )
+    written = Graph()
+    for s, p, o, _ in Dataset().parse(data=nquads, format="nquads").quads():
+        written.add((s, p, o))
+    return written
+
+
+def test_what_the_manager_writes_is_consistent_with_the_ontology() -> None:
+    # The store's encoding of reports and dispatches, an example plan and the fleet together: no node
+    # may fall in two disjoint classes (e.g. a dispatch inferred to be an action through a domain).
+    written = _written_by_the_store()
+    assert len(written) > 30
+    world = _hermit(written, Graph().parse(EXAMPLES / "fleet.ttl"), Graph().parse(EXAMPLES / "plan-fig4.ttl"))
+    assert list(world.inconsistent_classes()) == []
+    node = world[rdfmap.report_node("sv", "NTNU", "m1")]
+    assert world["http://www.w3.org/ns/sosa/Observation"] in node.INDIRECT_is_a  # alignment by axiom
+
+
+def _allowed_datatypes(g: Graph, prop: URIRef) -> set[URIRef] | None:
+    rng = g.value(prop, RDFS.range)
+    if rng is None:
+        return None
+    members = g.value(rng, OWL.unionOf)
+    if members is None:
+        return {URIRef(str(rng))}
+    return {URIRef(str(m)) for m in Collection(g, members)}
+
+
+def test_what_the_manager_writes_fits_the_declared_datatypes() -> None:
+    # HermiT, as owlready2 drives it, does not check literals against data ranges, so this is checked
+    # here directly: every literal the store writes has a datatype its property's rdfs:range allows.
+    g = ontology()
+    written = _written_by_the_store()
+    checked = 0
+    for _, p, o in written:
+        if isinstance(o, Literal) and (allowed := _allowed_datatypes(g, URIRef(str(p)))) is not None:
+            datatype = o.datatype or vocab.XSD.string
+            assert datatype in allowed, f"{p} is written as {datatype}, the ontology allows {allowed}"
+            checked += 1
+    assert checked > 15
 
 
 def test_hermit_detects_a_contradiction() -> None:
@@ -134,6 +218,13 @@ def _used_terms() -> dict[str, set[str]]:
             add(f"{folder}/{path.name}", mtrr_terms_in_text(path.read_text()))
     for path in sorted((REPO / "queries").glob("**/*.rq")):
         add(str(path.relative_to(REPO)), mtrr_terms_in_text(path.read_text()))
+    # and the library itself: MTRR.term / MTRR["term"] in code, mtrr:term in docstrings
+    for path in sorted((REPO / "mtrr_kg").glob("**/*.py")):
+        text = path.read_text()
+        names = set(re.findall(r"MTRR\.([A-Za-z_]\w*)", text)) | set(
+            re.findall(r'MTRR\["([A-Za-z_]\w*)"\]', text)
+        )
+        add(str(path.relative_to(REPO)), (names | mtrr_terms_in_text(text)) - {"Namespace"})
     return used
 
 
@@ -284,3 +375,15 @@ def test_competency_question(path: Path) -> None:
     assert set(bindings) <= declared_params, f"{path.name}: binds an undeclared parameter"
     rows = [[_py(v) for v in row] for row in data.query(text, initBindings=bindings)]
     assert rows == json.loads(header["expect"][0])
+
+
+def test_docs_list_every_term() -> None:
+    text = (REPO / "docs" / "ontology.md").read_text()
+    missing = [
+        str(t)
+        for t in declared(ontology())
+        if str(t).startswith(MTRR_NS)
+        and f"mtrr:{str(t)[len(MTRR_NS) :]}" not in text
+        and f"`{str(t)[len(MTRR_NS) :]}`" not in text
+    ]
+    assert missing == []
