@@ -551,6 +551,13 @@ def _problem(data: Graph, r: _Result) -> Problem:
     node = r.focus
     if r.value is not None and not _is_action(data, r.focus) and _is_action(data, r.value):
         node = r.value
+    # A geometry is a blank node nobody can name: explain the action or mission that holds it.
+    path = r.path
+    if isinstance(node, BNode):
+        for owner, prop in data.subject_predicates(node):
+            if prop in (V.target, V.referencePoint, V.operatingArea):
+                node, path = owner, prop
+                break
     kind, action, task_type, vehicle, mission_id = "node", None, None, None, None
     types = set(data.objects(node, V.RDF.type))
     if _is_action(data, node):
@@ -582,7 +589,7 @@ def _problem(data: Graph, r: _Result) -> Problem:
         task_type=task_type,
         vehicle=vehicle,
         mission_id=mission_id,
-        path=None if r.path is None or isinstance(r.path, BNode) else str(r.path),
+        path=None if path is None or isinstance(path, BNode) else str(path),
         value=value,
     )
 
