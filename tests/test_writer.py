@@ -180,9 +180,9 @@ def test_statuses_events_dispatches_and_states_reach_the_graph(history: History,
             str(r["o"]) for r in graph.select(f"SELECT ?o WHERE {{ GRAPH <{mg}> {{ <{s}> <{p}> ?o }} }}")
         )
 
-    assert values(a1, vocab.taskState) == ["COMPLETED"]  # one current value, the latest
-    assert values(m.actions[1].iri, vocab.taskState) == ["PENDING"]
-    assert values(m.iri, vocab.missionState) == ["COMPLETED"]
+    assert values(a1, vocab.taskState) == [str(vocab.TaskCompleted)]  # one current value, the latest
+    assert values(m.actions[1].iri, vocab.taskState) == [str(vocab.TaskPending)]
+    assert values(m.iri, vocab.missionState) == [str(vocab.MissionCompleted)]
     status = vocab.data_iri("status", "AUV1", "st-1")
     assert values(status, vocab.status) == [str(vocab.COMPLETED)]
     assert values(status, vocab.aboutAction) == [a1]

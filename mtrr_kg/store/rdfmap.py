@@ -26,6 +26,7 @@ import math
 import re
 from collections.abc import Iterable
 from datetime import UTC, datetime, timedelta
+from functools import lru_cache
 
 from rdflib import URIRef
 
@@ -67,13 +68,9 @@ def string(value: str) -> str:
 def double(value: float) -> str:
     """An ``xsd:double`` literal whose lexical form round-trips the float exactly."""
     x = float(value)
-    if math.isnan(x):
-        lex = "NaN"
-    elif math.isinf(x):
-        lex = "INF" if x > 0 else "-INF"
-    else:
-        lex = repr(x)
-    return f'"{lex}"{_DOUBLE}'
+    if math.isfinite(x):
+        return f'"{x!r}"{_DOUBLE}'
+    return f'"{"NaN" if math.isnan(x) else "INF" if x > 0 else "-INF"}"{_DOUBLE}'
 
 
 def integer(value: int) -> str:
@@ -118,7 +115,27 @@ def _bucket_start(time: datetime) -> datetime:
 
 def track_bucket(codename: str, time: datetime) -> URIRef:
     """The (vehicle, 10-minute) bucket IRI a vector at ``time`` carries."""
-    return vocab.data_iri("track", codename, _bucket_start(time).strftime("%Y-%m-%dT%H:%M"))
+    return _bucket(codename, _bucket_start(time))
+
+
+@lru_cache(maxsize=4096)
+def _bucket(codename: str, start: datetime) -> URIRef:
+    return vocab.data_iri("track", codename, start.strftime("%Y-%m-%dT%H:%M"))
+
+
+_SAFE_PART = re.compile(r"[A-Za-z0-9._~-]+")
+
+
+@lru_cache(maxsize=1024)
+def _node_prefix(kind: str, codename: str) -> str:
+    return str(vocab.data_iri(kind, codename, "x"))[:-1]
+
+
+def report_node(kind: str, codename: str, msg_id: str) -> str:
+    """``data_iri(kind, codename, msg_id)`` as a string, fast for the common unreserved msg ids."""
+    if _SAFE_PART.fullmatch(msg_id):
+        return _node_prefix(kind, codename) + msg_id
+    return str(vocab.data_iri(kind, codename, msg_id))
 
 
 def track_buckets(codename: str, start: datetime, end: datetime) -> list[URIRef]:
@@ -173,8 +190,8 @@ _STATUS = {name: iri(str(getattr(vocab, name))) for name in vocab.TASK_STATUSES}
 
 def state_vector_nquads(v: StateVector, vehicle_iri: str, mission_iri: str | None, graph: URIRef) -> str:
     """The N-Quads of one state vector (see the module docstring for the layout)."""
-    s = iri(vocab.data_iri("sv", v.vehicle, v.msg_id))
-    g = f" {iri(graph)} .\n"
+    s = f"<{report_node('sv', v.vehicle, v.msg_id)}>"
+    g = f" {_graph_term(graph)} .\n"
     p = _P
     parts = [
         s + f" {_A} {_SV}" + g,
@@ -187,7 +204,7 @@ def state_vector_nquads(v: StateVector, vehicle_iri: str, mission_iri: str | Non
         s + f" {p['speed']} {double(v.speed)}" + g,
         s + f" {p['heading']} {double(v.heading)}" + g,
         s + f" {p['msgId']} {string(v.msg_id)}" + g,
-        s + f" {p['bucket']} {iri(track_bucket(v.vehicle, v.time))}" + g,
+        s + f" {p['bucket']} <{track_bucket(v.vehicle, v.time)}>" + g,
     ]
     if mission_iri is not None:
         parts.append(s + f" {p['inMission']} {iri(mission_iri)}" + g)
@@ -196,6 +213,11 @@ def state_vector_nquads(v: StateVector, vehicle_iri: str, mission_iri: str | Non
         if value is not None:
             parts.append(s + f" {p[name]} {double(value)}" + g)
     return "".join(parts)
+
+
+@lru_cache(maxsize=1024)
+def _graph_term(graph: str) -> str:
+    return iri(graph)
 
 
 def status_nquads(r: TaskStatusReport, vehicle_iri: str, mission_iri: str, graph: URIRef) -> str:

@@ -29,14 +29,16 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from datetime import datetime
 
+import pyoxigraph as ox
 from rdflib import URIRef
 
 from mtrr_kg import vocab
-from mtrr_kg.errors import MtrrError, StoreError
+from mtrr_kg.errors import MtrrError, RdfSyntaxError, StoreError
 from mtrr_kg.model import Task
 from mtrr_kg.store import rdfmap
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.history import History, JournalEntry, journal
+from mtrr_kg.store.oxigraph import OxigraphStore
 
 __all__ = ["GraphWriter", "WriterStats"]
 
@@ -67,6 +69,12 @@ WHERE {{
 }}"""
 )
 
+# Mission and task states are individuals of the ontology (mtrr:MissionActive, mtrr:TaskRunning, …).
+_MISSION_STATE = rdfmap.iri(vocab.missionState)
+_TASK_STATE = rdfmap.iri(vocab.taskState)
+_MISSION_STATES = {name: rdfmap.iri(node) for name, node in vocab.MISSION_STATES.items()}
+_TASK_STATES = {name: rdfmap.iri(node) for name, node in vocab.TASK_STATES.items()}
+
 
 @dataclass
 class WriterStats:
@@ -93,6 +101,10 @@ class GraphWriter:
         name: the watermark's name in the history (one per graph fed from the same history).
         replay: write everything past the persisted watermark now (a StoreError is logged and left to
             :meth:`start`/:meth:`flush` to retry).
+        bulk: load batches into an embedded pyoxigraph store with its bulk loader (not atomic, which
+            replays make harmless); False always uses the atomic ``GraphStore.load``.
+        checkpoint_every: for a graph whose writes are not durable on return, how often (s) to flush
+            it and persist the watermark; longer means fewer flushes and a longer (harmless) replay.
     """
 
     def __init__(
@@ -107,7 +119,8 @@ class GraphWriter:
         replay: bool = True,
         retry_base: float = 0.1,
         retry_max: float = 5.0,
-        checkpoint_every: float = 1.0,
+        checkpoint_every: float = 5.0,
+        bulk: bool = True,
     ) -> None:
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
@@ -119,9 +132,11 @@ class GraphWriter:
         self.retry_base = retry_base
         self.retry_max = retry_max
         self.checkpoint_every = checkpoint_every
+        self.bulk = bulk
         self.stats = WriterStats()
         self._vehicle_iris = vehicle_iris
         self._missions: dict[str, tuple[str, dict[str, str]]] = {}  # id → (IRI, codename → IRI)
+        self._minted: dict[str, str] = {}  # codename → minted vehicle IRI
         self._lock = threading.RLock()
         self._cv = threading.Condition()
         self._pending = 0
@@ -236,7 +251,11 @@ class GraphWriter:
             found = resolver.get(codename)
         if found is None and mission_id is not None:
             found = self._mission(mission_id)[1].get(codename)
-        return found if found is not None else str(vocab.data_iri("vehicle", codename))
+        if found is None:
+            found = self._minted.get(codename)
+            if found is None:
+                found = self._minted[codename] = str(vocab.data_iri("vehicle", codename))
+        return found
 
     def _apply(self, entries: list[JournalEntry]) -> None:
         chunks: list[str] = []
@@ -249,7 +268,7 @@ class GraphWriter:
                 self.stats.skipped += 1
                 log.error("graph writer %s: journal entry %d (%s) skipped: %s", self.name, e.seq, e.kind, exc)
         if chunks:
-            self.graph.load("".join(chunks), "nquads")
+            self._load("".join(chunks))
         if values:
             rows = [(g, s, p, o) for (g, s, p), o in values.items()]
             self.graph.update(_SET_VALUES % rdfmap.values_block(("g", "s", "p", "o"), rows))
@@ -273,7 +292,7 @@ class GraphWriter:
             chunks.append(rdfmap.state_vector_nquads(v, vehicle, mission_iri, graph))
             latest = pointer.get(vehicle)
             if latest is None or v.time >= latest[0]:
-                node = rdfmap.iri(vocab.data_iri("sv", v.vehicle, v.msg_id))
+                node = f"<{rdfmap.report_node('sv', v.vehicle, v.msg_id)}>"
                 pointer[vehicle] = (v.time, node, rdfmap.date_time(v.time))
         elif e.kind == journal.STATUS and mid is not None and mission_iri is not None:
             r = journal.status_record(mid, p)
@@ -288,13 +307,27 @@ class GraphWriter:
             at = datetime.fromisoformat(when)
             chunks.append(rdfmap.dispatch_nquads(node, task, vehicle_iri, mission_iri, at, graph))
         elif e.kind == journal.MISSION and mid is not None:
-            values[(rdfmap.iri(graph), rdfmap.iri(p[0]), rdfmap.iri(vocab.missionState))] = rdfmap.string(
-                p[1]
-            )
+            values[(rdfmap.iri(graph), rdfmap.iri(p[0]), _MISSION_STATE)] = _MISSION_STATES[p[1]]
         elif e.kind == journal.TASK and mid is not None:
-            values[(rdfmap.iri(graph), rdfmap.iri(p[0]), rdfmap.iri(vocab.taskState))] = rdfmap.string(p[1])
+            values[(rdfmap.iri(graph), rdfmap.iri(p[0]), _TASK_STATE)] = _TASK_STATES[p[1]]
         else:
             raise ValueError(f"unknown journal entry kind {e.kind!r} (mission {mid!r})")
+
+    def _load(self, data: str) -> None:
+        store = self.graph
+        if self.bulk and isinstance(store, OxigraphStore):
+            # Batches are idempotent (deterministic IRIs) and replayed until the watermark moves, so
+            # the engine's non-transactional bulk loader (about 3x faster) is safe here: a batch cut
+            # short by a crash is simply written again. Interim: reaches into the embedded back end
+            # until GraphStore grows a non-atomic load of its own.
+            try:
+                store.store.bulk_load(data, ox.RdfFormat.N_QUADS)
+            except SyntaxError as exc:
+                raise RdfSyntaxError(f"graph writer produced N-Quads that do not parse: {exc}") from exc
+            except OSError as exc:
+                raise StoreError(f"bulk load failed on {store.url}: {exc}") from exc
+        else:
+            store.load(data, "nquads")
 
     # --- the background thread ---
     def start(self) -> None:
