@@ -35,7 +35,7 @@ from mtrr_kg import vocab
 from mtrr_kg.errors import QueryError
 from mtrr_kg.resources import queries_dir
 from mtrr_kg.store.base import GraphStore, Row
-from mtrr_kg.store.terms import check_iri, query_form
+from mtrr_kg.store.terms import check_iri, projected_variables, query_form
 
 __all__ = [
     "PARAM_TYPES",
@@ -110,6 +110,12 @@ class NamedQuery:
     def form(self) -> str:
         """``SELECT``, ``ASK``, ``CONSTRUCT``, ``DESCRIBE`` or ``UPDATE``."""
         return query_form(self.text)
+
+    @property
+    def variables(self) -> tuple[str, ...] | None:
+        """The SELECT's projected variable names in order (for table columns); None for ``SELECT *``
+        or a form other than SELECT."""
+        return projected_variables(self.text)
 
     def param(self, name: str) -> Param:
         """The declared parameter ``name``; QueryError naming the declared ones otherwise."""

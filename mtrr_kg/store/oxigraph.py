@@ -26,6 +26,7 @@ from rdflib import Graph, Literal, URIRef
 from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, StoreUnavailable
 from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
 from mtrr_kg.store.terms import (
+    EXPORT_PREFIXES,
     bind_into_where,
     check_variable,
     from_ox,
@@ -180,10 +181,13 @@ class OxigraphStore(GraphStore):
         if graph is None and not info.datasets:
             raise ConfigError(f"{info.name} holds one graph: name the graph to export, or use nquads/trig")
         try:
+            prefixes = EXPORT_PREFIXES if info.ox_format in (ox.RdfFormat.TURTLE, ox.RdfFormat.TRIG) else None
             if graph is None:
-                data = self.store.dump(format=info.ox_format)
+                data = self.store.dump(format=info.ox_format, prefixes=prefixes)
             else:
-                data = self.store.dump(format=info.ox_format, from_graph=to_ox_graph(graph))
+                data = self.store.dump(
+                    format=info.ox_format, from_graph=to_ox_graph(graph), prefixes=prefixes
+                )
         except OSError as exc:
             raise StoreError(f"export failed on {self.url}: {exc}") from exc
         return data or b""

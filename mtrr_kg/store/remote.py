@@ -44,6 +44,7 @@ from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, 
 from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
 from mtrr_kg.store.graph import Endpoints
 from mtrr_kg.store.terms import (
+    EXPORT_PREFIXES,
     bind_into_where,
     check_iri,
     check_variable,
@@ -312,9 +313,12 @@ class RemoteStore(GraphStore):
             if graph is None and not self.virtuoso:
                 rows += self.select(_DEFAULT_TRIPLES)
             buffer.extend(self._rows_to_quads(rows))
+        prefixes = EXPORT_PREFIXES if info.ox_format in (ox.RdfFormat.TURTLE, ox.RdfFormat.TRIG) else None
         if graph is None:
-            return buffer.dump(format=info.ox_format) or b""
-        return buffer.dump(format=info.ox_format, from_graph=ox.NamedNode(str(graph))) or b""
+            return buffer.dump(format=info.ox_format, prefixes=prefixes) or b""
+        return (
+            buffer.dump(format=info.ox_format, from_graph=ox.NamedNode(str(graph)), prefixes=prefixes) or b""
+        )
 
     def _rows_to_quads(self, rows: list[Row]) -> Iterator[ox.Quad]:
         for row in rows:

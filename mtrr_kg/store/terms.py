@@ -30,6 +30,7 @@ from rdflib.term import Node
 from mtrr_kg.errors import ConfigError, QueryError
 
 __all__ = [
+    "EXPORT_PREFIXES",
     "FORMAT_NAMES",
     "OxTerm",
     "RdfFormatInfo",
@@ -39,6 +40,7 @@ __all__ = [
     "format_for_path",
     "from_ox",
     "nquads",
+    "projected_variables",
     "query_form",
     "rdf_format",
     "sparql_term",
@@ -266,6 +268,34 @@ def _top_level(text: str) -> Iterable[tuple[str, str, int]]:
             yield kind, value, offset
 
 
+def projected_variables(text: str) -> tuple[str, ...] | None:
+    """The variables a SELECT projects, in order (``?x`` and ``(… AS ?y)``); None for ``SELECT *``
+    or another form."""
+    if query_form(text) != "SELECT":
+        return None
+    names: list[str] = []
+    started = False
+    parens = 0
+    previous = ""
+    for kind, value, _ in _top_level(text):
+        word = value.upper() if kind == "word" else ""
+        if not started:
+            started = word == "SELECT"
+            continue
+        if kind == "open" or word in ("WHERE", "FROM"):
+            break
+        if kind == "other" and value == "*" and parens == 0:
+            return None
+        if kind == "lparen":
+            parens += 1
+        elif kind == "rparen":
+            parens -= 1
+        elif kind == "var" and (parens == 0 or previous == "AS"):
+            names.append(value[1:])
+        previous = word or value
+    return tuple(names)
+
+
 def _top_groups(text: str) -> list[tuple[int, int, str]]:
     """Each top-level ``{ … }`` as (offset of ``{``, offset of its ``}``, the keyword(s) before it)."""
     groups: list[tuple[int, int, str]] = []
@@ -382,6 +412,21 @@ def bind_into_where(text: str, bindings: Mapping[str, Node]) -> str:
         last = closed
     parts.append(text[last:])
     return "".join(parts)
+
+
+#: Prefixes written into Turtle and TriG exports (the vocabulary's namespaces, never data).
+EXPORT_PREFIXES = {
+    "mtrr": "https://w3id.org/mtrr#",
+    "graph": "https://w3id.org/mtrr/graph/",
+    "data": "https://w3id.org/mtrr/id/",
+    "rdf": str(RDF),
+    "rdfs": "http://www.w3.org/2000/01/rdf-schema#",
+    "xsd": str(XSD),
+    "owl": "http://www.w3.org/2002/07/owl#",
+    "geo": "http://www.opengis.net/ont/geosparql#",
+    "sosa": "http://www.w3.org/ns/sosa/",
+    "prov": "http://www.w3.org/ns/prov#",
+}
 
 
 # --- RDF serialization formats by name (the back ends and ``mtrr kg`` share them).

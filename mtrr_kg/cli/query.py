@@ -1,0 +1,250 @@
+"""``mtrr query``: run a named SPARQL query (or a file) against the graph store, or list them.
+
+    mtrr query analyst/where-is-everyone
+    mtrr query analyst/vehicle-track --param vehicle=https://… --param start=2026-03-01T12:00:00Z …
+    mtrr query --file my.rq --format csv
+    mtrr query --list
+
+Exit codes: 0 done (ASK: true); 1 the query or the store failed, or ASK answered false; 2 an input
+(query file, ``--param`` syntax) could not be read.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+from rdflib import BNode, Graph, Literal, URIRef
+from rdflib.term import Node
+from rich.console import Console
+from rich.table import Table
+
+from mtrr_kg import config, vocab
+from mtrr_kg.cli.common import EXIT_FAILED, EXIT_INPUT, fail, handle_errors
+from mtrr_kg.errors import InputError
+from mtrr_kg.queries import NamedQuery, list_queries, load_query, parse_query, run_query
+from mtrr_kg.store.base import GraphStore, Row
+from mtrr_kg.store.graph import open_graph_store
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: Prefixes used to shorten IRIs in table output (csv and json keep full IRIs).
+SHORT_PREFIXES = (
+    ("mtrr:", vocab.MTRR_NS),
+    ("graph:", str(vocab.GRAPH)),
+    ("data:", str(vocab.DATA)),
+    ("xsd:", str(vocab.XSD)),
+)
+
+
+def graph_options(func: F) -> F:
+    """``--graph URL`` (``MTRR_GRAPH``) and ``--data DIR`` (``MTRR_DATA``): which graph store to open."""
+    func = click.option(
+        "--graph",
+        "graph_url",
+        envvar="MTRR_GRAPH",
+        default=None,
+        help="Graph store URL: oxigraph:PATH, memory:, oxigraph+http://HOST:PORT, virtuoso+http://…, "
+        "fuseki+http://HOST:PORT/DS, sparql+http://… (docs/stores.md) [MTRR_GRAPH]; default: DATA/graph.",
+    )(func)
+    func = click.option(
+        "--data",
+        "data",
+        envvar="MTRR_DATA",
+        default=None,
+        type=click.Path(file_okay=False, path_type=Path),
+        help="Data folder holding the default embedded store [MTRR_DATA]; default: ./mtrr-data.",
+    )(func)
+    return func
+
+
+def open_store(graph_url: str | None, data: Path | None) -> GraphStore:
+    """The store named by ``--graph`` (or ``$MTRR_GRAPH``, or ``DATA/graph``)."""
+    return open_graph_store(config.graph_url(graph_url, data=config.data_dir(data)))
+
+
+def parse_params(pairs: Sequence[str]) -> dict[str, str]:
+    """``["k=v", …]`` → ``{"k": "v"}``; InputError naming a pair without ``=`` or given twice."""
+    params: dict[str, str] = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise InputError(f"--param {pair!r}: write NAME=VALUE")
+        if name in params:
+            raise InputError(f"--param {name!r} given twice")
+        params[name] = value
+    return params
+
+
+def short(term: Node) -> str:
+    """A term as a table cell: IRIs shortened by the known prefixes, literals by their lexical form."""
+    text = str(term)
+    if isinstance(term, URIRef):
+        for prefix, namespace in SHORT_PREFIXES:
+            if text.startswith(namespace):
+                return prefix + text[len(namespace) :]
+    if isinstance(term, BNode):
+        return f"_:{text}"
+    return text
+
+
+def json_value(term: Node) -> object:
+    """A term as JSON: numbers and booleans as JSON values, everything else as its string."""
+    if isinstance(term, Literal):
+        value = term.toPython()
+        if isinstance(value, bool | int | float) and not isinstance(value, Literal):
+            return value
+        if term.datatype is not None and str(term.datatype) == str(vocab.XSD.decimal):
+            return float(str(term))
+    return str(term)
+
+
+def render_rows(rows: list[Row], columns: Sequence[str] | None, output: str) -> str:
+    """Rows as a rich table, CSV (full IRIs, empty cells for unbound) or JSON (list of objects)."""
+    if columns is None:
+        seen: dict[str, None] = {}
+        for row in rows:
+            seen.update(dict.fromkeys(row))
+        columns = list(seen)
+    if output == "json":
+        return json.dumps(
+            [{k: json_value(v) for k, v in row.items()} for row in rows], indent=2, ensure_ascii=False
+        )
+    if output == "csv":
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([str(row[c]) if c in row else "" for c in columns])
+        return buffer.getvalue().rstrip("\n")
+    table = Table(show_lines=False, header_style="bold")
+    for column in columns:
+        table.add_column(column, overflow="fold")
+    for row in rows:
+        table.add_row(*(short(row[c]) if c in row else "" for c in columns))
+    console = Console(file=io.StringIO(), width=200, force_terminal=False, color_system=None)
+    console.print(table)
+    console.print(f"{len(rows)} row{'s' if len(rows) != 1 else ''}")
+    out = console.file
+    assert isinstance(out, io.StringIO)
+    return out.getvalue().rstrip("\n")
+
+
+def render_list(queries: list[NamedQuery], output: str) -> str:
+    """The named queries as a table, CSV or JSON (name, kind, title, parameters)."""
+
+    def params(q: NamedQuery) -> str:
+        return " ".join(f"{p.name}:{p.type}{'?' if p.optional else ''}" for p in q.params)
+
+    if output == "json":
+        return json.dumps(
+            [
+                {
+                    "name": q.name,
+                    "form": q.form,
+                    "title": q.title,
+                    "description": q.description,
+                    "params": [
+                        {"name": p.name, "type": p.type, "optional": p.optional, "description": p.description}
+                        for p in q.params
+                    ],
+                }
+                for q in queries
+            ],
+            indent=2,
+            ensure_ascii=False,
+        )
+    if output == "csv":
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["name", "form", "title", "params"])
+        for q in queries:
+            writer.writerow([q.name, q.form, q.title, params(q)])
+        return buffer.getvalue().rstrip("\n")
+    table = Table(header_style="bold")
+    for column in ("name", "form", "title", "params"):
+        table.add_column(column, overflow="fold")
+    for q in queries:
+        table.add_row(q.name, q.form, q.title, params(q))
+    console = Console(file=io.StringIO(), width=200, color_system=None)
+    console.print(table)
+    out = console.file
+    assert isinstance(out, io.StringIO)
+    return out.getvalue().rstrip("\n")
+
+
+@click.command("query")
+@click.argument("name", required=False)
+@click.option(
+    "--param", "-p", "params", multiple=True, metavar="NAME=VALUE", help="A parameter value (repeatable)."
+)
+@click.option(
+    "--file",
+    "-f",
+    "query_file",
+    type=click.Path(path_type=Path, dir_okay=False),
+    help="Run the SPARQL in this file instead of a named query (its header is optional).",
+)
+@click.option("--list", "list_all", is_flag=True, help="List the named queries and their parameters.")
+@click.option(
+    "--format",
+    "output",
+    type=click.Choice(["table", "csv", "json"]),
+    default="table",
+    show_default=True,
+    help="Output of SELECT results (CONSTRUCT prints Turtle, or JSON-LD with json).",
+)
+@click.option("--allow-update", is_flag=True, help="Allow a SPARQL Update to run (read-only otherwise).")
+@graph_options
+@handle_errors
+def command(
+    name: str | None,
+    params: tuple[str, ...],
+    query_file: Path | None,
+    list_all: bool,
+    output: str,
+    allow_update: bool,
+    graph_url: str | None,
+    data: Path | None,
+) -> None:
+    """Run the named query NAME (e.g. analyst/where-is-everyone) or --file Q.rq on the graph store.
+
+    Parameters are given as --param NAME=VALUE and converted by the types the query declares;
+    they are bound, never pasted into the query text. Exit status: 0 done (ASK true), 1 the query or
+    the store failed (ASK false), 2 an input could not be read.
+    """
+    if list_all:
+        click.echo(render_list(list_queries(), output))
+        return
+    if (name is None) == (query_file is None):
+        fail("give a query NAME or --file Q.rq (mtrr query --list shows the names)", EXIT_INPUT)
+    if query_file is not None:
+        try:
+            text = query_file.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read the query file {query_file}: {exc}") from exc
+        query = parse_query(text, str(query_file), query_file, require_header=False)
+    else:
+        assert name is not None
+        query = load_query(name)
+    values = parse_params(params)
+    with open_store(graph_url, data) as store:
+        result = run_query(store, query, allow_update=allow_update, **values)
+        if query.is_update or query.form == "UPDATE":
+            store.flush()
+    if result is None:
+        click.echo(f"update {query.name} applied", err=True)
+    elif isinstance(result, bool):
+        click.echo(json.dumps(result) if output == "json" else str(result).lower())
+        if not result:
+            raise SystemExit(EXIT_FAILED)
+    elif isinstance(result, Graph):
+        click.echo(result.serialize(format="json-ld" if output == "json" else "turtle").rstrip("\n"))
+    else:
+        click.echo(render_rows(result, query.variables, output))
