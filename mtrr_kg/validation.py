@@ -196,6 +196,12 @@ class _Shapes:
 
 @cache
 def _shapes(names: tuple[str, ...]) -> _Shapes:
+    """The shapes files, split into core shapes (for pySHACL) and SPARQL constraints (for Oxigraph).
+
+    The split supports what the mtrr-kg shapes use, and the tests hold them to it: SPARQL
+    constraints are named nodes with one ``sh:select`` projecting ``$this`` and one ``sh:message``,
+    on shapes targeted by ``sh:targetClass``; prefixes come from ``sh:declare``.
+    """
     full = Graph()
     for name in names:
         full.parse(shapes_dir() / name, format="turtle")

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pyshacl
 import pytest
-from rdflib import BNode, Graph
+from rdflib import BNode, Graph, URIRef
+from rdflib.namespace import RDFS
 
 from mtrr_kg.plan import local_name, read_rdf
 from mtrr_kg.validation import MTRRSH, plan_data_graph, validate_fleet, validate_plan
@@ -175,3 +176,19 @@ def test_fast_path_matches_pyshacl(path: Path, fleet: Graph) -> None:
     )
     mine = {k for k in _result_keys(ours.graph) if k[1] not in code_checks}
     assert mine == _result_keys(reference)
+
+
+def test_sparql_constraints_fit_the_fast_path() -> None:
+    # mtrr_kg.validation runs sh:sparql constraints itself; it supports named constraints with one
+    # sh:select that projects $this and one sh:message, on shapes targeted by class.
+    shapes = _full_shapes()
+    constraints = list(shapes.subject_objects(SH.sparql))
+    assert len(constraints) >= 10
+    for shape, constraint in constraints:
+        assert isinstance(constraint, URIRef), f"{shape}: anonymous SPARQL constraint"
+        assert list(shapes.objects(shape, SH.targetClass)), f"{shape}: not targeted by class"
+        [select] = shapes.objects(constraint, SH.select)
+        projection = str(select).split("WHERE")[0]
+        assert "$this" in projection, f"{constraint}: does not project $this"
+        assert len(list(shapes.objects(constraint, SH.message))) == 1, f"{constraint}: needs one sh:message"
+        assert shapes.value(constraint, RDFS.comment) is not None, f"{constraint}: undocumented"
