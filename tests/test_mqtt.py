@@ -304,3 +304,37 @@ def test_qos1_published_while_the_broker_is_down_arrives_after_restart(
     mosquitto.start()
     items = inbox.wait(3, timeout=30)
     assert [p for _, p in items] == [b"0", b"1", b"2"]
+
+
+@pytest.mark.real
+@pytest.mark.parametrize("ack_after_handler", [False, True])
+def test_queued_messages_reach_a_handler_subscribed_after_connect(
+    client_factory: Callable[..., MqttTransport], ack_after_handler: bool
+) -> None:
+    # mtrr serve connects first and attaches the manager afterwards: the session's queue arrives in
+    # between and must neither be lost nor (with ack_after_handler) acknowledged unhandled.
+    first = client_factory("manager", ack_after_handler=ack_after_handler)
+    first.subscribe(protocol.ALL_TASK_STATUS, Inbox(), qos=1)
+    first.subscribe(protocol.ALL_EVENTS, Inbox(), qos=1)
+    first.close()
+    pub = client_factory("vehicle", clean_start=True)
+    for i in range(20):
+        pub.publish(protocol.status_topic("NTNU"), {"i": i}, qos=1)
+    pub.publish(protocol.events_topic("NTNU"), {"e": 1}, qos=1)
+    time.sleep(0.3)
+    again = client_factory("manager", ack_after_handler=ack_after_handler)  # connects
+    time.sleep(0.5)  # the queue has arrived by now, before any handler
+    statuses, events = Inbox(), Inbox()
+    again.subscribe(protocol.ALL_TASK_STATUS, statuses, qos=1)
+    assert [p for _, p in statuses.wait(20)] == [f'{{"i":{i}}}'.encode() for i in range(20)]
+    assert events.items == []
+    again.subscribe(protocol.ALL_EVENTS, events, qos=1)
+    assert [p for _, p in events.wait(1)] == [b'{"e":1}']
+    again.close()
+    # Everything was handled, hence acknowledged: nothing comes a second time.
+    late = Inbox()
+    last = client_factory("manager", connect=False, ack_after_handler=ack_after_handler)
+    last.subscribe("mtrr/#", late, qos=1)
+    last.connect(timeout=5)
+    time.sleep(0.5)
+    assert late.items == []

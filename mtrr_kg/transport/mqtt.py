@@ -11,6 +11,10 @@ Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
   the client's subscriptions and queues QoS 1 messages while it is away, and delivers them when a client
   with the same ``client_id`` comes back. QoS 1 messages published while the connection is down are
   queued in the client and sent on reconnect; QoS 0 ones are dropped and counted in ``dropped``.
+- **Early messages.** A resumed session delivers its queue right after connecting, possibly before the
+  handlers are subscribed. A message that matches no handler yet is kept (up to
+  ``MAX_EARLY_MESSAGES``, unacknowledged under ``ack_after_handler``) and handed, in arrival order, to
+  the first handler subscribed for it. So ``connect`` then ``subscribe`` loses nothing.
 - **Reconnect.** paho reconnects with exponential backoff (``reconnect_delay_set``, 1 s up to 30 s);
   on every (re)connection every subscription is re-sent.
 - **Acknowledgement.** By default a QoS 1 message is acknowledged when its handlers have run. With
@@ -29,6 +33,7 @@ import logging
 import socket
 import ssl
 import threading
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -47,6 +52,8 @@ from mtrr_kg.transport.base import Handler, Subscription, Transport, encode, top
 log = logging.getLogger(__name__)
 
 DEFAULT_PORTS = {"mqtt": 1883, "mqtts": 8883}
+#: Messages kept while no handler matches them yet (see the module docstring).
+MAX_EARLY_MESSAGES = 10_000
 
 
 @dataclass(frozen=True)
@@ -113,6 +120,10 @@ class MqttTransport(Transport):
         self._answered = threading.Event()  # the first CONNACK, accepted or not
         self._connect_result: ReasonCode | None = None
         self._pending_subacks: dict[int, threading.Event] = {}
+        # Delivery is serialized, so that early messages replayed by subscribe() keep their order.
+        self._deliver = threading.RLock()
+        self._early: deque[paho.MQTTMessage] = deque(maxlen=MAX_EARLY_MESSAGES)
+        self._local = threading.local()
         self._closed = False
         self._client = paho.Client(
             CallbackAPIVersion.VERSION2,
@@ -204,13 +215,21 @@ class MqttTransport(Transport):
         if _is_state(pattern):
             qos = self.state_qos
         sub = Subscription(pattern, handler, qos)
-        with self._lock:
-            first = all(s.pattern != pattern for s in self._subs)
-            self._subs.append(sub)
+        with self._deliver:
+            with self._lock:
+                first = all(s.pattern != pattern for s in self._subs)
+                self._subs.append(sub)
+            # Messages that came before any handler for them (a resumed session's queue) go first.
+            early = [m for m in self._early if topic_matches(pattern, m.topic)]
+            if early:
+                taken = {id(m) for m in early}  # identity: MQTTMessage equality compares mids only
+                self._early = deque((m for m in self._early if id(m) not in taken), maxlen=MAX_EARLY_MESSAGES)
+                for message in early:
+                    self._dispatch(message)
         if first and self.connected:
-            self._send_subscribe(
-                pattern, qos, wait=threading.current_thread() is not self._network_thread(), timeout=timeout
-            )
+            in_handler = getattr(self._local, "delivering", False)
+            on_network = threading.current_thread() is self._network_thread()
+            self._send_subscribe(pattern, qos, wait=not (in_handler or on_network), timeout=timeout)
         return sub
 
     def unsubscribe(self, subscription: Subscription) -> None:
@@ -292,18 +311,35 @@ class MqttTransport(Transport):
             done.set()
 
     def _on_message(self, client: paho.Client, userdata: Any, message: paho.MQTTMessage) -> None:
+        with self._deliver:
+            with self._lock:
+                matched = any(topic_matches(s.pattern, message.topic) for s in self._subs)
+            if not matched:
+                if len(self._early) == MAX_EARLY_MESSAGES:
+                    log.warning("no handler for %s yet; dropping the oldest early message", message.topic)
+                self._early.append(message)
+                return
+            self._dispatch(message)
+
+    def _dispatch(self, message: paho.MQTTMessage) -> None:
+        """Run the matching handlers (the caller holds ``_deliver``), then acknowledge if asked to."""
         topic = message.topic
         with self._lock:
             handlers = [s.handler for s in self._subs if topic_matches(s.pattern, topic)]
         ok = True
-        for handler in handlers:
-            try:
-                handler(topic, bytes(message.payload))
-            except MessageError as exc:
-                log.warning("refused message on %s: %s", topic, exc)
-            except Exception:
-                ok = False
-                log.exception("handler failed on %s; message left unacknowledged", topic)
+        before = getattr(self._local, "delivering", False)
+        self._local.delivering = True
+        try:
+            for handler in handlers:
+                try:
+                    handler(topic, bytes(message.payload))
+                except MessageError as exc:
+                    log.warning("refused message on %s: %s", topic, exc)
+                except Exception:
+                    ok = False
+                    log.exception("handler failed on %s; message left unacknowledged", topic)
+        finally:
+            self._local.delivering = before
         self.received += 1
         if self.ack_after_handler and message.qos > 0 and ok:
-            client.ack(message.mid, message.qos)
+            self._client.ack(message.mid, message.qos)
