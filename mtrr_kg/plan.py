@@ -11,7 +11,8 @@ from __future__ import annotations
 from decimal import Decimal
 from pathlib import Path
 
-from rdflib import BNode, Graph, Literal, URIRef
+from rdflib import BNode, Graph, Literal, URIRef, plugin
+from rdflib.parser import Parser
 from rdflib.term import Node
 
 from mtrr_kg import vocab as V
@@ -69,7 +70,8 @@ def read_rdf(
         The parsed graph (at least one triple).
 
     Raises:
-        InputError: the file is missing, unreadable, too large, empty or holds no triples.
+        InputError: the file is missing, unreadable, too large, empty or holds no triples, or the
+            format is unknown.
         RdfSyntaxError: the input does not parse; the message names the source, the line and
             the parser's own message.
     """
@@ -92,6 +94,12 @@ def read_rdf(
         raise RdfSyntaxError(
             f"{label}: not RDF text: invalid UTF-8 at byte {exc.start}",
             hint="is this a binary file?",
+        ) from None
+    try:
+        plugin.get(fmt, Parser)
+    except plugin.PluginException:
+        raise InputError(
+            f"{label}: unknown RDF format {fmt!r}", hint="use turtle, nt, xml, json-ld, n3 or trig"
         ) from None
     graph = Graph()
     try:

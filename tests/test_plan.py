@@ -275,3 +275,8 @@ def test_mission_to_graph_types_parameters_as_decimals() -> None:
     g: Graph = mission_to_graph(mission)
     text = g.serialize(format="nt")
     assert '"1.5"^^<http://www.w3.org/2001/XMLSchema#decimal>' in text
+
+
+def test_unknown_format() -> None:
+    with pytest.raises(InputError, match="unknown RDF format 'yaml'"):
+        read_rdf("x", name="request", format="yaml")
