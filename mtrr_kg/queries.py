@@ -250,7 +250,8 @@ def parse_query(
 
     Raises QueryError naming the query when the header lacks a title or description (unless
     ``require_header`` is False, as for ``mtrr query --file``), declares a parameter badly or one the
-    text never uses, or when ``# kind: update`` disagrees with the text's form.
+    text never uses, or when ``# kind: update`` disagrees with the text's form. Without a required
+    header an update text is taken as one (``is_update``); it still runs only where updates are allowed.
     """
     fields: dict[str, list[str]] = {"title": [], "description": []}
     params: list[Param] = []
@@ -287,6 +288,8 @@ def parse_query(
     form = query_form(text)
     if kind == "update" and form != "UPDATE":
         raise QueryError(f"query {name!r} is declared '# kind: update' but is a {form} query")
+    if kind == "query" and form == "UPDATE" and not require_header:
+        kind = "update"  # a file run with mtrr query --file: the read-only guard still applies
     if kind == "query" and form == "UPDATE":
         raise QueryError(
             f"query {name!r} is a SPARQL Update", hint="declare it with '# kind: update' in its header"

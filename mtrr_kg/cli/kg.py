@@ -158,9 +158,16 @@ def stats(history_url: str | None, output: str, graph_url: str | None, data: Pat
     """Quads per named graph (and history rows per table with --history)."""
     with open_store(graph_url, data) as store:
         url = store.url
-        rows = run_select(store, "analyst/graph-sizes")
+        # The back ends' graph_sizes() leaves out a server's own graphs (Virtuoso's system graphs).
+        graph_sizes = getattr(store, "graph_sizes", None)
+        if callable(graph_sizes):
+            counted = {str(graph): int(count) for graph, count in graph_sizes().items()}
+        else:
+            counted = {
+                str(r["graph"]): int(str(r["quads"])) for r in run_select(store, "analyst/graph-sizes")
+            }
         total = store.count()
-    sizes = {str(row["graph"]): int(str(row["quads"])) for row in rows}
+    sizes = dict(sorted(counted.items(), key=lambda item: (-item[1], item[0])))
     named = sum(sizes.values())
     history = history_counts(history_url) if history_url else None
     if output == "json":

@@ -41,6 +41,7 @@ __all__ = ["OxigraphStore"]
 #: ``add`` switches from one transaction (``extend``) to the bulk loader above this many quads.
 BULK_THRESHOLD = 200_000
 
+_COUNT_BY_GRAPH = "SELECT ?g (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } } GROUP BY ?g"
 _COUNT_GRAPH = "SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }"  # ?g bound by VALUES
 
 
@@ -204,6 +205,15 @@ class OxigraphStore(GraphStore):
             return int(count.value)
         except OSError as exc:
             raise StoreError(f"count failed on {self.url}: {exc}") from exc
+
+    def graph_sizes(self) -> dict[URIRef, int]:
+        """Quads per named graph (an optional method of the back ends, used by ``mtrr kg stats``)."""
+        sizes: dict[URIRef, int] = {}
+        for row in self.select(_COUNT_BY_GRAPH):
+            graph = row.get("g")
+            if isinstance(graph, URIRef):
+                sizes[graph] = int(str(row["n"]))
+        return sizes
 
     def flush(self) -> None:
         """Force buffered RocksDB writes to disk (a no-op in memory)."""

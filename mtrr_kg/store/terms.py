@@ -27,7 +27,7 @@ from rdflib import BNode, Literal, URIRef
 from rdflib.namespace import RDF, XSD
 from rdflib.term import Node
 
-from mtrr_kg.errors import ConfigError, QueryError
+from mtrr_kg.errors import ConfigError, InputError, QueryError
 
 __all__ = [
     "EXPORT_PREFIXES",
@@ -477,11 +477,12 @@ def rdf_format(name: str) -> RdfFormatInfo:
 
 
 def format_for_path(path: str) -> RdfFormatInfo:
-    """The format implied by a file name's extension (``.ttl``, ``.nq``, ``.trig``, ``.jsonld``…)."""
+    """The format implied by a file name's extension (``.ttl``, ``.nq``, ``.trig``, ``.jsonld``…);
+    InputError when the extension names none."""
     suffix = path.rsplit(".", 1)[-1] if "." in path else ""
     try:
         return rdf_format(suffix)
     except ConfigError:
-        raise ConfigError(
+        raise InputError(
             f"cannot tell the RDF format of {path!r} from its extension; give --format"
         ) from None
