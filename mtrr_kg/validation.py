@@ -74,7 +74,7 @@ class Problem:
         message: what is wrong, in plan terms.
         constraint: IRI of the shape or constraint that found it (``mtrrsh:…``).
         severity: ``"Violation"``, ``"Warning"`` or ``"Info"``.
-        kind: ``"action"``, ``"mission"``, ``"vehicle"`` or ``"node"``.
+        kind: ``"action"``, ``"mission"``, ``"plan"``, ``"vehicle"`` or ``"node"``.
         action: the action's IRI when the problem is about an action.
         task_type: the action's task type (local name), when known.
         vehicle: codename of the vehicle concerned, when known.
@@ -102,6 +102,8 @@ class Problem:
             return f"action {self.focus}" + (f" ({details})" if details else "")
         if self.kind == "mission":
             return f"mission {self.focus}" + (f" ('{self.mission_id}')" if self.mission_id else "")
+        if self.kind == "plan":
+            return f"plan {self.focus}"
         if self.kind == "vehicle":
             if self.vehicle and self.message.startswith(f"vehicle {self.vehicle} "):
                 return f"vehicle {self.focus}"
@@ -578,6 +580,8 @@ def _problem(data: Graph, r: _Result) -> Problem:
         kind = "mission"
         mid = data.value(node, V.missionId)
         mission_id = None if mid is None else str(mid)
+    elif V.MissionPlan in types:
+        kind = "plan"
     elif types & {V.Vehicle, V.AUV, V.USV} or (node, V.codename, None) in data:
         kind = "vehicle"
         code = data.value(node, V.codename)
