@@ -318,3 +318,31 @@ def test_kill_9_mid_write_loses_nothing_and_duplicates_nothing(tmp_path: Path) -
             assert len(pointers(graph)) == 4
         finally:
             graph.close()
+
+
+def test_catching_up_uses_larger_batches(history: History, graph: GraphStore) -> None:
+    history.append_state_vectors([(vector(n), None) for n in range(2500)])
+    w = GraphWriter(history, graph, batch_size=100, max_batch=1000)  # replays on construction
+    assert (w.stats.batches, w.stats.entries) == (3, 2500)
+    assert sv_count(graph) == (2500, 2500)
+
+
+def test_bench_store_smoke(tmp_path: Path) -> None:
+    from benchmarks.bench_store import main
+
+    out = tmp_path / "store.md"
+    main(
+        [
+            "--vectors",
+            "400",
+            "--seed-sample",
+            "20",
+            "--read-vectors",
+            "2000",
+            "--no-server",
+            "--out",
+            str(out),
+        ]
+    )
+    text = out.read_text()
+    assert "| **embedded: ours end to end" in text and "where every vehicle is now" in text

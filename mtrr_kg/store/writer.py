@@ -94,7 +94,11 @@ class GraphWriter:
     Args:
         history: the history holding the journal and the watermark.
         graph: the graph store to feed.
-        batch_size: most entries per graph write.
+        batch_size: entries per :meth:`pump`; the background thread writes as soon as this many are
+            pending.
+        max_batch: most entries per graph write when catching up (:meth:`flush`, and the thread with a
+            deep backlog): the engine's bulk loader costs much less per quad in large calls
+            (default ``10 * batch_size``).
         max_delay: longest a journaled entry waits before the background thread writes it (s).
         vehicle_iris: codename → vehicle IRI (a mapping or a callable returning None when unknown);
             otherwise the IRIs recorded with the vector's mission, else ``data_iri("vehicle", codename)``.
@@ -113,6 +117,7 @@ class GraphWriter:
         graph: GraphStore,
         *,
         batch_size: int = 500,
+        max_batch: int | None = None,
         max_delay: float = 0.2,
         vehicle_iris: VehicleIris | None = None,
         name: str = "graph",
@@ -127,6 +132,7 @@ class GraphWriter:
         self.history = history
         self.graph = graph
         self.batch_size = batch_size
+        self.max_batch = max(batch_size, max_batch if max_batch is not None else 10 * batch_size)
         self.max_delay = max_delay
         self.name = name
         self.retry_base = retry_base
@@ -176,13 +182,14 @@ class GraphWriter:
                 self._cv.notify()
 
     # --- stepping ---
-    def pump(self) -> int:
-        """Write one batch past the watermark, if any; returns the number of entries written.
+    def pump(self, limit: int | None = None) -> int:
+        """Write one batch (``limit`` entries, default ``batch_size``) past the watermark, if any;
+        returns the number of entries written.
 
         Raises StoreError (counted in ``stats``) when the graph refuses; the watermark stays put.
         """
         with self._lock:
-            entries = self.history.journal_after(self.watermark, self.batch_size)
+            entries = self.history.journal_after(self.watermark, limit or self.batch_size)
             if not entries:
                 return 0
             started = _time.perf_counter()
@@ -210,7 +217,7 @@ class GraphWriter:
         """
         with self._lock:
             total = 0
-            while n := self.pump():
+            while n := self.pump(self.max_batch):
                 total += n
             self._checkpoint(force=True)
             return total
@@ -371,7 +378,7 @@ class GraphWriter:
             if self._stopping.is_set():
                 return
             try:
-                while self.pump() == self.batch_size and not self._stopping.is_set():
+                while self.pump(self.max_batch) >= self.batch_size and not self._stopping.is_set():
                     pass
             except MtrrError as exc:
                 if not isinstance(exc, StoreError):
