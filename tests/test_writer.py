@@ -262,6 +262,7 @@ def _wait(condition: object, timeout: float = 10.0) -> None:
 
 CHILD = textwrap.dedent(
     """
+    import os
     import sys
     from datetime import UTC, datetime, timedelta
     from pathlib import Path
@@ -276,13 +277,14 @@ CHILD = textwrap.dedent(
     writer = GraphWriter(history, graph, batch_size=100, max_delay=0.01, checkpoint_every=0.05)
     writer.start()
     t0 = datetime(2026, 1, 1, tzinfo=UTC)
-    acked = folder / "acked"
+    acked, tmp = folder / "acked", folder / "acked.tmp"
     n = 0
     while True:
         chunk = [(StateVector(f"V{k % 4}", t0 + timedelta(seconds=k), 1.0, 2.0, 3.0, 0.0, 1.0, 90.0,
                               f"m{k}"), None) for k in range(n, n + 25)]
         n += history.append_state_vectors(chunk)
-        acked.write_text(str(n))  # acknowledged: committed to the history
+        tmp.write_text(str(n))
+        os.replace(tmp, acked)  # acknowledged: committed to the history (renamed atomically)
     """
 )
 
@@ -294,7 +296,7 @@ def test_kill_9_mid_write_loses_nothing_and_duplicates_nothing(tmp_path: Path) -
     acked = tmp_path / "acked"
     try:
         deadline = time.monotonic() + 60
-        while not (acked.exists() and acked.read_text() and int(acked.read_text()) >= 3000):
+        while not (acked.exists() and int(acked.read_text()) >= 3000):
             if child.poll() is not None:
                 raise AssertionError(f"child died: {child.stderr.read().decode() if child.stderr else ''}")
             assert time.monotonic() < deadline, "child too slow"
@@ -304,7 +306,7 @@ def test_kill_9_mid_write_loses_nothing_and_duplicates_nothing(tmp_path: Path) -
     finally:
         if child.poll() is None:
             child.kill()
-    acknowledged = int(acked.read_text() or 0)
+    acknowledged = int(acked.read_text())
     with History(f"sqlite:///{tmp_path / 'h.sqlite'}") as history:
         stored = history.count("state_vectors")
         assert stored >= acknowledged >= 3000  # every acknowledged vector survived
