@@ -46,6 +46,7 @@ from mtrr_kg.store.graph import Endpoints
 from mtrr_kg.store.terms import (
     EXPORT_PREFIXES,
     bind_into_where,
+    cached_literal,
     check_iri,
     check_variable,
     from_ox,
@@ -225,13 +226,7 @@ class RemoteStore(GraphStore):
             return _iri(lexical)
         if kind == "bnode":
             return BNode(lexical)
-        language = value.get("xml:lang")
-        if language:
-            return Literal(lexical, lang=language)
-        datatype = value.get("datatype")
-        if datatype is None or datatype == _XSD_STRING:
-            return Literal(lexical)
-        return Literal(lexical, datatype=_iri(datatype))
+        return cached_literal(lexical, value.get("datatype") or _XSD_STRING, value.get("xml:lang"))
 
     def _results(self, content: bytes) -> dict[str, Any]:
         try:

@@ -35,6 +35,7 @@ __all__ = [
     "OxTerm",
     "RdfFormatInfo",
     "bind_into_where",
+    "cached_literal",
     "check_iri",
     "check_variable",
     "format_for_path",
@@ -121,17 +122,24 @@ def to_ox_quad(s: Node, p: Node, o: Node, g: Node | None) -> ox.Quad:
     return ox.Quad(subject, predicate, to_ox(o), to_ox_graph(g))
 
 
+@lru_cache(maxsize=65536)
+def cached_literal(value: str, datatype: str, language: str | None) -> Literal:
+    """An rdflib literal (``datatype`` ignored with a language; xsd:string gives a plain literal), cached."""
+    # rdflib's Literal constructor costs ~5 µs (it re-checks the datatype IRI and parses the value);
+    # results repeat many values (depths, speeds, headings, codenames), and literals are immutable.
+    if language:
+        return Literal(value, lang=language)
+    if datatype == _XSD_STRING:
+        return Literal(value)
+    return Literal(value, datatype=_uriref(datatype))
+
+
 def from_ox(term: object) -> Node:
     """Convert a pyoxigraph term to rdflib. ``xsd:string`` literals come back as plain literals."""
     if isinstance(term, ox.NamedNode):
         return _uriref(term.value)
     if isinstance(term, ox.Literal):
-        if term.language:
-            return Literal(term.value, lang=term.language)
-        datatype = term.datatype.value
-        if datatype == _XSD_STRING:
-            return Literal(term.value)
-        return Literal(term.value, datatype=_uriref(datatype))
+        return cached_literal(term.value, term.datatype.value, term.language)
     if isinstance(term, ox.BlankNode):
         return BNode(term.value)
     raise QueryError(f"unsupported term in a result: {term!r} (RDF-star triples are not supported)")
