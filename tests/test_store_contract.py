@@ -97,6 +97,12 @@ def test_load_bad_data_raises_and_stores_nothing(store: GraphStore) -> None:
     assert store.count() == 1
 
 
+def test_load_bytes_that_are_not_utf8_is_a_syntax_error(store: GraphStore) -> None:
+    with pytest.raises(RdfSyntaxError):
+        store.load(f'<{A}> <{P}> "caf'.encode() + b"\xe9" + f'" <{G1}> .\n'.encode())
+    assert store.count() == 0
+
+
 def test_unknown_format_is_a_config_error(store: GraphStore) -> None:
     with pytest.raises(ConfigError, match="unknown RDF format 'yaml'"):
         store.load("", format="yaml")

@@ -338,7 +338,10 @@ class RemoteStore(GraphStore):
         """Send RDF text; see the module docstring for how batches travel and what is atomic."""
         info = rdf_format(format)
         if self.virtuoso:
-            text = data.decode("utf-8") if isinstance(data, bytes) else data
+            try:
+                text = data.decode("utf-8") if isinstance(data, bytes) else data
+            except UnicodeDecodeError as exc:
+                raise RdfSyntaxError(f"{info.name} data is not UTF-8: {exc}") from exc
             data = _virtuoso_text(text)
         if self.endpoints.flavor == "oxigraph" and self.endpoints.store and not (info.datasets and graph):
             if info.datasets:
