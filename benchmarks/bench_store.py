@@ -38,11 +38,12 @@ import pyoxigraph as ox
 
 from mtrr_kg import vocab
 from mtrr_kg.model import StateVector
-from mtrr_kg.queries import run_select
+from mtrr_kg.queries import load_query, run_select
 from mtrr_kg.store import rdfmap
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.store.oxigraph import OxigraphStore, bind
 from mtrr_kg.store.writer import GraphWriter
 
 RESULTS = Path(__file__).resolve().parent / "results" / "store.md"
@@ -236,6 +237,23 @@ def reads(path: Path, n: int, runs: int) -> dict[str, float]:
             sizes.append(track(w))
             times.append((time.perf_counter() - started) * 1000.0)
         out["track"] = statistics.median(times)
+        # The engine alone (results left as pyoxigraph terms, no conversion to rdflib terms).
+        query = load_query("analyst/vehicle-track-10min")
+        engine: list[float] = []
+        for w in windows:
+            end = w + timedelta(minutes=10)
+            buckets = rdfmap.track_buckets("NTNU", w, end)
+            text = bind(
+                query.text,
+                query.bind(firstBucket=buckets[0], lastBucket=buckets[-1], start=w, end=end),
+            )
+            assert isinstance(graph, OxigraphStore)
+            started = time.perf_counter()
+            solutions = graph.store.query(text)
+            assert isinstance(solutions, ox.QuerySolutions)
+            list(solutions)
+            engine.append((time.perf_counter() - started) * 1000.0)
+        out["track_engine"] = statistics.median(engine)
         out["track_rows"] = statistics.median(sizes)
         out["track_unbucketed"] = timed(lambda: track(windows[0], "analyst/vehicle-track")) * 1000.0
         out["latest_aggregate"] = timed(lambda: graph.select(LATEST_BY_AGGREGATE)) * 1000.0
