@@ -17,8 +17,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -242,6 +242,29 @@ def start_virtuoso(server_binary: str, isql: str, folder: Path | None = None) ->
             shutil.rmtree(root, ignore_errors=True)
 
 
+# One server of each kind per test session, however many test modules import the fixtures: pytest
+# makes one session fixture per importing module, so they share the process through this registry
+# (reference-counted; the last teardown, at the end of the session, stops it).
+_RUNNING: dict[str, tuple[Server, ExitStack, list[int]]] = {}
+
+
+@contextmanager
+def _shared(kind: str, start: Callable[[], AbstractContextManager[Server]]) -> Iterator[Server]:
+    if kind not in _RUNNING:
+        stack = ExitStack()
+        server = stack.enter_context(start())
+        _RUNNING[kind] = (server, stack, [0])
+    server, stack, users = _RUNNING[kind]
+    users[0] += 1
+    try:
+        yield server
+    finally:
+        users[0] -= 1
+        if users[0] == 0:
+            del _RUNNING[kind]
+            stack.close()
+
+
 @pytest.fixture(scope="session")
 def oxigraph_server() -> Iterator[Server]:
     """A real ``oxigraph serve`` for the whole session (unavailable() when the binary is missing)."""
@@ -249,7 +272,7 @@ def oxigraph_server() -> Iterator[Server]:
     if binary is None:
         unavailable("the oxigraph server binary is not installed (pip install oxigraph)")
     try:
-        with start_oxigraph(binary) as server:
+        with _shared("oxigraph", lambda: start_oxigraph(binary)) as server:
             yield server
     except ServerError as exc:
         pytest.fail(str(exc))
@@ -262,7 +285,7 @@ def virtuoso_server() -> Iterator[Server]:
     if binaries is None:
         unavailable("Virtuoso is not installed (Debian: apt-get install virtuoso-opensource)")
     try:
-        with start_virtuoso(*binaries) as server:
+        with _shared("virtuoso", lambda: start_virtuoso(*binaries)) as server:
             yield server
     except ServerError as exc:
         pytest.fail(str(exc))
