@@ -13,7 +13,7 @@ import pytest
 from rdflib import BNode, Graph, Literal, URIRef
 from rdflib.namespace import XSD
 
-from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreUnavailable
+from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, StoreUnavailable
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store, parse_graph_url
 from mtrr_kg.store.oxigraph import OxigraphStore
@@ -457,3 +457,64 @@ def test_closed_store_refuses_use() -> None:
     store.close()
     with pytest.raises(Exception, match="closed"):
         store.count()
+
+
+def test_a_server_that_never_answers_times_out_as_unavailable() -> None:
+    import socket
+
+    with socket.socket() as listener:  # accepts connections (kernel backlog) but never replies
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(8)
+        port = listener.getsockname()[1]
+        url = f"oxigraph+http://127.0.0.1:{port}?timeout=0.5"
+        with (
+            open_graph_store(url) as store,
+            pytest.raises(StoreUnavailable, match=r"no answer to query within 0\.5 s"),
+        ):
+            store.ask("ASK {}")
+
+
+# --- HTTP outcomes mapped at the boundary (no network: httpx.MockTransport)
+def _mock_store(flavor: str, status: int, body: str, content_type: str = "text/plain") -> GraphStore:
+    import httpx
+
+    from mtrr_kg.store.remote import RemoteStore
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        return httpx.Response(status, text=body, headers={"Content-Type": content_type})
+
+    url = f"{flavor}+http://127.0.0.1:9"
+    endpoints = parse_graph_url(url)
+    assert endpoints is not None and not isinstance(endpoints, Path)
+    return RemoteStore(url, endpoints, transport=httpx.MockTransport(handler))
+
+
+@pytest.mark.parametrize(
+    ("flavor", "status", "body", "error", "message"),
+    [
+        (
+            "oxigraph",
+            400,
+            "error at 1:5: expected WHERE",
+            QueryError,
+            "oxigraph refused the query: error at 1:5",
+        ),
+        ("virtuoso", 500, "Virtuoso 37000 Error SP030: syntax error", QueryError, "SP030"),
+        ("virtuoso", 401, "Unauthorized", StoreError, 'GRANT SPARQL_UPDATE TO "SPARQL"'),
+        ("oxigraph", 503, "busy", StoreUnavailable, "unavailable (HTTP 503)"),
+        ("oxigraph", 500, "disk full", StoreError, "failed the query (HTTP 500): disk full"),
+        ("oxigraph", 200, "<html>not json</html>", StoreError, "not JSON"),
+    ],
+)
+def test_http_outcomes_are_mapped(
+    flavor: str, status: int, body: str, error: type[Exception], message: str
+) -> None:
+    with _mock_store(flavor, status, body) as store, pytest.raises(error) as caught:
+        store.select("SELECT * WHERE { ?s ?p ?o }")
+    assert message in str(caught.value)
+
+
+def test_ask_without_a_boolean_is_a_store_error() -> None:
+    store = _mock_store("oxigraph", 200, '{"head": {}}', "application/sparql-results+json")
+    with store, pytest.raises(StoreError, match="without a boolean"):
+        store.ask("ASK {}")
