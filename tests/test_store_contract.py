@@ -3,6 +3,7 @@ Virtuoso. The same cases run on each; real-server cases are marked ``real``."""
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 from collections.abc import Iterator
 from decimal import Decimal
@@ -10,6 +11,8 @@ from pathlib import Path
 
 import pyoxigraph as ox
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rdflib import BNode, Graph, Literal, URIRef
 from rdflib.namespace import XSD
 
@@ -518,3 +521,40 @@ def test_ask_without_a_boolean_is_a_store_error() -> None:
     store = _mock_store("oxigraph", 200, '{"head": {}}', "application/sparql-results+json")
     with store, pytest.raises(StoreError, match="without a boolean"):
         store.ask("ASK {}")
+
+
+# --- any value, bound, stays a value (property tests on the embedded engine)
+_TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=40)
+
+
+@settings(max_examples=150, deadline=None)
+@given(value=_TEXT)
+def test_any_literal_binds_as_one_value(value: str) -> None:
+    with open_graph_store("memory:") as store:
+        store.add([(A, P, Literal(value), G1), (B, P, Literal(value + "-other"), G1)])
+        rows = store.select("SELECT ?s WHERE { GRAPH ?g { ?s ?p ?o } }", {"g": G1, "o": Literal(value)})
+        assert rows == [{"s": A}]
+        store.update(
+            "DELETE { GRAPH ?g { ?s ?p ?o } } WHERE { GRAPH ?g { ?s ?p ?o } }", {"o": Literal(value)}
+        )
+        assert _objects(store, G1, B) == [Literal(value + "-other")]
+        assert store.count() == 1
+
+
+@settings(max_examples=150, deadline=None)
+@given(suffix=_TEXT)
+def test_any_iri_binds_harmlessly_or_is_refused(suffix: str) -> None:
+    with open_graph_store("memory:") as store:
+        store.add([(A, P, Literal("x"), G1)])
+        try:
+            rows = store.select("SELECT ?o WHERE { GRAPH ?g { ?s ?p ?o } }", {"s": URIRef(EX + suffix)})
+        except QueryError:
+            rows = None
+        assert rows in (None, [], [{"o": Literal("x")}])
+        if rows:
+            assert suffix == "a"
+        with contextlib.suppress(QueryError):
+            store.update(
+                "DELETE { GRAPH ?g { ?s ?p ?o } } WHERE { GRAPH ?g { ?s ?p ?o } }", {"s": URIRef(EX + suffix)}
+            )
+        assert store.count() == (0 if suffix == "a" else 1)
