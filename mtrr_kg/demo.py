@@ -56,7 +56,7 @@ def run_demo(
     *,
     plans: Sequence[Path] | None = None,
     fleet_path: Path | None = None,
-    step_seconds: float = 2.0,
+    step_seconds: float = 10.0,
     max_sim_seconds: float = 4 * 3600.0,
     on_step: Callable[[Station, SimFleet, str], None] | None = None,
     seed: int = 7,
@@ -72,6 +72,8 @@ def run_demo(
     bus = InProcessBus()
     bus.keep_log = False
     station = Station.open(bus, data=data, threaded_writer=False)
+    # Group-commit each simulation step's state vectors (nothing acknowledges them one by one here).
+    station.manager.intake_batch = 10_000
     sim = SimFleet(bus, vehicles, start_time=datetime.now(UTC), seed=seed)
     outcomes: list[MissionOutcome] = []
     try:
@@ -115,6 +117,7 @@ def _run_one(
         bus.pump()
         sim.step(step_seconds)
         bus.pump()
+        manager.flush_intake()
         station.writer.pump()
         if on_step is not None:
             on_step(station, sim, mission_id)

@@ -188,6 +188,9 @@ class MissionManager:
         #: When True, a store failure inside a transport handler propagates to the transport, so an
         #: MQTT message is left unacknowledged and redelivered (``mtrr serve``); otherwise it is logged.
         self.propagate_store_errors = False
+        #: State vectors group-committed together (1 = each committed as it arrives).
+        self.intake_batch = 1
+        self._intake: list[tuple[StateVector, str | None]] = []
 
     # ------------------------------------------------------------------ wiring
     def attach(self) -> None:
@@ -213,6 +216,7 @@ class MissionManager:
     def close(self) -> None:
         """Persist timings and flush the graph writer (shutdown)."""
         with self._lock:
+            self._flush_intake()
             self.persist_timings()
             self.writer.flush()
 
@@ -367,15 +371,7 @@ class MissionManager:
         watch.lap("subscribe")
 
         # --- publish the first actions
-        first: dict[str, str | None] = {}
-        for vv in vvs.values():
-            if mode == "full":
-                first[vv.codename] = self._dispatch_full(rt, vv)
-            else:
-                task = vv.pending_dispatch()
-                first[vv.codename] = task.task if task else None
-                if task is not None:
-                    self._dispatch(rt, vv)
+        first = self._dispatch(rt, list(vvs.values()))
         watch.lap("publish_first")
         laps = watch.finish()
         self._persist_start_timings(mission.mission_id, laps)
@@ -410,29 +406,40 @@ class MissionManager:
                 b.record_timing(mission_id, "start", sub, ms, now)
 
     # ------------------------------------------------------------------ dispatch
-    def _dispatch(self, rt: MissionRuntime, vv: VirtualVehicle) -> None:
-        """Publish the vehicle's current task, then record the dispatch."""
-        task = vv.mark_dispatched()
-        self.transport.publish(protocol.tasks_topic(vv.codename), protocol.task_message(task), qos=1)
-        now = self.clock()
-        with self.history.batch() as b:
-            b.record_dispatch(rt.mission_id, vv.vehicle.iri, task, now)
-            b.set_task_state(rt.mission_id, task.task, TaskState.DISPATCHED, now)
-
-    def _dispatch_full(self, rt: MissionRuntime, vv: VirtualVehicle) -> str | None:
-        """Full-plan mode: publish every task at once; the vehicle reports each in order."""
-        if not vv.tasks:
-            return None
-        self.transport.publish(
-            protocol.tasks_topic(vv.codename), protocol.full_plan_message(rt.mission_id, vv.tasks), qos=1
-        )
-        vv.dispatched = True
-        now = self.clock()
-        with self.history.batch() as b:
-            for task in vv.tasks:
-                b.record_dispatch(rt.mission_id, vv.vehicle.iri, task, now)
-                b.set_task_state(rt.mission_id, task.task, TaskState.DISPATCHED, now)
-        return vv.tasks[0].task
+    def _dispatch(self, rt: MissionRuntime, vvs: list[VirtualVehicle]) -> dict[str, str | None]:
+        """Publish each vehicle's pending work, its current task (task mode) or its whole plan (full
+        mode), then record every dispatch in one history commit. Returns codename → first task sent."""
+        sent: list[tuple[VirtualVehicle, list[Task]]] = []
+        first: dict[str, str | None] = {}
+        for vv in vvs:
+            if rt.mode == "full":
+                tasks = [t for t in vv.tasks[vv.cursor :] if not vv.states[t.task].is_final]
+                if vv.dispatched or not tasks:
+                    first[vv.codename] = None
+                    continue
+                self.transport.publish(
+                    protocol.tasks_topic(vv.codename), protocol.full_plan_message(rt.mission_id, tasks), qos=1
+                )
+                vv.dispatched = True
+                for t in tasks:
+                    vv.states[t.task] = TaskState.DISPATCHED
+            else:
+                if vv.pending_dispatch() is None:
+                    first[vv.codename] = None
+                    continue
+                task = vv.mark_dispatched()
+                self.transport.publish(protocol.tasks_topic(vv.codename), protocol.task_message(task), qos=1)
+                tasks = [task]
+            first[vv.codename] = tasks[0].task
+            sent.append((vv, tasks))
+        if sent:
+            now = self.clock()
+            with self.history.batch() as b:
+                for vv, tasks in sent:
+                    for t in tasks:
+                        b.record_dispatch(rt.mission_id, vv.vehicle.iri, t, now)
+                        b.set_task_state(rt.mission_id, t.task, TaskState.DISPATCHED, now)
+        return first
 
     # ------------------------------------------------------------------ activity 2: task reports
     def on_task_status(self, topic: str, payload: bytes) -> None:
@@ -530,7 +537,7 @@ class MissionManager:
             and rt.state is MissionState.ACTIVE
             and vv.pending_dispatch()
         ):
-            self._dispatch(rt, vv)
+            self._dispatch(rt, [vv])
         watch.lap("next_action")
         if ended:
             self._release(vv)
@@ -548,22 +555,45 @@ class MissionManager:
             return
         self._guard(self.handle_state_vector, vector)
 
-    def handle_state_vector(self, vector: StateVector) -> bool:
-        """Store a state vector in history (committed: acknowledged) and hand it to the graph writer,
-        which moves the vehicle's current state with its next flush. Returns False for a duplicate."""
+    def handle_state_vector(self, vector: StateVector) -> None:
+        """Take a state vector: it is committed to history (acknowledged) and handed to the graph
+        writer, which moves the vehicle's current state with its next flush.
+
+        With ``intake_batch`` > 1, vectors are group-committed: held until that many arrived or
+        :meth:`flush_intake` is called (the serve loop does every ``intake_delay`` seconds). Use it
+        only where vectors are not acknowledged one by one (QoS 0, the default): a held vector is not
+        yet durable. A repeated ``msg_id`` is stored once.
+        """
         with self._lock:
-            watch = Stopwatch()
-            mission_id = self._vehicle_mission.get(vector.vehicle)
-            stored = self.history.append_state_vectors([(vector, mission_id)]) == 1
-            watch.lap("history")
-            self.writer.notify()
-            watch.lap("graph")
-            if vector.salinity is not None:
-                # Salinity is a property of the same node (no second write, unlike the seed, where
-                # it took a separate ontology call); what is left here is the plume rules' hook.
-                watch.lap("salinity")
-            self.ledger.add(mission_id, "env_report", watch.finish())
-            return stored
+            self._intake.append((vector, self._vehicle_mission.get(vector.vehicle)))
+            if len(self._intake) >= self.intake_batch:
+                self._flush_intake()
+
+    def flush_intake(self) -> int:
+        """Commit the held state vectors; returns how many were new."""
+        with self._lock:
+            return self._flush_intake()
+
+    def _flush_intake(self) -> int:
+        if not self._intake:
+            return 0
+        batch, self._intake = self._intake, []
+        watch = Stopwatch()
+        stored = self.history.append_state_vectors(batch)
+        watch.lap("history")
+        self.writer.notify()
+        watch.lap("graph")
+        # Salinity is a property of the vector's node (no second write, unlike the seed, where it took
+        # a separate ontology call): nothing is spent on it here; the plume rules read it later.
+        watch.lap("salinity")
+        laps = watch.finish()
+        per_mission: dict[str | None, int] = {}
+        for _, mission_id in batch:
+            per_mission[mission_id] = per_mission.get(mission_id, 0) + 1
+        for mission_id, n in per_mission.items():
+            share = n / len(batch)
+            self.ledger.add(mission_id, "env_report", {k: v * share for k, v in laps.items()}, count=n)
+        return stored
 
     # ------------------------------------------------------------------ activity 4: events
     def on_event(self, topic: str, payload: bytes) -> None:
@@ -660,9 +690,8 @@ class MissionManager:
                     f"mission {mission_id!r} is {rt.state.value}: only a paused mission resumes"
                 )
             self._set_state(rt, MissionState.ACTIVE, "operator")
-            for vv in rt.vehicles.values():
-                if rt.mode == "task" and vv.pending_dispatch():
-                    self._dispatch(rt, vv)
+            if rt.mode == "task":
+                self._dispatch(rt, list(rt.vehicles.values()))
             self.notify("mission_resumed", mission_id, None, {})
             return rt.summary()
 
@@ -722,12 +751,7 @@ class MissionManager:
             if not vv.finished:
                 self._vehicle_mission[vv.codename] = mission_id
         if state is MissionState.ACTIVE:
-            for vv in vvs.values():
-                if vv.pending_dispatch():
-                    if mode == "full":
-                        self._dispatch_full(rt, vv)
-                    else:
-                        self._dispatch(rt, vv)
+            self._dispatch(rt, list(vvs.values()))
         self.notify("mission_restored", mission_id, None, rt.summary()["vehicles"])
         self._check_mission_end(rt)
 
@@ -783,6 +807,7 @@ class MissionManager:
             None,
             {v.codename: v.plan_state for v in rt.vehicles.values()},
         )
+        self._flush_intake()
         self.persist_timings()
         self.writer.flush()
 

@@ -79,11 +79,12 @@ class TimingLedger:
     def __init__(self) -> None:
         self._pending: dict[tuple[str | None, str, str], Aggregate] = defaultdict(Aggregate)
 
-    def add(self, mission: str | None, activity: str, laps: dict[str, float]) -> None:
+    def add(self, mission: str | None, activity: str, laps: dict[str, float], count: int = 1) -> None:
+        """Add one occurrence's laps, or the summed laps of ``count`` occurrences."""
         for sub, ms in laps.items():
             agg = self._pending[(mission, activity, sub)]
             agg.total_ms += ms
-            agg.count += 1
+            agg.count += count
 
     def drain(self) -> list[tuple[str | None, str, str, float, int]]:
         """Everything accumulated since the last drain, as (mission, activity, sub, total_ms, count)."""

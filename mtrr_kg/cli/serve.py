@@ -65,6 +65,19 @@ def setup_logging(fmt: str, level: str) -> None:
 @click.option(
     "--flush-interval", default=0.2, show_default=True, help="Graph writer: seconds before a partial batch."
 )
+@click.option(
+    "--intake-batch",
+    default=200,
+    show_default=True,
+    help="State vectors group-committed together (1 = one commit each; forced to 1 with --state-qos 1).",
+)
+@click.option(
+    "--state-qos",
+    type=click.Choice(["0", "1"]),
+    default="0",
+    show_default=True,
+    help="QoS of state vectors. With 1, each vector is acknowledged only once committed.",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -78,6 +91,8 @@ def command(
     client_id: str,
     batch_size: int,
     flush_interval: float,
+    intake_batch: int,
+    state_qos: str,
     log_format: str,
     log_level: str,
 ) -> None:
@@ -121,11 +136,17 @@ def command(
         transport.close()
         raise
     station.manager.propagate_store_errors = True
+    # A QoS 1 vector is acknowledged when its handler returns, so it must be committed by then.
+    station.manager.intake_batch = 1 if state_qos == "1" else max(1, intake_batch)
     log.info("serving on %s (restored: %s)", broker, ", ".join(station.restored) or "none")
     click.echo(f"mtrr serve: ready on {broker}", err=True)
     try:
-        while not stop.wait(1.0):
-            station.manager.persist_timings()
+        ticks = 0
+        while not stop.wait(0.05):
+            station.manager.flush_intake()
+            ticks += 1
+            if ticks % 20 == 0:
+                station.manager.persist_timings()
     finally:
         t0 = time.perf_counter()
         station.close()
