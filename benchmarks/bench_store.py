@@ -319,13 +319,13 @@ def main(argv: list[str] | None = None) -> None:
         t_srv_raw = t_srv_pipe = t_seed = math.nan
         if not args.no_server:
             with oxigraph_server(root / "srv-raw") as server:
-                remote = open_graph_store(server.url)
+                remote = open_graph_store(f"{server.url}?timeout=900")
                 t_srv_raw = timed(lambda: remote.load(text, "nquads"))
                 remote.close()
             rows.append(("server: raw load, one Graph Store POST of everything", n / t_srv_raw))
             with oxigraph_server(root / "srv-ours") as server:
                 h = History(f"sqlite:///{root / 'srv.sqlite'}")
-                remote = open_graph_store(server.url)
+                remote = open_graph_store(f"{server.url}?timeout=900")
                 t_srv_pipe = ours_pipelined(h, remote, vectors)
                 assert count_vectors(remote) == n
                 remote.close()
@@ -398,9 +398,9 @@ def main(argv: list[str] | None = None) -> None:
         say("compare paths measured minutes apart in the same run.")
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"\nwritten to {args.out}")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text("\n".join(lines) + "\n", encoding="utf-8")  # what was measured, even on failure
+        print(f"\nwritten to {args.out}")
 
 
 if __name__ == "__main__":

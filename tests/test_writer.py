@@ -23,7 +23,10 @@ from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
 from tests.conftest import REPO
-from tests.test_history import AUV, T0, USV, started, vector
+from tests.servers import Server, oxigraph_server
+from tests.test_history import AUV, T0, USV, db_url, started, vector
+
+__all__ = ["db_url", "oxigraph_server"]  # fixtures used here
 
 COUNT_SV = f"""SELECT (COUNT(?sv) AS ?n) (COUNT(DISTINCT ?sv) AS ?d)
 WHERE {{ GRAPH ?g {{ ?sv a <{vocab.StateVector}> }} }}"""
@@ -348,3 +351,41 @@ def test_bench_store_smoke(tmp_path: Path) -> None:
     )
     text = out.read_text()
     assert "| **embedded: ours end to end" in text and "where every vehicle is now" in text
+
+
+def test_the_writer_runs_on_every_history_back_end(db_url: str, graph: GraphStore) -> None:
+    with History(db_url) as h:
+        m = started(h)
+        h.append_state_vectors([(vector(n), "m1") for n in range(120)])
+        h.set_task_state("m1", m.actions[0].iri, TaskState.RUNNING, T0)
+        w = GraphWriter(h, graph, batch_size=50)
+        assert w.backlog == 0 and h.watermark("graph") == h.journal_head()
+        assert sv_count(graph) == (120, 120)
+        assert pointers(graph) == {AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-119"))}
+
+
+def test_the_writer_feeds_a_real_oxigraph_server(oxigraph_server: Server, history: History) -> None:
+    remote = open_graph_store(oxigraph_server.url)
+    try:
+        remote.clear()
+        m = started(history)
+        history.append_state_vectors([(vector(n), "m1") for n in range(300)])
+        history.append_state_vectors([(vector(n, vehicle="USV1"), "m1") for n in (3, 1)])
+        history.set_mission_state("m1", MissionState.PAUSED, T0)
+        w = GraphWriter(history, remote, batch_size=100)
+        assert w.stats.entries == history.journal_head()
+        history.set_watermark("graph", 0)
+        GraphWriter(history, remote)  # a replay over HTTP adds nothing either
+        assert sv_count(remote) == (302, 302)
+        assert pointers(remote) == {
+            AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-299")),
+            USV.iri: str(vocab.data_iri("sv", "USV1", "sv-3")),
+        }
+        rows = remote.select(
+            "SELECT ?s WHERE { GRAPH ?g { ?m ?p ?s } }",
+            {"g": vocab.mission_graph("m1"), "m": URIRef(m.iri), "p": vocab.missionState},
+        )
+        assert [r["s"] for r in rows] == [vocab.MissionPaused]
+    finally:
+        remote.clear()
+        remote.close()

@@ -186,29 +186,33 @@ class GraphWriter:
         """Write one batch (``limit`` entries, default ``batch_size``) past the watermark, if any;
         returns the number of entries written.
 
-        Raises StoreError (counted in ``stats``) when the graph refuses; the watermark stays put.
+        Raises StoreError (counted in ``stats``) when the graph or the history refuses; the watermark
+        stays put.
         """
         with self._lock:
-            entries = self.history.journal_after(self.watermark, limit or self.batch_size)
-            if not entries:
-                return 0
-            started = _time.perf_counter()
             try:
-                self._apply(entries)
-            except StoreError as exc:
+                return self._pump(limit or self.batch_size)
+            except MtrrError as exc:
                 self._failures += 1
                 self.stats.errors += 1
                 self.stats.last_error = str(exc)
                 raise
-            self._failures = 0
-            self.watermark = entries[-1].seq
-            self.stats.batches += 1
-            self.stats.entries += len(entries)
-            self.stats.last_flush_ms = (_time.perf_counter() - started) * 1000.0
-            with self._cv:
-                self._pending = max(0, self._pending - len(entries))
-            self._checkpoint(force=self.graph.durable_writes)
-            return len(entries)
+
+    def _pump(self, limit: int) -> int:
+        entries = self.history.journal_after(self.watermark, limit)
+        if not entries:
+            return 0
+        started = _time.perf_counter()
+        self._apply(entries)
+        self._failures = 0
+        self.watermark = entries[-1].seq
+        self.stats.batches += 1
+        self.stats.entries += len(entries)
+        self.stats.last_flush_ms = (_time.perf_counter() - started) * 1000.0
+        with self._cv:
+            self._pending = max(0, self._pending - len(entries))
+        self._checkpoint(force=self.graph.durable_writes)
+        return len(entries)
 
     def flush(self) -> int:
         """Write everything pending (mission end, shutdown) and persist the watermark durably.
@@ -342,6 +346,7 @@ class GraphWriter:
         if self._thread is not None and self._thread.is_alive():
             return
         self._stopping.clear()
+        self.history.add_journal_listener(self.notify)  # again, after a stop()
         self._thread = threading.Thread(target=self._run, name=f"graph-writer-{self.name}", daemon=True)
         self._thread.start()
         with self._cv:
@@ -380,11 +385,7 @@ class GraphWriter:
             try:
                 while self.pump(self.max_batch) >= self.batch_size and not self._stopping.is_set():
                     pass
-            except MtrrError as exc:
-                if not isinstance(exc, StoreError):
-                    self.stats.errors += 1
-                    self.stats.last_error = str(exc)
-                    self._failures += 1
+            except MtrrError as exc:  # counted by pump()
                 delay = self.retry_delay
                 log.warning("graph writer %s: write failed, retrying in %.2fs: %s", self.name, delay, exc)
                 self._stopping.wait(delay)

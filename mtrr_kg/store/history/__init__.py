@@ -638,9 +638,10 @@ class History:
 
     # --- journal listeners ---
     def add_journal_listener(self, fn: Callable[[int], None]) -> None:
-        """Call ``fn(n)`` after each commit that appended ``n`` journal entries."""
+        """Call ``fn(n)`` after each commit that appended ``n`` journal entries (once per ``fn``)."""
         with self._listeners_lock:
-            self._listeners.append(fn)
+            if fn not in self._listeners:
+                self._listeners.append(fn)
 
     def remove_journal_listener(self, fn: Callable[[int], None]) -> None:
         with self._listeners_lock:
