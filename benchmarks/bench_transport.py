@@ -221,10 +221,52 @@ def completed_to_next_task(
     }
 
 
+def linear_plan(mission_id: str, codename: str, n_tasks: int) -> str:
+    """Turtle for a mission giving one vehicle (of examples/fleet.ttl) ``n_tasks`` high-level TRANSITs."""
+    lines = [
+        "@prefix mtrr: <https://w3id.org/mtrr#> .",
+        "@prefix fleet: <https://example.org/trondheim/fleet/> .",
+        f"@prefix m: <https://example.org/bench/{mission_id}/> .",
+        f'm:mission a mtrr:Mission ; mtrr:missionId "{mission_id}" ; mtrr:hasPlan m:plan ;',
+        f"    mtrr:assignedVehicle fleet:{codename} .",
+        "m:plan a mtrr:MissionPlan ; mtrr:hasAction "
+        + ", ".join(f"m:a{i}" for i in range(1, n_tasks + 1))
+        + " .",
+    ]
+    lines += [
+        f"m:a{i} a mtrr:HighLevelAction ; mtrr:taskType mtrr:TRANSIT ; mtrr:assignedTo fleet:{codename} ;"
+        f" mtrr:sequence {i} ."
+        for i in range(1, n_tasks + 1)
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def manager_handover(url: str, n_tasks: int = 300) -> dict[str, float]:
+    """COMPLETED → next task through the broker with the real manager (memory graph, SQLite history)."""
+    from mtrr_kg.station import Station
+
+    with tempfile.TemporaryDirectory() as tmp:
+        holder: list[Station] = []
+
+        def start_manager(transport: MqttTransport) -> Callable[[], None]:
+            holder.append(Station.open(transport, data=tmp, graph_url="memory:"))
+            return holder[0].close
+
+        fleet = (Path(__file__).resolve().parent.parent / "examples" / "fleet.ttl").read_text()
+
+        def start_mission() -> None:
+            result = holder[0].manager.start_mission(linear_plan("handover", "NTNU", n_tasks), fleet)
+            if not result.accepted:
+                raise RuntimeError(result.explain())
+
+        return completed_to_next_task(url, start_manager, start_mission, "NTNU", n_tasks, timeout=120)
+
+
 def main() -> None:
     """Run the transport benchmarks on a private broker and print the figures as JSON."""
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp, running_mosquitto(Path(tmp)) as broker:
+        results["completed_to_next_task_real_manager"] = manager_handover(broker.url)
         results["parse_state_vector"] = parse_cost()
         for qos in (0, 1):
             results[f"round_trip_qos{qos}"] = round_trip(broker.url, qos)
