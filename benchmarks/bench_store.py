@@ -382,6 +382,7 @@ def main(argv: list[str] | None = None) -> None:
                 r["track"],
                 "≤ 50",
             ),
+            ("the same, engine time alone (results left as pyoxigraph terms)", r["track_engine"], ""),
             (
                 "for comparison: the same window without buckets (`analyst/vehicle-track`)",
                 r["track_unbucketed"],
