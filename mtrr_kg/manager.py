@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
@@ -55,6 +56,16 @@ from mtrr_kg.model import (
 )
 from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
 from mtrr_kg.queries import load_query, run_update
+from mtrr_kg.registry import (
+    NO_MISSION,
+    Availability,
+    AvailabilityPolicy,
+    AvailabilityTracker,
+    Transition,
+    read_fleet_graph,
+    remove_description,
+    vehicle_row,
+)
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
@@ -82,14 +93,42 @@ class StartResult:
     report: ValidationReport | None = None
     timings: Mapping[str, float] = field(default_factory=dict)
     first_tasks: Mapping[str, str | None] = field(default_factory=dict)  # codename → task id
+    #: Codenames a pending start waits for (asked for a fresh state); empty once decided.
+    pending: tuple[str, ...] = ()
+    #: Codenames left out of a started mission because they were unavailable (``drop`` policy).
+    dropped: tuple[str, ...] = ()
+    #: codename → availability of each assigned vehicle when the start was decided (when checked).
+    availability: Mapping[str, str] = field(default_factory=dict)
 
     def explain(self) -> str:
-        """A human explanation: the validation problems, or what was dispatched."""
+        """A human explanation: the validation problems, or what was dispatched, or what it waits for."""
+        avail = ", ".join(f"{v} {a}" for v, a in sorted(self.availability.items()))
+        if self.pending:
+            return (
+                f"mission {self.mission_id!r} waits for a fresh state from {', '.join(self.pending)} "
+                f"(asked; availability: {avail})"
+            )
         if self.accepted:
             sent = ", ".join(f"{v}: {t or 'nothing'}" for v, t in sorted(self.first_tasks.items()))
-            return f"mission {self.mission_id!r} started; first tasks: {sent}"
+            text = f"mission {self.mission_id!r} started; first tasks: {sent}"
+            if self.dropped:
+                text += f"; started without {', '.join(self.dropped)} (unavailable)"
+            return text + (f"; availability: {avail}" if avail else "")
         text = f"mission {self.mission_id!r} refused:" if self.mission_id else "mission refused:"
         return "\n".join([text, *(f"  - {r}" for r in self.reasons)])
+
+
+@dataclass
+class _Wait:
+    """Something waiting for vehicles to answer a REPORT_STATE request: a pending start or a
+    ``fleet status --refresh``. ``resolve`` runs once, under the lock, when every vehicle is available
+    or the deadline has passed."""
+
+    vehicles: frozenset[str]  # codenames
+    deadline: datetime
+    resolve: Callable[[], None]
+    mission_id: str | None = None  # a pending start's mission
+    vehicle_iris: frozenset[str] = frozenset()
 
 
 @dataclass
@@ -155,6 +194,10 @@ class MissionManager:
             caller drives with ``writer.pump()``/``flush()`` (tests) or ``start()`` (serve).
         mode: default assignment mode, ``task`` (one task at a time, the trial's mode) or ``full``.
         clock: the time source (tests pass a fake one).
+        availability: when given, a start first checks that every assigned vehicle is available
+            (docs/fleet.md) with this policy; None (default) starts without the check. Availability
+            is tracked either way (``fleet_status``, ``vehicle_*`` notifications), with the default
+            policy's windows when None.
     """
 
     def __init__(
@@ -166,6 +209,7 @@ class MissionManager:
         writer: GraphWriter | None = None,
         mode: Mode = "task",
         clock: Clock = utcnow,
+        availability: AvailabilityPolicy | None = None,
     ) -> None:
         self.graph = graph
         self.history = history
@@ -191,6 +235,10 @@ class MissionManager:
         #: State vectors group-committed together (1 = each committed as it arrives).
         self.intake_batch = 1
         self._intake: list[tuple[StateVector, str | None]] = []
+        #: The start's availability check (None: no check) and every vehicle's availability.
+        self.availability = availability
+        self.registry = AvailabilityTracker(availability)
+        self._waits: list[_Wait] = []
 
     # ------------------------------------------------------------------ wiring
     def attach(self) -> None:
@@ -231,8 +279,174 @@ class MissionManager:
             if not report.conforms:
                 raise MissionRefused("the fleet description does not conform:\n" + report.text())
             vehicles = parse_fleet(fleet)
+            if not vehicles:
+                raise MissionRefused("the fleet description describes no vehicle (mtrr:Vehicle, AUV, USV)")
             self._store_fleet(fleet, vehicles)
+            self.graph.flush()  # the registry must survive a restart of the embedded store
+            names = sorted(v.codename for v in vehicles.values())
+            self.notify("fleet_loaded", None, None, {"vehicles": names})
             return vehicles
+
+    def load_registry(self) -> dict[str, Vehicle]:
+        """Reload the registry from the fleet graph (on start-up, by :meth:`restore`): every vehicle
+        described there is known again, so plans may name it without a fleet. Returns the vehicles."""
+        with self._lock:
+            desc = read_fleet_graph(self.graph)
+            try:
+                vehicles = parse_fleet(desc)
+            except InputError as exc:
+                log.error("the fleet graph holds an unreadable vehicle description: %s", exc)
+                return {}
+            self._remember_fleet(desc, vehicles)
+            return vehicles
+
+    def registered(self, codename: str) -> Vehicle:
+        """The registry's vehicle ``codename``; MissionError naming the known ones when unknown."""
+        with self._lock:
+            for v in self.fleet.values():
+                if v.codename == codename:
+                    return v
+            known = ", ".join(sorted(v.codename for v in self.fleet.values())) or "none"
+            raise MissionError(f"no vehicle {codename!r} in the fleet registry (known: {known})")
+
+    def remove_vehicle(self, codename: str) -> Vehicle:
+        """Remove a vehicle from the registry (fleet graph and memory); returns its record.
+
+        Raises :class:`MissionError` when it is unknown, or in an active mission or a pending start
+        (abort its plan first)."""
+        with self._lock:
+            vehicle = self.registered(codename)
+            busy = self._vehicle_mission.get(codename) or next(
+                (w.mission_id for w in self._waits if w.mission_id and vehicle.iri in w.vehicle_iris), None
+            )
+            if busy is not None:
+                raise MissionError(
+                    f"vehicle {codename} is in active mission {busy!r}: abort its plan before removing it"
+                )
+            remove_description(self.graph, vehicle.iri)
+            self.graph.flush()
+            self._fleet_graph.remove((URIRef(vehicle.iri), None, None))
+            del self.fleet[vehicle.iri]
+            self.codename_iris.pop(codename, None)
+            self.notify("vehicle_removed", None, codename, {"iri": vehicle.iri})
+            return vehicle
+
+    def fleet_list(self) -> list[dict[str, Any]]:
+        """Every registered vehicle: codename, type, capabilities, planning level, last seen,
+        availability (evaluated now) and active mission."""
+        with self._lock:
+            now = self.clock()
+            return [self._fleet_row(v, now) for v in sorted(self.fleet.values(), key=lambda v: v.codename)]
+
+    def fleet_show(self, codename: str) -> dict[str, Any]:
+        """One vehicle's registry entry, with its outstanding request and its description (Turtle)."""
+        with self._lock:
+            vehicle = self.registered(codename)
+            row = self._fleet_row(vehicle, self.clock())
+            deadline = self.registry.deadline(codename)
+            row["request_deadline"] = None if deadline is None else protocol.format_time(deadline)
+            desc = Graph()
+            desc.bind("mtrr", vocab.MTRR_NS)
+            for triple in self._fleet_graph.triples((URIRef(vehicle.iri), None, None)):
+                desc.add(triple)
+            row["description"] = desc.serialize(format="turtle")
+            return row
+
+    def fleet_status(
+        self, *, refresh: bool = False, on_done: Callable[[list[dict[str, Any]]], None] | None = None
+    ) -> list[dict[str, Any]] | None:
+        """Availability of every registered vehicle now (the rows of :meth:`fleet_list`).
+
+        With ``refresh``, every vehicle that is not available is asked for a fresh state
+        (``REPORT_STATE``); if any was asked and ``on_done`` is given, returns None and calls
+        ``on_done`` with the rows once all of them answered or the request timeout passed (on
+        :meth:`tick`). Never blocks."""
+        with self._lock:
+            now = self.clock()
+            ask = [
+                v.codename
+                for v in self.fleet.values()
+                if self.registry.state(v.codename, now) is not Availability.AVAILABLE
+            ]
+            if refresh and ask:
+                self.request_state(ask)
+                if on_done is not None:
+                    done = on_done
+                    self._waits.append(
+                        _Wait(
+                            frozenset(ask),
+                            now + self.registry.request_timeout,
+                            lambda: done(self.fleet_list()),
+                        )
+                    )
+                    return None
+            return self.fleet_list()
+
+    def request_state(self, codenames: Iterable[str], mission_id: str | None = None) -> None:
+        """Ask each vehicle for a state vector now: ``REPORT_STATE`` on its control topic, with
+        ``mission_id`` (default: its active mission, else ``"-"``); its request timeout starts."""
+        with self._lock:
+            now = self.clock()
+            for codename in codenames:
+                mid = mission_id or self._vehicle_mission.get(codename) or NO_MISSION
+                self.transport.publish(
+                    protocol.control_topic(codename), protocol.control_message(mid, "REPORT_STATE"), qos=1
+                )
+                self.registry.asked(codename, now)
+
+    def tick(self, now: datetime | None = None) -> list[Transition]:
+        """Let time pass (``mtrr serve`` calls it every 50 ms; tests with their clock's time): notify
+        every availability change (available → stale, asked → unreachable) and resolve the waits
+        whose vehicles all answered or whose deadline passed — a pending start completes or is
+        refused here. Returns the transitions."""
+        with self._lock:
+            now = now if now is not None else self.clock()
+            transitions = self.registry.tick(now)
+            for t in transitions:
+                self._notify_transition(t)
+            self._check_waits(now)
+            return transitions
+
+    def _fleet_row(self, vehicle: Vehicle, now: datetime) -> dict[str, Any]:
+        codename = vehicle.codename
+        return vehicle_row(
+            vehicle,
+            self.registry.state(codename, now),
+            self.registry.contacts.get(codename),
+            self._vehicle_mission.get(codename),
+        )
+
+    def _heard(self, codename: str) -> None:
+        """A message from ``codename`` arrived: it is available; waits on it may resolve."""
+        now = self.clock()
+        t = self.registry.seen(codename, now)
+        if t is not None:
+            self._notify_transition(t)
+            if self._waits:
+                self._check_waits(now)
+
+    def _notify_transition(self, t: Transition) -> None:
+        self.notify(
+            f"vehicle_{t.after.value}",
+            self._vehicle_mission.get(t.codename),
+            t.codename,
+            {
+                "before": t.before.value,
+                "last_seen": None if t.last_seen is None else protocol.format_time(t.last_seen),
+            },
+        )
+
+    def _check_waits(self, now: datetime) -> None:
+        for w in list(self._waits):
+            if w not in self._waits:  # resolved by a nested call
+                continue
+            answered = all(self.registry.state(c, now) is Availability.AVAILABLE for c in w.vehicles)
+            if answered or now >= w.deadline:
+                self._waits.remove(w)
+                try:
+                    w.resolve()
+                except Exception:  # a wait must never break the transport thread or the tick
+                    log.exception("resolving the wait for %s failed", ", ".join(sorted(w.vehicles)))
 
     def _store_fleet(self, fleet: Graph, vehicles: Mapping[str, Vehicle]) -> None:
         described = Graph()
@@ -256,6 +470,7 @@ class MissionManager:
         fleet: Graph | str | Path | None = None,
         *,
         mode: Mode | None = None,
+        on_done: Callable[[StartResult], None] | None = None,
     ) -> StartResult:
         """Start a mission, in the seed's order: validate (shapes + preconditions), store coordinates,
         plan and vehicles in the graph (one commit) and in history, build a virtual vehicle per
@@ -265,12 +480,25 @@ class MissionManager:
         fleet, the vehicles must be known from an earlier ``load_fleet`` or start. A refusal is
         returned (``accepted`` False, with reasons), never raised; unreadable input raises
         :class:`~mtrr_kg.errors.InputError`.
+
+        With an :attr:`availability` policy, the start first checks every assigned vehicle
+        (docs/fleet.md). When some is not available, the start does not wait: it asks those
+        vehicles for a fresh state and returns a *pending* result (``pending`` names them). The
+        start is then decided, without blocking anyone, when their answers arrive (on the transport's
+        thread) or when :meth:`tick` finds the request timeout passed: it starts (perhaps without the
+        unavailable vehicles, under the ``drop`` policy) or is refused, and ``on_done`` is called with
+        the final result. ``on_done`` is called only for a pending start.
         """
         with self._lock:
-            return self._start(plan, fleet, mode or self.mode)
+            return self._start(plan, fleet, mode or self.mode, on_done)
 
     def _start(
-        self, plan_in: Graph | str | Path, fleet_in: Graph | str | Path | None, mode: Mode
+        self,
+        plan_in: Graph | str | Path,
+        fleet_in: Graph | str | Path | None,
+        mode: Mode,
+        on_done: Callable[[StartResult], None] | None = None,
+        waited_ms: float | None = None,
     ) -> StartResult:
         watch = Stopwatch()
         now = self.clock()
@@ -288,13 +516,20 @@ class MissionManager:
             for triple in fleet:
                 known.add(triple)
         state = PreconditionState(
-            used_mission_ids=frozenset({m.mission_id for m in self.history.missions()} | set(self.missions)),
+            used_mission_ids=frozenset(
+                {m.mission_id for m in self.history.missions()}
+                | set(self.missions)
+                | {w.mission_id for w in self._waits if w.mission_id}
+            ),
             busy_vehicles={
-                iri: mid
-                for mid, rt in self.missions.items()
-                if rt.state.is_active
-                for iri, vv in rt.vehicles.items()
-                if not vv.finished
+                **{iri: w.mission_id for w in self._waits if w.mission_id for iri in w.vehicle_iris},
+                **{
+                    iri: mid
+                    for mid, rt in self.missions.items()
+                    if rt.state.is_active
+                    for iri, vv in rt.vehicles.items()
+                    if not vv.finished
+                },
             },
         )
         report = validate_plan(plan, known, state=state)
@@ -313,6 +548,20 @@ class MissionManager:
             )
         vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles}
         watch.lap("validate")
+
+        # --- availability (SWARMs 4.2.1): each assigned vehicle heard from recently, else asked
+        dropped: tuple[str, ...] = ()
+        avail: dict[str, str] = {}
+        if self.availability is not None:
+            checked = self._check_availability(
+                mission, vehicles, plan, fleet, mode, on_done, waited_ms, report
+            )
+            if isinstance(checked, StartResult):
+                return checked
+            dropped, avail = checked
+        watch.lap("availability")
+        if waited_ms is not None:
+            watch.laps["availability"] += waited_ms
 
         # --- store: coordinates, plan, vehicles in the graph, one commit
         mgraph = vocab.mission_graph(mission.mission_id)
@@ -359,7 +608,13 @@ class MissionManager:
         watch.lap("store_plan")
 
         # --- parse vehicles: one virtual vehicle each, by the dispatch query
-        vvs = build_virtual_vehicles(self.graph, mission.mission_id, vehicles)
+        if dropped:
+            self._drop_vehicles(mission, vehicles, dropped, avail)
+        vvs = build_virtual_vehicles(
+            self.graph,
+            mission.mission_id,
+            {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
+        )
         rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs)
         watch.lap("parse_vehicles")
 
@@ -383,7 +638,97 @@ class MissionManager:
         )
         self.writer.notify()
         self._check_mission_end(rt)
-        return StartResult(mission.mission_id, True, (), report, laps, first)
+        return StartResult(
+            mission.mission_id, True, (), report, laps, first, dropped=dropped, availability=avail
+        )
+
+    def _check_availability(
+        self,
+        mission: Mission,
+        vehicles: Mapping[str, Vehicle],
+        plan: Graph,
+        fleet: Graph | None,
+        mode: Mode,
+        on_done: Callable[[StartResult], None] | None,
+        waited_ms: float | None,
+        report: ValidationReport,
+    ) -> StartResult | tuple[tuple[str, ...], dict[str, str]]:
+        """The start's availability step: ``(dropped codenames, availability)`` to go on, or the
+        pending or refused result to return. First pass (``waited_ms`` None): vehicles not available
+        are asked and a wait is registered, whose resolution runs the start again with ``waited_ms``."""
+        now = self.clock()
+        states = {v.codename: self.registry.state(v.codename, now) for v in vehicles.values()}
+        avail = {c: s.value for c, s in states.items()}
+        missing = sorted(c for c, s in states.items() if s is not Availability.AVAILABLE)
+        if not missing:
+            return (), avail
+        policy = self.registry.policy
+        if waited_ms is None:
+            self.request_state(missing, mission.mission_id)
+            t0 = time.perf_counter()
+
+            def resolve() -> None:
+                result = self._start(plan, fleet, mode, None, (time.perf_counter() - t0) * 1000.0)
+                if on_done is not None:
+                    on_done(result)
+
+            self._waits.append(
+                _Wait(
+                    frozenset(missing),
+                    now + self.registry.request_timeout,
+                    resolve,
+                    mission.mission_id,
+                    frozenset(vehicles),
+                )
+            )
+            self.notify(
+                "mission_waiting",
+                mission.mission_id,
+                None,
+                {"vehicles": missing, "availability": avail, "timeout_s": policy.request_timeout},
+            )
+            return StartResult(
+                mission.mission_id, False, (), report, pending=tuple(missing), availability=avail
+            )
+        reasons = []
+        for c in missing:
+            last = self.registry.contacts.get(c)
+            seen = (
+                f"last seen {protocol.format_time(last.last_seen)}"
+                if last is not None and last.last_seen is not None
+                else "never seen by this manager"
+            )
+            reasons.append(
+                f"vehicle {c} is {avail[c]}: no state vector or status within {policy.request_timeout:g} s "
+                f"of a REPORT_STATE request ({seen}; freshness window {policy.freshness:g} s)"
+            )
+        if policy.on_unavailable == "drop" and len(missing) < len(states):
+            return tuple(missing), avail
+        if policy.on_unavailable == "drop":
+            reasons.append("no vehicle of the mission is available: nothing to start")
+        return replace(self._refused(mission.mission_id, reasons, report), availability=avail)
+
+    def _drop_vehicles(
+        self,
+        mission: Mission,
+        vehicles: Mapping[str, Vehicle],
+        dropped: tuple[str, ...],
+        avail: Mapping[str, str],
+    ) -> None:
+        """Start without ``dropped`` (``drop`` policy): their actions are SKIPPED, the operator told."""
+        iris = {iri for iri, v in vehicles.items() if v.codename in dropped}
+        now = self.clock()
+        with self.history.batch() as b:
+            for action in mission.actions:
+                if action.vehicle in iris:
+                    b.set_task_state(mission.mission_id, action.iri, TaskState.SKIPPED, now)
+        for codename in dropped:
+            self.notify(
+                "vehicle_dropped",
+                mission.mission_id,
+                codename,
+                {"availability": avail.get(codename), "reason": "unavailable when the mission started"},
+            )
 
     def _remember_fleet(self, desc: Graph, vehicles: Mapping[str, Vehicle]) -> None:
         for iri in vehicles:
@@ -462,6 +807,7 @@ class MissionManager:
 
     def _task_status(self, r: TaskStatusReport) -> str:
         watch = Stopwatch()
+        self._heard(r.vehicle)
         rt = self.missions.get(r.mission)
         vv = rt.by_codename(r.vehicle) if rt else None
         task = vv.task(r.task) if vv else None
@@ -568,6 +914,7 @@ class MissionManager:
             self._intake.append((vector, self._vehicle_mission.get(vector.vehicle)))
             if len(self._intake) >= self.intake_batch:
                 self._flush_intake()
+            self._heard(vector.vehicle)
 
     def flush_intake(self) -> int:
         """Commit the held state vectors; returns how many were new."""
@@ -608,6 +955,7 @@ class MissionManager:
     def handle_event(self, event: EventReport) -> bool:
         """Store a vehicle's event report and notify the operator. Returns False for a duplicate."""
         with self._lock:
+            self._heard(event.vehicle)
             watch = Stopwatch()
             mission_id = self._vehicle_mission.get(event.vehicle)
             if not self.history.append_event(event, mission_id):
@@ -704,9 +1052,11 @@ class MissionManager:
 
     # ------------------------------------------------------------------ restart
     def restore(self) -> list[str]:
-        """Reload every active (or paused) mission from history and the graph, and continue: a
-        current task without a dispatch record is sent now. Returns the restored mission ids."""
+        """Reload the fleet registry from the fleet graph and every active (or paused) mission from
+        history and the graph, and continue: a current task without a dispatch record is sent now.
+        Returns the restored mission ids."""
         with self._lock:
+            self.load_registry()
             restored: list[str] = []
             for rec in self.history.missions([MissionState.ACTIVE, MissionState.PAUSED]):
                 if rec.id in self.missions:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 SUB_ACTIVITIES: dict[str, tuple[str, ...]] = {
     "start": (
         "validate",
+        "availability",  # the fleet registry check, waiting for REPORT_STATE answers included
         "store_coordinates",
         "store_plan",
         "store_vehicles",
