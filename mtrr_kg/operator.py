@@ -18,7 +18,8 @@ from typing import Any
 
 from mtrr_kg import protocol
 from mtrr_kg.errors import MessageError, MtrrError, TransportError
-from mtrr_kg.manager import MissionManager
+from mtrr_kg.manager import MissionManager, Mode, StartResult
+from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import CommandRejected, OperatorCommand, Reply
 from mtrr_kg.transport.base import Subscription, Transport
 
@@ -32,7 +33,13 @@ class CommandChannel:
 
     Commands: ``start`` (``plan`` Turtle text, optional ``fleet`` Turtle text and ``mode``),
     ``abort`` (``mission``, optional ``vehicle``), ``pause``, ``resume``, ``status`` (optional
-    ``mission``), ``list``. A refused start is a reply with ``ok`` false and the explanation.
+    ``mission``), ``list``; the fleet registry's ``fleet_load`` (``fleet`` Turtle text),
+    ``fleet_list``, ``fleet_show`` and ``fleet_remove`` (``vehicle`` codename), ``fleet_status``
+    (optional ``refresh`` true). A refused start is a reply with ``ok`` false and the explanation.
+
+    A start that waits for vehicles to answer a state request, and ``fleet_status`` with
+    ``refresh``, are replied to later, when the manager decides them (on an answer or on its tick):
+    the channel never blocks the transport's thread.
     """
 
     def __init__(self, manager: MissionManager, transport: Transport) -> None:
@@ -46,6 +53,11 @@ class CommandChannel:
             "resume": lambda c: self.manager.resume(_need_mission(c)),
             "status": self._status,
             "list": self._status,
+            "fleet_load": self._fleet_load,
+            "fleet_list": lambda c: {"vehicles": self.manager.fleet_list()},
+            "fleet_show": lambda c: self.manager.fleet_show(_need_vehicle(c)),
+            "fleet_remove": self._fleet_remove,
+            "fleet_status": lambda c: {"vehicles": self.manager.fleet_status()},
         }
 
     def attach(self) -> None:
@@ -69,7 +81,38 @@ class CommandChannel:
         except MessageError as exc:
             log.warning("refused operator command: %s", exc)
             return
+        if self._deferred(command):
+            return
         self._reply(command.request_id, *self.execute(command))
+
+    def _deferred(self, command: OperatorCommand) -> bool:
+        """Run a command whose reply may come later (a start, a refreshed fleet status); True when
+        it was handled here (replied now, or to be replied by the manager's callback)."""
+        rid = command.request_id
+        try:
+            if command.command == "start":
+                plan, fleet, mode = _start_args(command, self.manager.mode)
+                result = self.manager.start_mission(
+                    plan, fleet, mode=mode, on_done=lambda r: self._reply(rid, *_outcome(_start_result(r)))
+                )
+                if not result.pending:
+                    self._reply(rid, *_outcome(_start_result(result)))
+                return True
+            if command.command == "fleet_status" and command.args.get("refresh") is True:
+                rows = self.manager.fleet_status(
+                    refresh=True, on_done=lambda rows: self._reply(rid, True, None, {"vehicles": rows})
+                )
+                if rows is not None:
+                    self._reply(rid, True, None, {"vehicles": rows})
+                return True
+        except MtrrError as exc:
+            self._reply(rid, False, str(exc), {})
+            return True
+        except Exception as exc:  # the channel must outlive any bug in one command
+            log.exception("operator command %s failed", command.command)
+            self._reply(rid, False, f"internal error: {exc}", {})
+            return True
+        return False
 
     def execute(self, command: OperatorCommand) -> tuple[bool, str | None, Mapping[str, Any]]:
         """Run one command: (ok, error, result)."""
@@ -87,9 +130,7 @@ class CommandChannel:
         except Exception as exc:  # the channel must outlive any bug in one command
             log.exception("operator command %s failed", command.command)
             return False, f"internal error: {exc}", {}
-        if result.get("accepted") is False:
-            return False, str(result.get("explanation")), result
-        return True, None, result
+        return _outcome(result)
 
     def _reply(self, request_id: str, ok: bool, error: str | None, result: Mapping[str, Any]) -> None:
         self.transport.publish(
@@ -97,22 +138,20 @@ class CommandChannel:
         )
 
     def _start(self, c: OperatorCommand) -> Mapping[str, Any]:
-        plan = c.args.get("plan")
-        if not isinstance(plan, str):
-            raise MessageError("operator command 'start': field 'plan' (Turtle text) is required")
-        fleet = c.args.get("fleet")
-        mode = c.args.get("mode", self.manager.mode)
-        if mode not in ("task", "full"):
-            raise MessageError(f"operator command 'start': field 'mode' must be task or full, not {mode!r}")
-        result = self.manager.start_mission(plan, fleet if isinstance(fleet, str) else None, mode=mode)
-        return {
-            "accepted": result.accepted,
-            "mission": result.mission_id,
-            "explanation": result.explain(),
-            "reasons": list(result.reasons),
-            "first_tasks": dict(result.first_tasks),
-            "timings_ms": {k: round(v, 3) for k, v in result.timings.items()},
-        }
+        """A start run by :meth:`execute`: the result as it is now (``pending`` when it waits)."""
+        plan, fleet, mode = _start_args(c, self.manager.mode)
+        return _start_result(self.manager.start_mission(plan, fleet, mode=mode))
+
+    def _fleet_load(self, c: OperatorCommand) -> Mapping[str, Any]:
+        text = c.args.get("fleet")
+        if not isinstance(text, str):
+            raise MessageError("operator command 'fleet_load': field 'fleet' (Turtle text) is required")
+        vehicles = self.manager.load_fleet(read_rdf(text, name="fleet text"))
+        return {"loaded": sorted(v.codename for v in vehicles.values())}
+
+    def _fleet_remove(self, c: OperatorCommand) -> Mapping[str, Any]:
+        vehicle = self.manager.remove_vehicle(_need_vehicle(c))
+        return {"removed": vehicle.codename, "iri": vehicle.iri}
 
     def _abort(self, c: OperatorCommand) -> Mapping[str, Any]:
         vehicle = c.args.get("vehicle")
@@ -120,6 +159,45 @@ class CommandChannel:
 
     def _status(self, c: OperatorCommand) -> Mapping[str, Any]:
         return {"missions": self.manager.status(c.mission)}
+
+
+def _start_args(c: OperatorCommand, default_mode: Mode) -> tuple[str, str | None, Mode]:
+    plan = c.args.get("plan")
+    if not isinstance(plan, str):
+        raise MessageError("operator command 'start': field 'plan' (Turtle text) is required")
+    fleet = c.args.get("fleet")
+    mode = c.args.get("mode", default_mode)
+    if mode not in ("task", "full"):
+        raise MessageError(f"operator command 'start': field 'mode' must be task or full, not {mode!r}")
+    return plan, fleet if isinstance(fleet, str) else None, "full" if mode == "full" else "task"
+
+
+def _start_result(result: StartResult) -> dict[str, Any]:
+    return {
+        "accepted": result.accepted,
+        "pending": list(result.pending),
+        "mission": result.mission_id,
+        "explanation": result.explain(),
+        "reasons": list(result.reasons),
+        "first_tasks": dict(result.first_tasks),
+        "dropped": list(result.dropped),
+        "availability": dict(result.availability),
+        "timings_ms": {k: round(v, 3) for k, v in result.timings.items()},
+    }
+
+
+def _outcome(result: Mapping[str, Any]) -> tuple[bool, str | None, Mapping[str, Any]]:
+    """(ok, error, result) of a handler's result: a start not accepted (and not pending) is an error."""
+    if result.get("accepted") is False and not result.get("pending"):
+        return False, str(result.get("explanation")), result
+    return True, None, result
+
+
+def _need_vehicle(c: OperatorCommand) -> str:
+    vehicle = c.args.get("vehicle")
+    if not isinstance(vehicle, str) or not vehicle:
+        raise MessageError(f"operator command {c.command!r}: field 'vehicle' (a codename) is required")
+    return vehicle
 
 
 def _need_mission(c: OperatorCommand) -> str:

@@ -311,7 +311,20 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 
 #: Operator commands the manager knows; the schema accepts any lower-case word so that a new command
 #: reaches the manager, which replies with an error naming it.
-KNOWN_COMMANDS = ("start", "abort", "pause", "resume", "status", "reassign", "list")
+KNOWN_COMMANDS = (
+    "start",
+    "abort",
+    "pause",
+    "resume",
+    "status",
+    "reassign",
+    "list",
+    "fleet_load",
+    "fleet_list",
+    "fleet_show",
+    "fleet_remove",
+    "fleet_status",
+)
 
 _VALIDATORS = {name: Draft202012Validator(schema) for name, schema in SCHEMAS.items()}
 for _schema in SCHEMAS.values():
