@@ -13,6 +13,7 @@ from pathlib import Path
 from mtrr_kg import config
 from mtrr_kg.manager import MissionManager, Mode
 from mtrr_kg.operator import CommandChannel
+from mtrr_kg.registry import AvailabilityPolicy
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
@@ -46,9 +47,12 @@ class Station:
         batch_size: int = 500,
         max_delay: float = 0.2,
         threaded_writer: bool = True,
+        availability: AvailabilityPolicy | None = None,
     ) -> Station:
         """Open the stores (creating the data folder for the default ones), replay the graph past its
-        watermark, restore active missions, and subscribe to vehicles and operator commands."""
+        watermark, reload the fleet registry, restore active missions, and subscribe to vehicles and
+        operator commands. With ``availability``, starts check their vehicles first (docs/fleet.md);
+        the caller then calls ``manager.tick()`` regularly (``mtrr serve`` does every 50 ms)."""
         folder = config.data_dir(data)
         g_url = config.graph_url(graph_url, folder)
         h_url = config.history_url(history_url, folder)
@@ -61,7 +65,7 @@ class Station:
             graph.close()
             raise
         # The manager's writer replays what the graph lacks past its watermark as it is built.
-        manager = MissionManager(graph, history, transport, mode=mode)
+        manager = MissionManager(graph, history, transport, mode=mode, availability=availability)
         writer = manager.writer
         writer.batch_size = batch_size
         writer.max_delay = max_delay

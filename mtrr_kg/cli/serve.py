@@ -78,6 +78,29 @@ def setup_logging(fmt: str, level: str) -> None:
     show_default=True,
     help="QoS of state vectors. With 1, each vector is acknowledged only once committed.",
 )
+@click.option(
+    "--check-availability/--no-check-availability",
+    default=False,
+    show_default=True,
+    help="Before a start, check that every assigned vehicle was heard from within --freshness, and ask "
+    "the others for a fresh state (docs/fleet.md).",
+)
+@click.option(
+    "--freshness", default=60.0, show_default=True, help="Seconds within which a vehicle counts as available."
+)
+@click.option(
+    "--refresh-timeout",
+    default=5.0,
+    show_default=True,
+    help="Seconds to wait for a REPORT_STATE answer before a vehicle is unreachable.",
+)
+@click.option(
+    "--unavailable",
+    type=click.Choice(["refuse", "drop"]),
+    default="refuse",
+    show_default=True,
+    help="A vehicle still unavailable at start: refuse the mission, or drop the vehicle from it.",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -93,6 +116,10 @@ def command(
     flush_interval: float,
     intake_batch: int,
     state_qos: str,
+    check_availability: bool,
+    freshness: float,
+    refresh_timeout: float,
+    unavailable: str,
     log_format: str,
     log_level: str,
 ) -> None:
@@ -101,9 +128,14 @@ def command(
     Restores the active missions found in the stores, then serves until SIGTERM or SIGINT, on which
     it flushes the graph writer and exits cleanly.
     """
+    from mtrr_kg.registry import AvailabilityPolicy
     from mtrr_kg.station import Station
     from mtrr_kg.transport.mqtt import MqttTransport
 
+    # Checked before connecting: a bad window is a clear error, not a half-started server.
+    policy = AvailabilityPolicy(
+        freshness, refresh_timeout, on_unavailable="drop" if unavailable == "drop" else "refuse"
+    )
     setup_logging(log_format, log_level)
     log = logging.getLogger("mtrr.serve")
     stop = threading.Event()
@@ -131,6 +163,7 @@ def command(
             mode="full" if mode == "full" else "task",
             batch_size=batch_size,
             max_delay=flush_interval,
+            availability=policy if check_availability else None,
         )
     except Exception:
         transport.close()
@@ -144,6 +177,7 @@ def command(
         ticks = 0
         while not stop.wait(0.05):
             station.manager.flush_intake()
+            station.manager.tick()  # availability changes, pending starts past their timeout
             ticks += 1
             if ticks % 20 == 0:
                 station.manager.persist_timings()
