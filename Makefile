@@ -16,8 +16,8 @@ demo: $(STAMP)
 	$(BIN)/mtrr demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check mtrr_kg tests benchmarks
-	$(BIN)/ruff format --check mtrr_kg tests benchmarks
+	$(BIN)/ruff check mtrr_kg tests benchmarks tools
+	$(BIN)/ruff format --check mtrr_kg tests benchmarks tools
 
 typecheck: $(STAMP)
 	$(BIN)/mypy
