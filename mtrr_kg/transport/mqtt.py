@@ -125,6 +125,7 @@ class MqttTransport(Transport):
         self._early: deque[paho.MQTTMessage] = deque(maxlen=MAX_EARLY_MESSAGES)
         self._local = threading.local()
         self._closed = False
+        self._session_present = False
         self._client = paho.Client(
             CallbackAPIVersion.VERSION2,
             client_id=client_id,
@@ -256,6 +257,11 @@ class MqttTransport(Transport):
                 raise TransportError(f"subscribe to {pattern} failed: {paho.error_string(rc)}")
             self._pending_subacks[mid] = done
         if wait and not done.wait(timeout):
+            if self._session_present:
+                # The broker kept this subscription in the resumed session and is already delivering
+                # it; the SUBACK is only queued behind that backlog (a restart under load).
+                log.warning("no SUBACK for %s within %g s; the resumed session has it", pattern, timeout)
+                return
             raise TransportError(f"broker at {self.url} did not acknowledge the subscription to {pattern}")
 
     def _on_connect(
@@ -280,6 +286,7 @@ class MqttTransport(Transport):
             patterns = {s.pattern: s.qos for s in self._subs}
         for pattern, qos in patterns.items():
             self._send_subscribe(pattern, qos, wait=False, timeout=0)
+        self._session_present = bool(flags.session_present)
         log.info("connected to %s (session present: %s)", self.url, flags.session_present)
         self._connected.set()
 

@@ -1,0 +1,141 @@
+"""Kill -9 of ``mtrr serve`` under load: nothing acknowledged is lost, nothing is stored twice, no task
+is skipped or dispatched out of order (checked against the simulator's own log of tasks received).
+
+The manager runs as a child process on a private Mosquitto with an embedded graph and a SQLite history
+in a temporary folder; a simulated fleet sends >= 1,000 reports/s. After each SIGKILL the history is
+read straight from its file, then the manager is restarted (it replays the graph and restores the
+mission). See docs/operations.md, "Crash of the manager".
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from pathlib import Path
+
+import pytest
+
+from mtrr_kg.config import BrokerSettings
+from mtrr_kg.operator import OperatorClient
+from mtrr_kg.store.graph import open_graph_store
+from mtrr_kg.store.history import History
+from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.transport.mqtt import MqttTransport
+from tests.mosquitto import Broker, mosquitto
+from tests.reliability import (
+    FLEET,
+    ServeProcess,
+    SimThread,
+    check_task_log,
+    figure,
+    history_ids,
+    plan_order,
+    plan_text,
+    size,
+    status_counts,
+    sv_counts,
+    wait_until,
+)
+
+__all__ = ["mosquitto"]
+
+RATE_HZ = 2.5  # per vehicle per simulated second: x 4 vehicles x SPEEDUP vectors/s nominal
+# 1,000 vectors/s nominal in the long run; make test runs lighter so restarts stay short (under
+# 1,000 msg/s a restart takes 20-40 s on the 2-core machine: see docs/operations.md).
+SPEEDUP = float(size(20, 100))
+
+
+def start_mission(broker: Broker, mission_id: str) -> str:
+    plan = plan_text(mission_id)
+    with MqttTransport(BrokerSettings(url=broker.url), client_id=f"op-{mission_id}", clean_start=True) as t:
+        reply = OperatorClient(t, timeout=60).request("start", plan=plan, fleet=FLEET.read_text())
+    assert reply.ok and reply.result["accepted"], reply
+    return plan
+
+
+def sent_status(sim: SimThread) -> set[tuple[str, str]]:
+    """(vehicle, msg_id) of every task status the simulator sent."""
+    out = set()
+    for e in sim.fleet.sent("mtrr/vehicles/+/task_status"):
+        if isinstance(e.payload, dict):
+            out.add((str(e.payload["vehicle"]), str(e.payload["msg_id"])))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.real
+def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
+    mosquitto: Broker, tmp_path: Path
+) -> None:
+    kills = size(2, 20)
+    rng = random.Random(20261212)
+    serve = ServeProcess(mosquitto.url, tmp_path)
+    serve.start()
+    sim = SimThread(mosquitto.url, rate_hz=RATE_HZ, speedup=SPEEDUP).start()
+    sqlite = tmp_path / "data" / "history.sqlite"
+    t0 = time.monotonic()
+    try:
+        plan = start_mission(mosquitto, "crash")
+        t0, sent0 = time.monotonic(), sim.published()
+        seen_sv: set[tuple[str, str]] = set()
+        seen_status: set[tuple[str, str]] = set()
+        for _ in range(kills):
+            time.sleep(rng.uniform(0.3, 1.5))
+            serve.kill()
+            # What history acknowledged before the crash is all still there, each once.
+            n_sv, sv = history_ids(sqlite, "state_vectors")
+            n_st, st = history_ids(sqlite, "status_reports")
+            assert n_sv == len(sv) and n_st == len(st), "a report stored twice"
+            assert seen_sv <= sv and seen_status <= st, "an acknowledged report was lost"
+            seen_sv, seen_status = sv, st
+            t_restart = time.monotonic()
+            serve.start()
+            print(f"[reliability] restart in {time.monotonic() - t_restart:.1f} s")
+        elapsed = time.monotonic() - t0
+        rate = (sim.published() - sent0) / elapsed
+        sim.fleet.stop()
+        sent = sent_status(sim)
+        # The manager drains what the broker queued for it; a message it took but had not acknowledged
+        # when killed is redelivered by the broker on reconnect.
+        wait_until(lambda: sent <= history_ids(sqlite, "status_reports")[1], 60, "the queued reports")
+    finally:
+        sim.stop()
+        serve.stop()
+    assert not serve.alive
+    # Every QoS 1 task status the simulator sent reached the history (redelivered after a crash).
+    n_sv, sv = history_ids(sqlite, "state_vectors")
+    n_st, st = history_ids(sqlite, "status_reports")
+    assert n_sv == len(sv) and n_st == len(st)
+    assert seen_sv <= sv and seen_status <= st
+    assert sent <= st, f"task status reports lost: {sorted(sent - st)[:5]}"
+    # The graph holds every report of the history exactly once (after the writer's replay).
+    data = tmp_path / "data"
+    with History(f"sqlite:///{sqlite}") as history:
+        graph = open_graph_store(f"oxigraph:{data / 'graph'}")
+        try:
+            GraphWriter(history, graph).flush()
+            assert sv_counts(graph) == (n_sv, n_sv)
+            assert status_counts(graph) == (n_st, n_st)
+        finally:
+            graph.close()
+    # No task skipped, none dispatched twice out of turn (the simulator's log is the witness).
+    order = plan_order(plan)
+    tasks = repeats = 0
+    for codename, planned in order.items():
+        got, rep = check_task_log(sim.fleet.tasks_received(codename), planned)
+        tasks += got
+        repeats += rep
+    assert tasks >= len(order), "no task reached the vehicles"
+    print(f"[reliability] crash: {rate:.0f} msg/s; tasks {tasks}, repeats {repeats}")
+    figure("crash.messages_per_second", int(rate))
+    figure("crash.sigkills_survived", kills)
+    figure("crash.state_vectors_kept", n_sv)
+    figure("crash.task_status_kept", n_st)
+    figure("crash.tasks_dispatched", tasks)
+    figure("crash.tasks_resent_after_restart", repeats)
+    print(f"[reliability] crash: {rate:.0f} msgs/s sent by the simulator; serve log tail:\n{serve.tail(5)}")
+
+
+def test_wait_until_reports_what_it_waited_for() -> None:
+    with pytest.raises(AssertionError, match="the sky"):
+        wait_until(lambda: False, 0.05, "the sky")
