@@ -56,6 +56,7 @@ from mtrr_kg.model import (
 )
 from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
 from mtrr_kg.queries import load_query, run_update
+from mtrr_kg.reasoning import vehicle_classes
 from mtrr_kg.registry import (
     NO_MISSION,
     Availability,
@@ -453,6 +454,7 @@ class MissionManager:
         for iri in vehicles:
             for p, o in fleet.predicate_objects(URIRef(iri)):
                 described.add((URIRef(iri), p, o))
+        _add_vehicle_classes(described, fleet)
         # Replace each vehicle's description: a reloaded fleet may drop a capability.
         for iri in vehicles:
             run_update(self.graph, "store/delete-vehicle", fleetGraph=vocab.FLEET_GRAPH, vehicle=URIRef(iri))
@@ -578,6 +580,7 @@ class MissionManager:
         for iri in stored:
             for p, o in known.predicate_objects(URIRef(iri)):
                 vehicle_desc.add((URIRef(iri), p, o))
+        _add_vehicle_classes(vehicle_desc, known)
         watch.lap("store_vehicles")
         try:
             self.graph.add(coord_quads + plan_quads)
@@ -1086,6 +1089,7 @@ class MissionManager:
         for iri in vehicles:
             for p, o in record.predicate_objects(URIRef(iri)):
                 desc.add((URIRef(iri), p, o))
+        _add_vehicle_classes(desc, record)
         for iri in vehicles:
             run_update(self.graph, "store/delete-vehicle", fleetGraph=vocab.FLEET_GRAPH, vehicle=URIRef(iri))
         self.graph.add((s, p, o, vocab.FLEET_GRAPH) for s, p, o in desc)
@@ -1232,6 +1236,14 @@ def _decide(rt: MissionRuntime, vv: VirtualVehicle, task: Task, status: TaskStat
     if status is TaskStatus.FAILED:
         return _Decision(True, None, TaskState.FAILED, PlanState.FAILED)
     return _Decision(True, None, TaskState.ABORTED, PlanState.ABORTED)
+
+
+def _add_vehicle_classes(descriptions: Graph, source: Graph) -> None:
+    """Add to vehicle descriptions the classes the ontology's axioms (and the class axioms of the
+    ``source`` fleet file) derive, such as mtrr:PlanningVehicle: they are stored with the description,
+    where the dispatch query reads them."""
+    for triple in vehicle_classes(descriptions, axioms=source):
+        descriptions.add(triple)
 
 
 def _as_graph(source: Graph | str | Path, what: str) -> Graph:

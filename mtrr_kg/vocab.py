@@ -217,3 +217,17 @@ TASK_STATES = {
 # --- Added with the ontology (issue 2), second append: the state vector's track bucket index. ---
 TrackBucket = MTRR.TrackBucket
 trackBucket = MTRR.trackBucket
+
+# --- Added with inference (issue 6). Append-only block. ---
+batteryThreshold = MTRR.batteryThreshold
+contactTimeout = MTRR.contactTimeout
+#: The inferred-event classes the rules raise (queries/rules/), by local name.
+INFERRED_EVENT_CLASSES = {
+    "LowBattery": LowBattery,
+    "OutOfOperatingArea": OutOfOperatingArea,
+    "DepthLimitExceeded": DepthLimitExceeded,
+    "LostContact": LostContact,
+    "TaskOverdue": TaskOverdue,
+    "PlumeDetected": PlumeDetected,
+    "VehicleUnableToFulfill": VehicleUnableToFulfill,
+}
