@@ -42,6 +42,8 @@ from mtrr_kg.errors import (
     UnknownMission,
 )
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
+from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine, MissionScope
+from mtrr_kg.limits import Limits, RateLimiter
 from mtrr_kg.model import (
     EventReport,
     Mission,
@@ -199,6 +201,8 @@ class MissionManager:
             (docs/fleet.md) with this policy; None (default) starts without the check. Availability
             is tracked either way (``fleet_status``, ``vehicle_*`` notifications), with the default
             policy's windows when None.
+        inference: thresholds of the event rules (:class:`~mtrr_kg.inference.InferenceConfig`);
+            the rules run on :meth:`infer` and after the manager's own flush at a mission's end.
     """
 
     def __init__(
@@ -211,6 +215,7 @@ class MissionManager:
         mode: Mode = "task",
         clock: Clock = utcnow,
         availability: AvailabilityPolicy | None = None,
+        inference: InferenceConfig | None = None,
     ) -> None:
         self.graph = graph
         self.history = history
@@ -236,10 +241,14 @@ class MissionManager:
         #: State vectors group-committed together (1 = each committed as it arrives).
         self.intake_batch = 1
         self._intake: list[tuple[StateVector, str | None]] = []
+        #: Message size, plan size and per-vehicle report rate (mtrr_kg/limits.py); see set_limits.
+        self.set_limits(Limits())
         #: The start's availability check (None: no check) and every vehicle's availability.
         self.availability = availability
         self.registry = AvailabilityTracker(availability)
         self._waits: list[_Wait] = []
+        #: The event rules over the graph (queries/rules/); driven by :meth:`infer`.
+        self.inference = InferenceEngine(graph, inference)
 
     # ------------------------------------------------------------------ wiring
     def attach(self) -> None:
@@ -504,6 +513,11 @@ class MissionManager:
     ) -> StartResult:
         watch = Stopwatch()
         now = self.clock()
+        size = sum(_text_size(x) for x in (plan_in, fleet_in))
+        if size > self.limits.max_plan_bytes:
+            reason = f"the plan is {size} bytes, over the limit of {self.limits.max_plan_bytes}"
+            self.notify("limit_exceeded", None, None, {"limit": "max_plan_bytes", "reason": reason})
+            return self._refused(None, [reason], None)
         plan = _as_graph(plan_in, "plan")
         fleet = _as_graph(fleet_in, "fleet") if fleet_in is not None else None
         # --- validate
@@ -792,6 +806,8 @@ class MissionManager:
     # ------------------------------------------------------------------ activity 2: task reports
     def on_task_status(self, topic: str, payload: bytes) -> None:
         """Transport handler for ``mtrr/vehicles/{v}/task_status``; never raises."""
+        if not self._within_limits(topic, payload):
+            return
         try:
             report = protocol.parse_task_status(topic, payload)
         except MessageError as exc:
@@ -897,6 +913,8 @@ class MissionManager:
     # ------------------------------------------------------------------ activity 3: environment
     def on_state(self, topic: str, payload: bytes) -> None:
         """Transport handler for ``mtrr/vehicles/{v}/state``; never raises."""
+        if not self._within_limits(topic, payload):
+            return
         try:
             vector = protocol.parse_state_vector(topic, payload)
         except MessageError as exc:
@@ -948,6 +966,8 @@ class MissionManager:
     # ------------------------------------------------------------------ activity 4: events
     def on_event(self, topic: str, payload: bytes) -> None:
         """Transport handler for ``mtrr/vehicles/{v}/events``; never raises."""
+        if not self._within_limits(topic, payload):
+            return
         try:
             event = protocol.parse_event(topic, payload)
         except MessageError as exc:
@@ -1109,6 +1129,48 @@ class MissionManager:
         self.notify("mission_restored", mission_id, None, rt.summary()["vehicles"])
         self._check_mission_end(rt)
 
+    # ------------------------------------------------------------------ inferred events
+    def infer(self, *, flush: bool = True) -> list[EventChange]:
+        """Run the event rules over the graph now (the serve loop calls this on a timer; the manager
+        also runs them after its own flush at a mission's end). With ``flush``, held state vectors are
+        committed and the graph writer flushed first, so the rules see every acknowledged report.
+
+        Each event raised or cleared is notified to the operator (``event_inferred`` /
+        ``event_cleared``, the class in ``detail``) and so recorded in history; returns them.
+        Raises StoreError when the graph refuses (nothing is notified for what was not written).
+        """
+        with self._lock:
+            if flush:
+                self._flush_intake()
+                self.writer.flush()
+            return self._infer()
+
+    def _infer(self) -> list[EventChange]:
+        scopes = [MissionScope(rt.mission, rt.vehicles, rt.state.is_active) for rt in self.missions.values()]
+        changes = self.inference.evaluate(scopes, self.clock())
+        for change in changes:
+            e = change.event
+            detail: dict[str, Any] = {
+                "class": e.cls,
+                "event": e.iri,
+                "severity": e.severity,
+                "description": e.description,
+                "evidence": list(e.evidence),
+            }
+            if change.kind == "cleared":
+                detail["reason"] = change.reason or "condition ended"
+            kind = "event_inferred" if change.kind == "raised" else "event_cleared"
+            self.notify(kind, e.mission_id, e.vehicle, detail)
+        return changes
+
+    def _infer_guarded(self) -> None:
+        # After the flush inside a report's handling: a graph failure must not fail the (committed)
+        # report; the next infer() retries.
+        try:
+            self._infer()
+        except StoreError as exc:
+            log.error("event rules failed: %s", exc)
+
     # ------------------------------------------------------------------ helpers
     def notify(
         self, kind: str, mission: str | None, vehicle: str | None, detail: Mapping[str, Any]
@@ -1164,6 +1226,7 @@ class MissionManager:
         self._flush_intake()
         self.persist_timings()
         self.writer.flush()
+        self._infer_guarded()
 
     def _roll_up(self, rt: MissionRuntime) -> None:
         """Give a final state to the plan's actions that were never dispatched: a high-level action
@@ -1192,6 +1255,37 @@ class MissionManager:
                         (k for k in kids if k in (TaskState.FAILED, TaskState.ABORTED)), TaskState.SKIPPED
                     )
                 b.set_task_state(rt.mission_id, action.iri, outcome, now)
+
+    def set_limits(self, limits: Limits) -> None:
+        """Use ``limits`` from now on (the report-rate buckets start full)."""
+        self.limits = limits
+        self._rates = RateLimiter(limits.max_report_rate, limits.report_burst)
+        self._rate_limited: set[str] = set()
+
+    def _within_limits(self, topic: str, payload: bytes) -> bool:
+        # Checked before parsing: a too frequent or oversized report costs no parse and no write but
+        # one notification (one per burst of refusals for the rate, so a flood cannot fill history).
+        try:
+            vehicle: str | None = protocol.vehicle_of(topic)[0]
+        except MessageError:
+            vehicle = None
+        limits = self.limits
+        if vehicle is not None and not self._rates.allow(vehicle):
+            if vehicle in self._rate_limited:
+                return False
+            self._rate_limited.add(vehicle)
+            limit = "max_report_rate"
+            reason = f"more than {limits.max_report_rate:g} reports/s (burst {limits.report_burst})"
+        elif len(payload) > limits.max_message_bytes:
+            limit = "max_message_bytes"
+            reason = f"{len(payload)} bytes, over the limit of {limits.max_message_bytes}"
+        else:
+            self._rate_limited.discard(vehicle or "")
+            return True
+        log.warning("refused message on %s: %s", topic, reason)
+        detail = {"topic": topic, "limit": limit, "reason": reason}
+        self._guard(self.notify, "limit_exceeded", None, vehicle, detail)
+        return False
 
     def _refuse_message(self, topic: str, exc: MessageError) -> None:
         log.warning("refused message on %s: %s", topic, exc)
@@ -1244,6 +1338,18 @@ def _add_vehicle_classes(descriptions: Graph, source: Graph) -> None:
     where the dispatch query reads them."""
     for triple in vehicle_classes(descriptions, axioms=source):
         descriptions.add(triple)
+
+
+def _text_size(source: Graph | str | Path | None) -> int:
+    """Bytes of a plan given as text or file (a Graph given by a library caller is not limited)."""
+    if isinstance(source, str):
+        return len(source.encode("utf-8", "surrogatepass"))
+    if isinstance(source, Path):
+        try:
+            return source.stat().st_size
+        except OSError:
+            return 0  # read_rdf reports the missing file
+    return 0
 
 
 def _as_graph(source: Graph | str | Path, what: str) -> Graph:

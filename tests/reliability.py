@@ -221,7 +221,7 @@ def history_ids(sqlite_file: Path, table: str) -> tuple[int, set[tuple[str, str]
     """(rows, distinct (vehicle, msg_id)) of a history table, read straight from the SQLite file."""
     con = sqlite3.connect(f"file:{sqlite_file}?mode=ro", uri=True, timeout=30)
     try:
-        rows = con.execute(f"SELECT vehicle, msg_id FROM {table}").fetchall()  # noqa: S608 - fixed names
+        rows = con.execute(f"SELECT vehicle, msg_id FROM {table}").fetchall()
     finally:
         con.close()
     return len(rows), {(str(v), str(m)) for v, m in rows}

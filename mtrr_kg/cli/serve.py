@@ -12,6 +12,7 @@ from types import FrameType
 
 import click
 
+from mtrr_kg import limits
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
 from mtrr_kg.config import BrokerSettings
@@ -101,6 +102,38 @@ def setup_logging(fmt: str, level: str) -> None:
     show_default=True,
     help="A vehicle still unavailable at start: refuse the mission, or drop the vehicle from it.",
 )
+@click.option(
+    "--max-message-bytes",
+    type=click.IntRange(min=1),
+    default=limits.DEFAULT_MAX_MESSAGE_BYTES,
+    show_default=True,
+    envvar="MTRR_MAX_MESSAGE_BYTES",
+    help="Largest vehicle report accepted; larger ones are refused [MTRR_MAX_MESSAGE_BYTES].",
+)
+@click.option(
+    "--max-plan-bytes",
+    type=click.IntRange(min=1),
+    default=limits.DEFAULT_MAX_PLAN_BYTES,
+    show_default=True,
+    envvar="MTRR_MAX_PLAN_BYTES",
+    help="Largest plan (+ fleet) Turtle text a start accepts [MTRR_MAX_PLAN_BYTES].",
+)
+@click.option(
+    "--max-report-rate",
+    type=click.FloatRange(min=0),
+    default=limits.DEFAULT_MAX_REPORT_RATE,
+    show_default=True,
+    envvar="MTRR_MAX_REPORT_RATE",
+    help="Reports per second per vehicle, sustained (0: no limit) [MTRR_MAX_REPORT_RATE].",
+)
+@click.option(
+    "--report-burst",
+    type=click.IntRange(min=1),
+    default=limits.DEFAULT_REPORT_BURST,
+    show_default=True,
+    envvar="MTRR_REPORT_BURST",
+    help="Reports a vehicle may send at once above the rate [MTRR_REPORT_BURST].",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -121,6 +154,10 @@ def command(
     refresh_timeout: float,
     unavailable: str,
     log_format: str,
+    max_message_bytes: int,
+    max_plan_bytes: int,
+    max_report_rate: float,
+    report_burst: int,
     log_level: str,
 ) -> None:
     """Run the mission manager: vehicles and operator talk to it over the broker.
@@ -171,6 +208,9 @@ def command(
     station.manager.propagate_store_errors = True
     # A QoS 1 vector is acknowledged when its handler returns, so it must be committed by then.
     station.manager.intake_batch = 1 if state_qos == "1" else max(1, intake_batch)
+    station.manager.set_limits(
+        limits.Limits(max_message_bytes, max_plan_bytes, max_report_rate, report_burst)
+    )
     log.info("serving on %s (restored: %s)", broker, ", ".join(station.restored) or "none")
     click.echo(f"mtrr serve: ready on {broker}", err=True)
     try:
