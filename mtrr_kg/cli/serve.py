@@ -16,6 +16,7 @@ from mtrr_kg import limits
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
 from mtrr_kg.config import BrokerSettings
+from mtrr_kg.errors import MtrrError
 
 
 class JsonFormatter(logging.Formatter):
@@ -221,6 +222,12 @@ def command(
             ticks += 1
             if ticks % 20 == 0:
                 station.manager.persist_timings()
+                # Event rules once a second over the graph as the writer thread left it (at most
+                # --flush-interval behind); a graph outage is logged and retried next second.
+                try:
+                    station.manager.infer(flush=False)
+                except MtrrError as exc:
+                    log.error("event rules failed: %s", exc)
     finally:
         t0 = time.perf_counter()
         station.close()
