@@ -4,18 +4,16 @@ and the time budget."""
 from __future__ import annotations
 
 import json
-import statistics
-import time
 
 import pytest
-from rdflib import Graph, Literal, URIRef
+from rdflib import Graph, Literal, Namespace, URIRef
 from rdflib.compare import isomorphic
 
 from benchmarks.bench_validation import build_plan
 from mtrr_kg import vocab as V
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.validation import MTRRSH, PreconditionState, Problem, validate_plan
-from tests.conftest import DATA, EXAMPLES
+from tests.conftest import DATA, EXAMPLES, REPO
 
 NTNU = "https://example.org/trondheim/fleet/NTNU"
 PORTO1 = "https://example.org/trondheim/fleet/PORTO1"
@@ -142,16 +140,16 @@ def test_problem_subject_forms() -> None:
     assert m.text() == "mission urn:m ('m1'): x"
 
 
-def test_62_action_plan_validates_within_budget(fleet: Graph) -> None:
-    # The budget is 60 ms warm on the development machine (see benchmarks/bench_validation.py);
-    # the bound here leaves room for a loaded CI runner while still catching a regression to the
-    # per-focus-node SPARQL path (over 500 ms).
+def test_62_action_plan_validates_and_sparql_constraints_run_once_per_mission(fleet: Graph) -> None:
+    # Speed is measured by benchmarks/bench_validation.py, never asserted here. What keeps it is
+    # structural: SPARQL constraints re-parse their query per focus node in pySHACL, so every one must
+    # hang on a shape whose only target is the mission node (one focus), never on the actions.
     plan = build_plan(62)
     assert len(set(plan.objects(None, V.hasAction))) == 62
     assert validate_plan(plan, fleet).conforms
-    runs = []
-    for _ in range(7):
-        start = time.perf_counter()
-        validate_plan(plan, fleet)
-        runs.append(time.perf_counter() - start)
-    assert statistics.median(runs) < 0.150
+    shapes = Graph().parse(REPO / "shapes" / "plan.ttl")
+    sh = Namespace("http://www.w3.org/ns/shacl#")
+    holders = set(shapes.subjects(sh.sparql, None))
+    assert holders, "the plan shapes are expected to use SPARQL constraints"
+    for shape in holders:
+        assert set(shapes.objects(shape, sh.targetClass)) == {V.Mission}, shape
