@@ -83,6 +83,15 @@ class Param:
 
         Raises QueryError naming the parameter when the value does not fit the type.
         """
+        if isinstance(value, str):
+            try:
+                value.encode("utf-8")
+            except UnicodeEncodeError:
+                # A lone surrogate (e.g. undecodable bytes on the command line) cannot be sent to any
+                # store: refuse it here, with the parameter's name, instead of failing in the driver.
+                raise QueryError(
+                    f"parameter {self.name!r} ({self.type}): {value!r} is not valid UTF-8"
+                ) from None
         try:
             return _CONVERTERS[self.type](value)
         except QueryError as exc:
