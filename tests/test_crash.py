@@ -40,9 +40,9 @@ from tests.reliability import (
 __all__ = ["mosquitto"]
 
 RATE_HZ = 2.5  # per vehicle per simulated second: x 4 vehicles x SPEEDUP vectors/s nominal
-# 1,000 vectors/s nominal in the long run; make test runs lighter so restarts stay short (under
-# 1,000 msg/s a restart takes 20-40 s on the 2-core machine: see docs/operations.md).
-SPEEDUP = float(size(20, 100))
+# 500 vectors/s nominal in the long run (20 restarts in minutes); make test runs lighter. (Near
+# 1,000 msg/s a restart takes 20-40 s on the 2-core machine: see docs/operations.md.)
+SPEEDUP = float(size(20, 50))
 
 
 def start_mission(broker: Broker, mission_id: str) -> str:

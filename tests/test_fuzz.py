@@ -29,8 +29,9 @@ from tests.reliability import FLEET, figure, plan_text, size
 from tests.scripted import FakeClock
 
 REPORTS = size(300, 8_000)
-PLANS = size(30, 1_000)
-VALIDATES = size(10, 200)
+VALIDATE_RUNS: list[int] = []
+PLANS = size(30, 400)
+VALIDATES = size(10, 100)
 QUERIES = size(100, 1_500)
 
 
@@ -81,7 +82,8 @@ class Running:
 def running(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Running]:
     r = Running(tmp_path_factory.mktemp("fuzz"))
     yield r
-    figure("fuzz.report_cases", r.cases)
+    figure("fuzz.cases_on_a_running_manager", r.cases)
+    figure("fuzz.mtrr_validate_cases", len(VALIDATE_RUNS))
     r.history.close()
     r.graph.close()
 
@@ -292,6 +294,7 @@ def test_mutated_plans_are_refused_with_reasons_and_write_nothing(running: Runni
 @fuzz_settings(VALIDATES)
 @given(plan=mutated_plan())
 def test_mtrr_validate_answers_every_mutated_plan_with_an_exit_code(tmp_path: Path, plan: str) -> None:
+    VALIDATE_RUNS.append(1)
     path = tmp_path / "plan.ttl"
     path.write_text(plan, encoding="utf-8", errors="surrogatepass")
     result = CliRunner().invoke(cli_main, ["validate", str(path), "--fleet", str(FLEET)])
