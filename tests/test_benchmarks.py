@@ -1,0 +1,82 @@
+"""Smoke tests of the benchmarks on tiny inputs (no timing is asserted: the machine may be shared)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from benchmarks import __main__ as bench_main
+from benchmarks import replay, scale
+from benchmarks.bench_manager import Rig
+from benchmarks.plans import allocate, build_plan
+from mtrr_kg import vocab
+from mtrr_kg.plan import read_rdf
+from mtrr_kg.validation import validate_plan
+from tests.conftest import EXAMPLES
+
+
+@pytest.mark.parametrize(
+    ("high", "low", "vehicles", "dispatched"),
+    [
+        (9, 14, ["NTNU", "PORTO2", "MAROB"], {"NTNU": 3, "PORTO2": 14, "MAROB": 3}),
+        (12, 0, ["NTNU", "PORTO1", "PORTO2", "MAROB"], {"NTNU": 6, "PORTO1": 0, "PORTO2": 0, "MAROB": 6}),
+        (3, 16, ["MAROB"], {"MAROB": 3}),
+    ],
+)
+def test_plan_shape_has_the_tables_counts_and_conforms(
+    high: int, low: int, vehicles: list[str], dispatched: dict[str, int]
+) -> None:
+    assert allocate(high, low, vehicles).dispatched() == dispatched
+    plan, _ = build_plan("shape", high, low, vehicles)
+    assert len(set(plan.subjects(None, vocab.HighLevelAction))) == high
+    assert len(set(plan.subjects(None, vocab.LowLevelAction))) == low
+    report = validate_plan(plan, read_rdf(EXAMPLES / "fleet.ttl"))
+    assert report.conforms, report.text()
+
+
+def test_every_table3_mission_dispatches_what_table5_needs() -> None:
+    for row in replay.load_missions():
+        d = allocate(row.high, row.low, row.vehicles).dispatched()
+        first = sum(1 for n in d.values() if n)
+        assert first + row.n_next <= sum(d.values()), row
+
+
+def test_replay_of_one_mission_and_its_report(tmp_path: Path) -> None:
+    rows = [replay.scaled(r, 0.05) for r in replay.load_missions() if r.mission in (8, 27)]
+    run = replay.replay("memory:", tmp_path, rows, "memory")
+    m8, m27 = run.missions
+    assert m8.next_sent == rows[0].n_next
+    assert m8.n_task == rows[0].n_status and m8.n_env == rows[0].n_sv
+    assert set(m8.start) >= {"validate", "store_plan", "publish_first"}
+    assert m27.n_task == 0 and m27.start
+    text = replay.report([run], None, rows, tmp_path, quick=True)
+    assert "Spearman" in text and "18.50 %" in text
+    assert (tmp_path / "replay_start_pareto.png").stat().st_size > 0
+
+
+def test_scale_intake_and_large_start(tmp_path: Path) -> None:
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    run = scale.intake(5, 1.0, tmp_path / "a")
+    assert run.committed == 5 and len(run.latencies_ms) == 5 and run.samples
+    start = scale.start_large(40, tmp_path / "b")
+    assert start.actions == 40 and "validate" in start.laps
+
+
+def test_manager_rig_hands_over_every_task(tmp_path: Path) -> None:
+    rig = Rig(tmp_path)
+    try:
+        mid, _, _ = rig.start()
+        handovers = rig.run_out(mid)
+        # 62 actions: 3 + 25 + 25 + 3 tasks dispatched, each vehicle's first one at the start.
+        assert len(handovers) == 3 + 25 + 25 + 3 - 4
+    finally:
+        rig.close()
+
+
+def test_runner_lists_and_refuses_unknown_names(capsys: pytest.CaptureFixture[str]) -> None:
+    assert bench_main.main(["--list"]) == 0
+    assert "replay" in capsys.readouterr().out.split()
+    with pytest.raises(SystemExit):
+        bench_main.main(["no-such-benchmark"])
