@@ -391,3 +391,21 @@ def test_the_channel_replies_to_a_pending_start_once_decided(rig: Rig) -> None:
     rig.bus.pump()
     assert replies[-2]["ok"] is False and "NTNU is in active mission 'relay'" in str(replies[-2]["error"])
     assert replies[-1]["ok"] is False and "field 'vehicle'" in str(replies[-1]["error"])
+
+
+def test_a_dropped_vehicle_gets_nothing_after_a_restart(dropping: Rig) -> None:
+    rig = dropping
+    rig.fleet.state("NTNU")
+    rig.manager.start_mission(RELAY)
+    rig.clock.advance(5)
+    rig.manager.tick()
+    rig.bus.pump()
+    assert rig.manager.missions["relay"].state is MissionState.ACTIVE
+    rig.manager.detach()
+    restarted = MissionManager(rig.graph, rig.history, rig.bus, clock=rig.clock)
+    restarted.attach()
+    assert restarted.restore() == ["relay"]
+    rig.bus.pump()
+    assert rig.fleet["MAROB"].tasks == []
+    marob = restarted.missions["relay"].by_codename("MAROB")
+    assert marob is not None and marob.finished and marob.current() is None
