@@ -42,6 +42,7 @@ from mtrr_kg.errors import (
     UnknownMission,
 )
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
+from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine, MissionScope
 from mtrr_kg.limits import Limits, RateLimiter
 from mtrr_kg.model import (
     EventReport,
@@ -200,6 +201,8 @@ class MissionManager:
             (docs/fleet.md) with this policy; None (default) starts without the check. Availability
             is tracked either way (``fleet_status``, ``vehicle_*`` notifications), with the default
             policy's windows when None.
+        inference: thresholds of the event rules (:class:`~mtrr_kg.inference.InferenceConfig`);
+            the rules run on :meth:`infer` and after the manager's own flush at a mission's end.
     """
 
     def __init__(
@@ -212,6 +215,7 @@ class MissionManager:
         mode: Mode = "task",
         clock: Clock = utcnow,
         availability: AvailabilityPolicy | None = None,
+        inference: InferenceConfig | None = None,
     ) -> None:
         self.graph = graph
         self.history = history
@@ -243,6 +247,8 @@ class MissionManager:
         self.availability = availability
         self.registry = AvailabilityTracker(availability)
         self._waits: list[_Wait] = []
+        #: The event rules over the graph (queries/rules/); driven by :meth:`infer`.
+        self.inference = InferenceEngine(graph, inference)
 
     # ------------------------------------------------------------------ wiring
     def attach(self) -> None:
@@ -1123,6 +1129,48 @@ class MissionManager:
         self.notify("mission_restored", mission_id, None, rt.summary()["vehicles"])
         self._check_mission_end(rt)
 
+    # ------------------------------------------------------------------ inferred events
+    def infer(self, *, flush: bool = True) -> list[EventChange]:
+        """Run the event rules over the graph now (the serve loop calls this on a timer; the manager
+        also runs them after its own flush at a mission's end). With ``flush``, held state vectors are
+        committed and the graph writer flushed first, so the rules see every acknowledged report.
+
+        Each event raised or cleared is notified to the operator (``event_inferred`` /
+        ``event_cleared``, the class in ``detail``) and so recorded in history; returns them.
+        Raises StoreError when the graph refuses (nothing is notified for what was not written).
+        """
+        with self._lock:
+            if flush:
+                self._flush_intake()
+                self.writer.flush()
+            return self._infer()
+
+    def _infer(self) -> list[EventChange]:
+        scopes = [MissionScope(rt.mission, rt.vehicles, rt.state.is_active) for rt in self.missions.values()]
+        changes = self.inference.evaluate(scopes, self.clock())
+        for change in changes:
+            e = change.event
+            detail: dict[str, Any] = {
+                "class": e.cls,
+                "event": e.iri,
+                "severity": e.severity,
+                "description": e.description,
+                "evidence": list(e.evidence),
+            }
+            if change.kind == "cleared":
+                detail["reason"] = change.reason or "condition ended"
+            kind = "event_inferred" if change.kind == "raised" else "event_cleared"
+            self.notify(kind, e.mission_id, e.vehicle, detail)
+        return changes
+
+    def _infer_guarded(self) -> None:
+        # After the flush inside a report's handling: a graph failure must not fail the (committed)
+        # report; the next infer() retries.
+        try:
+            self._infer()
+        except StoreError as exc:
+            log.error("event rules failed: %s", exc)
+
     # ------------------------------------------------------------------ helpers
     def notify(
         self, kind: str, mission: str | None, vehicle: str | None, detail: Mapping[str, Any]
@@ -1178,6 +1226,7 @@ class MissionManager:
         self._flush_intake()
         self.persist_timings()
         self.writer.flush()
+        self._infer_guarded()
 
     def _roll_up(self, rt: MissionRuntime) -> None:
         """Give a final state to the plan's actions that were never dispatched: a high-level action
