@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,14 @@ from mtrr_kg.store.history import History
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.transport.mqtt import MqttTransport
 from tests.conftest import unavailable
-from tests.mosquitto import make_tls_files, mosquitto_binary, password_file, running_mosquitto
+from tests.mosquitto import (
+    Broker,
+    TlsFiles,
+    make_tls_files,
+    mosquitto_binary,
+    password_file,
+    running_mosquitto,
+)
 from tests.reliability import ServeProcess, SimThread, history_ids, wait_until
 from tests.scripted import FakeClock
 
@@ -68,7 +76,7 @@ def test_a_report_claiming_another_vehicle_is_refused(tmp_path: Path) -> None:
 
 
 @pytest.fixture
-def secured(tmp_path: Path):  # type: ignore[no-untyped-def]
+def secured(tmp_path: Path) -> Iterator[tuple[Broker, TlsFiles]]:
     if mosquitto_binary() is None:
         unavailable("mosquitto is not installed")
     tls = make_tls_files(tmp_path / "tls")
@@ -78,7 +86,9 @@ def secured(tmp_path: Path):  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.real
-def test_wrong_password_or_no_credentials_are_refused_with_a_clear_error(secured, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_wrong_password_or_no_credentials_are_refused_with_a_clear_error(
+    secured: tuple[Broker, TlsFiles], tmp_path: Path
+) -> None:
     broker, tls = secured
     for user, secret in ((USER, "wrong"), (None, None)):
         t = MqttTransport(
@@ -104,8 +114,8 @@ def test_wrong_password_or_no_credentials_are_refused_with_a_clear_error(secured
 
 @pytest.mark.real
 def test_serve_and_sim_work_with_credentials_over_tls_and_spoofing_is_refused(
-    secured, tmp_path: Path
-) -> None:  # type: ignore[no-untyped-def]
+    secured: tuple[Broker, TlsFiles], tmp_path: Path
+) -> None:
     broker, tls = secured
     settings = BrokerSettings(broker.url, USER, SECRET, str(tls.ca))
     serve = ServeProcess(

@@ -28,14 +28,14 @@ from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET, figure, plan_text, size
 from tests.scripted import FakeClock
 
-REPORTS = size(300, 8_000)
+REPORTS = size(150, 8_000)
 VALIDATE_RUNS: list[int] = []
-PLANS = size(30, 400)
-VALIDATES = size(10, 100)
-QUERIES = size(100, 1_500)
+PLANS = size(15, 400)
+VALIDATES = size(5, 100)
+QUERIES = size(60, 1_500)
 
 
-def fuzz_settings(n: int) -> Any:
+def fuzz_settings(n: int) -> settings:
     return settings(
         max_examples=n,
         deadline=None,

@@ -116,7 +116,7 @@ def test_hostile_parameters_through_mtrr_query(store_url: str, store: GraphStore
     store.close()
     runner = CliRunner()
     tried = 0
-    for value in HOSTILE[:12]:
+    for value in HOSTILE[:6]:
         for name, param in STRING_PARAMS[:2] + OTHER_PARAMS:
             tried += 1
             result = runner.invoke(

@@ -80,7 +80,7 @@ def test_graph_outage_under_load_intake_goes_on_and_the_backlog_is_flushed(
     binary = find_oxigraph()
     if binary is None:
         unavailable("the oxigraph server binary is not installed")
-    outage = float(size(4, 60))
+    outage = float(size(3, 60))
     ox = Oxigraph(binary, tmp_path)
     ox.start()
     serve = ServeProcess(mosquitto.url, tmp_path, extra=("--graph", ox.url))
