@@ -118,6 +118,11 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
             assert status_counts(graph) == (n_st, n_st)
         finally:
             graph.close()
+        recorded = {d.task.task for d in history.dispatches("crash")}
+    received = {t for codename in sim.fleet.vehicles for t in sim.fleet.tasks_received(codename)}
+    # Window (1) of docs/operations.md: recorded as dispatched, never delivered (a stall, not a skip).
+    undelivered = len(recorded - received)
+    assert received <= recorded, "a task reached a vehicle without a dispatch record"
     # No task skipped, none dispatched twice out of turn (the simulator's log is the witness).
     order = plan_order(plan)
     tasks = repeats = 0
@@ -133,6 +138,7 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
     figure("crash.task_status_kept", n_st)
     figure("crash.tasks_dispatched", tasks)
     figure("crash.tasks_resent_after_restart", repeats)
+    figure("crash.tasks_recorded_but_undelivered", undelivered)
     print(f"[reliability] crash: {rate:.0f} msgs/s sent by the simulator; serve log tail:\n{serve.tail(5)}")
 
 

@@ -20,7 +20,7 @@ from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.transport import InProcessBus
-from tests.reliability import FLEET, figure, plan_text, store_digest
+from tests.reliability import FLEET, LONG, figure, plan_text, store_digest
 from tests.scripted import FakeClock
 
 HOSTILE = [
@@ -50,6 +50,9 @@ HOSTILE = [
     "$(rm -rf /)",
     "x" * 5000 + '"}DROP ALL#',
 ]
+
+#: The long run (make reliability) also tries every pair of the short fragments joined.
+TRIED = HOSTILE + ([a + b for a in HOSTILE[:24] for b in HOSTILE[:24]] if LONG else [])
 
 STRING_PARAMS = [
     ("analyst/tasks-by-status", "state"),
@@ -95,12 +98,13 @@ def store(store_url: str) -> Iterator[GraphStore]:
     graph.close()
 
 
+@pytest.mark.slow
 def test_hostile_query_parameters_are_bound_as_values_never_as_syntax(store: GraphStore) -> None:
     before = store_digest(store)
     assert before[0] > 100
     tried = 0
     for name, param in STRING_PARAMS + OTHER_PARAMS:
-        for value in HOSTILE:
+        for value in TRIED:
             tried += 1
             try:
                 rows = run_select(store, name, **{param: value})
@@ -111,6 +115,7 @@ def test_hostile_query_parameters_are_bound_as_values_never_as_syntax(store: Gra
     figure("injection.library_parameters_tried", tried)
 
 
+@pytest.mark.slow
 def test_hostile_parameters_through_mtrr_query(store_url: str, store: GraphStore) -> None:
     before = store_digest(store)
     store.close()
@@ -162,6 +167,7 @@ def turtle_string(value: str) -> str:
     return '"' + escaped.replace("\u0000", "\\u0000") + '"'
 
 
+@pytest.mark.slow
 def test_hostile_mission_ids_codenames_and_literals_store_as_data(tmp_path: Path) -> None:
     graph = open_graph_store(f"oxigraph:{tmp_path / 'graph'}")
     history = History(f"sqlite:///{tmp_path / 'h.sqlite'}")
