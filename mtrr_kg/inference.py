@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -155,7 +156,8 @@ class _Timing:
 class InferenceEngine:
     """Evaluates the rules over ``graph`` and keeps the open events; see the module docstring.
 
-    Not thread-safe by itself: the manager calls it under its lock. ``evaluate`` raises
+    Thread-safe: ``evaluate`` and ``load`` hold the engine's own lock (the manager runs the rules
+    outside its lock, on a snapshot of its missions). ``evaluate`` raises
     :class:`~mtrr_kg.errors.StoreError` when the graph refuses a query or a write; the open-event state
     is then unchanged for the events not written, so the next evaluation retries them.
     """
@@ -168,10 +170,15 @@ class InferenceEngine:
         self._loaded = False
         self._since: dict[str, datetime] = {}  # mission id → first evaluated (LostContact, no vector yet)
         self._finished: set[str] = set()  # ended missions already given their last pass
+        self._lock = threading.RLock()
 
     # ------------------------------------------------------------------ state
     def load(self) -> int:
         """Read the open events back from the graph (after a restart); returns how many."""
+        with self._lock:
+            return self._load()
+
+    def _load(self) -> int:
         self.open.clear()
         for row in run_select(self.graph, "rules/open-events", fleetGraph=vocab.FLEET_GRAPH):
             cls = str(row["class"]).rsplit("#", 1)[-1]
@@ -196,11 +203,16 @@ class InferenceEngine:
         raised and the clearings to the graph; return them, raised and cleared, in a stable order.
 
         Open events of a mission not in ``scopes``, or of a vehicle whose plan is over, are cleared.
+        A mission seen ended is never evaluated again, even from a stale scope that says it is active.
         """
+        with self._lock:
+            return self._evaluate(scopes, now)
+
+    def _evaluate(self, scopes: Iterable[MissionScope], now: datetime) -> list[EventChange]:
         import time as _time
 
         if not self._loaded:
-            self.load()
+            self._load()
         started = _time.perf_counter()
         self.timing.per_rule.clear()
         holding: dict[tuple[str, str, str], _Finding] = {}
@@ -211,7 +223,7 @@ class InferenceEngine:
         ended: list[str] = []
         for scope in scopes:
             mid = scope.mission.mission_id
-            if not scope.active and mid in self._finished:
+            if mid in self._finished:
                 continue
             evaluated.add(mid)
             mission_iris[mid] = scope.mission.iri
@@ -391,7 +403,12 @@ class InferenceEngine:
                         (str(row["sv"]),) if "sv" in row else (),
                     ),
                 )
+        latest: dict[str, Row] = {}
         for row in self._select("open-tasks", missionGraph=mgraph):
+            seen = latest.get(str(row["action"]))
+            if seen is None or _datetime(row["sent"]) > _datetime(seen["sent"]):
+                latest[str(row["action"])] = row
+        for row in latest.values():
             vehicle_iri = str(row["vehicle"])
             vv = mine.get(vehicle_iri)
             if vv is None:

@@ -1143,11 +1143,26 @@ class MissionManager:
             if flush:
                 self._flush_intake()
                 self.writer.flush()
-            return self._infer()
+            scopes, now = self._scopes(), self.clock()
+        # The rules run outside the manager's lock (about a second for 1,000 vehicles on a busy
+        # machine: benchmarks/results/inference.md), so intake and task reports go on meanwhile; the
+        # engine has its own lock and never re-opens a mission it saw end.
+        changes = self.inference.evaluate(scopes, now)
+        with self._lock:
+            self._notify_events(changes)
+        return changes
+
+    def _scopes(self) -> list[MissionScope]:
+        return [
+            MissionScope(rt.mission, dict(rt.vehicles), rt.state.is_active) for rt in self.missions.values()
+        ]
 
     def _infer(self) -> list[EventChange]:
-        scopes = [MissionScope(rt.mission, rt.vehicles, rt.state.is_active) for rt in self.missions.values()]
-        changes = self.inference.evaluate(scopes, self.clock())
+        changes = self.inference.evaluate(self._scopes(), self.clock())
+        self._notify_events(changes)
+        return changes
+
+    def _notify_events(self, changes: list[EventChange]) -> None:
         for change in changes:
             e = change.event
             detail: dict[str, Any] = {
@@ -1161,7 +1176,6 @@ class MissionManager:
                 detail["reason"] = change.reason or "condition ended"
             kind = "event_inferred" if change.kind == "raised" else "event_cleared"
             self.notify(kind, e.mission_id, e.vehicle, detail)
-        return changes
 
     def _infer_guarded(self) -> None:
         # After the flush inside a report's handling: a graph failure must not fail the (committed)
