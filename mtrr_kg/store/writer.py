@@ -106,7 +106,9 @@ class GraphWriter:
         replay: write everything past the persisted watermark now (a StoreError is logged and left to
             :meth:`start`/:meth:`flush` to retry).
         bulk: load batches into an embedded pyoxigraph store with its bulk loader (not atomic, which
-            replays make harmless); False always uses the atomic ``GraphStore.load``.
+            replays make harmless) when a write holds at least ``bulk_min`` entries (a replay, a deep
+            backlog): each bulk call costs ~100 ms on disk whatever its size. False always uses the
+            atomic ``GraphStore.load``.
         checkpoint_every: for a graph whose writes are not durable on return, how often (s) to flush
             it and persist the watermark; longer means fewer flushes and a longer (harmless) replay.
     """
@@ -126,6 +128,7 @@ class GraphWriter:
         retry_max: float = 5.0,
         checkpoint_every: float = 5.0,
         bulk: bool = True,
+        bulk_min: int = 2000,
     ) -> None:
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
@@ -139,6 +142,8 @@ class GraphWriter:
         self.retry_max = retry_max
         self.checkpoint_every = checkpoint_every
         self.bulk = bulk
+        #: Fewest entries in one write for the bulk loader to be used (see ``bulk``).
+        self.bulk_min = bulk_min
         self.stats = WriterStats()
         self._vehicle_iris = vehicle_iris
         self._missions: dict[str, tuple[str, dict[str, str]]] = {}  # id → (IRI, codename → IRI)
@@ -279,7 +284,9 @@ class GraphWriter:
                 self.stats.skipped += 1
                 log.error("graph writer %s: journal entry %d (%s) skipped: %s", self.name, e.seq, e.kind, exc)
         if chunks:
-            self._load("".join(chunks))
+            # The bulk loader writes SST files per call: ~100 ms whatever the size, so it only pays off
+            # when catching up on a deep backlog; live batches go through the atomic load.
+            self._load("".join(chunks), bulk=len(entries) >= self.bulk_min)
         if values:
             rows = [(g, s, p, o) for (g, s, p), o in values.items()]
             self.graph.update(_SET_VALUES % rdfmap.values_block(("g", "s", "p", "o"), rows))
@@ -324,9 +331,9 @@ class GraphWriter:
         else:
             raise ValueError(f"unknown journal entry kind {e.kind!r} (mission {mid!r})")
 
-    def _load(self, data: str) -> None:
+    def _load(self, data: str, *, bulk: bool) -> None:
         store = self.graph
-        if self.bulk and isinstance(store, OxigraphStore):
+        if bulk and self.bulk and isinstance(store, OxigraphStore):
             # Batches are idempotent (deterministic IRIs) and replayed until the watermark moves, so
             # the engine's non-transactional bulk loader (about 3x faster) is safe here: a batch cut
             # short by a crash is simply written again. Interim: reaches into the embedded back end
