@@ -113,12 +113,15 @@ def _run_one(
     if not result.accepted:
         return MissionOutcome(mission_id, False, "REFUSED", result.explain())
     rt = manager.missions[mission_id]
+    steps = 0
     while rt.state.is_active and sim.t - sim_t0 < max_sim_seconds:
         bus.pump()
         sim.step(step_seconds)
         bus.pump()
         manager.flush_intake()
-        station.writer.pump()
+        steps += 1
+        if steps % 6 == 0:  # about a simulated minute per graph write: fewer, larger transactions
+            station.writer.pump()
         if on_step is not None:
             on_step(station, sim, mission_id)
     bus.pump()
