@@ -242,7 +242,9 @@ class MissionManager:
         self.intake_batch = 1
         self._intake: list[tuple[StateVector, str | None]] = []
         #: Message size, plan size and per-vehicle report rate (mtrr_kg/limits.py); see set_limits.
-        self.set_limits(Limits())
+        #: No rate limit by default: in-process runs (demo, tests) step faster than real time;
+        #: ``mtrr serve``, where real vehicles connect, sets its own (500 reports/s by default).
+        self.set_limits(Limits(max_report_rate=0))
         #: The start's availability check (None: no check) and every vehicle's availability.
         self.availability = availability
         self.registry = AvailabilityTracker(availability)
