@@ -31,6 +31,7 @@ import threading
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
+from functools import lru_cache
 from typing import Literal as TypingLiteral
 
 from rdflib import Literal, URIRef
@@ -171,6 +172,7 @@ class InferenceEngine:
         self._since: dict[str, datetime] = {}  # mission id → first evaluated (LostContact, no vector yet)
         self._finished: set[str] = set()  # ended missions already given their last pass
         self._lock = threading.RLock()
+        self._expected: dict[tuple[str, str], float | None] = {}  # (mission, action) → seconds
 
     # ------------------------------------------------------------------ state
     def load(self) -> int:
@@ -413,7 +415,11 @@ class InferenceEngine:
             vv = mine.get(vehicle_iri)
             if vv is None:
                 continue
-            expected = _expected_seconds(vv, str(row["action"]), scope.mission, cfg.default_speed)
+            action = str(row["action"])
+            cached = (mid, action)
+            if cached not in self._expected:  # plan-derived: the same every evaluation
+                self._expected[cached] = _expected_seconds(vv, action, scope.mission, cfg.default_speed)
+            expected = self._expected[cached]
             if expected is None:
                 continue
             limit = cfg.overdue_factor * expected + cfg.overdue_slack
@@ -470,7 +476,9 @@ def _datetime(term: Node) -> datetime:
     raise ValueError(f"not a dateTime: {term!r}")
 
 
+@lru_cache(maxsize=8192)
 def _geometry(text: str) -> BaseGeometry | None:
+    # Cached: every evaluation meets the same area and targets again (shapely geometries are immutable).
     try:
         return shapely_wkt.loads(text)
     except (ShapelyError, ValueError):
