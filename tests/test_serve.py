@@ -32,13 +32,13 @@ def _env(data: Path) -> dict[str, str]:
 
 
 class Serve:
-    def __init__(self, broker: Broker, data: Path) -> None:
+    def __init__(self, broker: Broker, data: Path, *extra: str) -> None:
         self.broker = broker
         self.data = data
         self.log = data / "serve.log"
         data.mkdir(parents=True, exist_ok=True)
         self.proc = subprocess.Popen(
-            [*MTRR, "serve", "--broker", broker.url, "--client-id", f"mtrr-test-{os.getpid()}"],
+            [*MTRR, "serve", "--broker", broker.url, "--client-id", f"mtrr-test-{os.getpid()}", *extra],
             env=_env(data),
             stdout=subprocess.DEVNULL,
             stderr=self.log.open("wb"),
@@ -64,8 +64,11 @@ class Serve:
 
 
 @pytest.fixture
-def serve(mosquitto: Broker, tmp_path: Path) -> Iterator[Serve]:  # noqa: F811
-    s = Serve(mosquitto, tmp_path / "data")
+def serve(mosquitto: Broker, tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Serve]:  # noqa: F811
+    # Scripted vehicles (mosquitto_pub, or none at all) cannot answer a status request: those tests
+    # start missions without the availability check; the simulator answers, so its test keeps it.
+    checked = request.node.get_closest_marker("availability") is not None
+    s = Serve(mosquitto, tmp_path / "data", *([] if checked else ["--no-check-availability"]))
     yield s
     if s.proc.poll() is None:
         s.proc.kill()
@@ -197,6 +200,7 @@ def test_operator_cli_refuses_explains_aborts_pauses_and_resumes(serve: Serve) -
     assert serve.mtrr("mission", "abort", "nope").returncode == 1
 
 
+@pytest.mark.availability
 def test_serve_and_sim_complete_a_mission_over_mosquitto(serve: Serve, tmp_path: Path) -> None:
     sim = subprocess.Popen(
         [

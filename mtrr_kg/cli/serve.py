@@ -82,7 +82,8 @@ def setup_logging(fmt: str, level: str) -> None:
 )
 @click.option(
     "--check-availability/--no-check-availability",
-    default=False,
+    default=True,
+    envvar="MTRR_CHECK_AVAILABILITY",
     show_default=True,
     help="Before a start, check that every assigned vehicle was heard from within --freshness, and ask "
     "the others for a fresh state (docs/fleet.md).",
