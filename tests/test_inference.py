@@ -309,3 +309,22 @@ def test_rules_ignore_vehicles_of_other_missions_and_time_each_rule(rig: Rig) ->
     assert rig.events() == []
     assert set(rig.manager.inference.timing.per_rule) >= {"low-battery", "positions", "last-contact"}
     assert rig.manager.inference.timing.total_ms > 0
+
+
+@pytest.mark.parametrize(
+    ("prop", "value", "ok"),
+    [
+        (vocab.batteryThreshold, Literal(30.0), True),
+        (vocab.batteryThreshold, Literal(150), False),
+        (vocab.batteryThreshold, Literal("low"), False),
+        (vocab.contactTimeout, Literal(600), True),
+        (vocab.contactTimeout, Literal(0), False),
+    ],
+)
+def test_fleet_shapes_check_the_per_vehicle_thresholds(prop: URIRef, value: Literal, ok: bool) -> None:
+    from mtrr_kg.validation import validate_fleet
+
+    fleet = Graph().parse(FLEET)
+    fleet.add((NTNU, prop, value))
+    report = validate_fleet(fleet)
+    assert report.conforms is ok, report.text()
