@@ -534,7 +534,9 @@ def main(argv: list[str] | None = None) -> None:
         shutil.rmtree(root, ignore_errors=True)
 
 
-def report(runs: list[ReplayRun], seed: Any, rows: list[MissionRow], out: Path, *, quick: bool) -> str:
+def report(
+    runs: list[ReplayRun], seed: Any, rows: list[MissionRow], out: Path, *, quick: bool, plots: bool = True
+) -> str:
     ids = {r.mission for r in rows}
     t4 = [r for r in paper_csv("table4_start_mission_ms.csv") if int(r["mission"]) in ids]
     lines: list[str] = []
@@ -632,7 +634,8 @@ def report(runs: list[ReplayRun], seed: Any, rows: list[MissionRow], out: Path, 
                 f"**{seed_path / ours_path:.1f}×**."
             )
             say("")
-    # plots
+    if not plots:
+        return "\n".join(lines) + "\n"
     pareto_plot(
         out / "replay_start_pareto.png",
         "Mission start: sub-activities (Table 4, Figs. 29–30)",

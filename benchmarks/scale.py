@@ -58,6 +58,7 @@ class IntakeRun:
     latencies_ms: list[float] = field(default_factory=list)
     samples: list[tuple[float, int, float]] = field(default_factory=list)  # (t, backlog, rss MiB)
     drain_s: float = 0.0  # after the span, until the writer had everything
+    first_contact_s: float = 0.0  # one vector from each vehicle, before the span (see intake())
 
     def pct(self, q: float) -> float:
         xs = sorted(self.latencies_ms)
@@ -84,6 +85,14 @@ def intake(n_vehicles: int, span_s: float, folder: Path) -> IntakeRun:
     codes = [f"V{i:04d}" for i in range(n_vehicles)]
     topics = [protocol.state_topic(c) for c in codes]
     created: dict[str, float] = {}
+    # First contact, outside the span: each new vehicle's first message makes it "available", which is
+    # notified (one history commit each). Timed apart: a burst at start-up, not the steady state.
+    t_first = time.perf_counter()
+    for i, code in enumerate(codes):
+        bus.publish(topics[i], _vector(code, -1.0, i, f"{code}-first"), qos=0)
+    bus.pump()
+    manager.flush_intake()
+    run.first_contact_s = time.perf_counter() - t_first
     started = time.perf_counter()
     next_sample = 0.0
     sent = 0  # vectors emitted so far, in due order (second k, vehicle i → due k + i/N)
@@ -100,21 +109,7 @@ def intake(n_vehicles: int, span_s: float, folder: Path) -> IntakeRun:
                 msg_id = f"{codes[i]}-{k}"
                 created[msg_id] = started + due
                 batch.append(msg_id)
-                bus.publish(
-                    topics[i],
-                    {
-                        "vehicle": codes[i],
-                        "time": protocol.format_time(T0 + timedelta(seconds=due)),
-                        "lat": 63.44 + 0.00001 * k,
-                        "lon": 10.35 + 0.0001 * (i % 500),
-                        "depth": 8.0,
-                        "altitude": 20.0,
-                        "speed": 1.5,
-                        "heading": 90.0,
-                        "msg_id": msg_id,
-                    },
-                    qos=0,
-                )
+                bus.publish(topics[i], _vector(codes[i], due, i, msg_id), qos=0)
                 sent += 1
             bus.pump()
             stored = manager.flush_intake()
@@ -138,6 +133,82 @@ def intake(n_vehicles: int, span_s: float, folder: Path) -> IntakeRun:
         history.close()
         graph.close()
     return run
+
+
+def capacity(n: int, folder: Path, top: int = 16) -> tuple[float, float, str]:
+    """CPU ms per vector of the intake path (bus, parse, 50-vector group commits) and of the writer
+    draining the same journal, each alone and flat out; plus a cProfile of the intake path."""
+    import cProfile
+    import io
+    import pstats
+
+    graph = open_graph_store(f"oxigraph:{folder / 'graph'}")
+    history = History(f"sqlite:///{folder / 'history.sqlite'}")
+    bus = InProcessBus()
+    bus.keep_log = False
+    manager = MissionManager(graph, history, bus)
+    manager.intake_batch = 1_000_000
+    manager.attach()
+    prof = cProfile.Profile()
+    try:
+        for i in range(1000):  # first contacts out of the way (see intake())
+            code = f"V{i:04d}"
+            bus.publish(protocol.state_topic(code), _vector(code, -1.0, i, f"{code}-first"), qos=0)
+        bus.pump()
+        manager.flush_intake()
+        manager.writer.flush()
+        c0 = time.process_time()
+        prof.enable()
+        for k in range(n):
+            code = f"V{k % 1000:04d}"
+            bus.publish(
+                protocol.state_topic(code),
+                {
+                    "vehicle": code,
+                    "time": protocol.format_time(T0 + timedelta(seconds=k // 1000, microseconds=k % 1000)),
+                    "lat": 63.44,
+                    "lon": 10.35,
+                    "depth": 8.0,
+                    "altitude": 20.0,
+                    "speed": 1.5,
+                    "heading": 90.0,
+                    "msg_id": f"cap-{k}",
+                },
+                qos=0,
+            )
+            if k % 50 == 49:
+                bus.pump()
+                manager.flush_intake()
+        bus.pump()
+        manager.flush_intake()
+        prof.disable()
+        intake_ms = (time.process_time() - c0) * 1000.0 / n
+        c1 = time.process_time()
+        manager.writer.flush()
+        writer_ms = (time.process_time() - c1) * 1000.0 / n
+    finally:
+        manager.detach()
+        manager.close()
+        history.close()
+        graph.close()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(top)
+    lines = [ln for ln in buf.getvalue().splitlines() if ln.strip()]
+    return intake_ms, writer_ms, "\n".join(lines[-(top + 1) :])
+
+
+def _vector(code: str, t: float, i: int, msg_id: str) -> dict[str, object]:
+    return {
+        "vehicle": code,
+        "time": protocol.format_time(T0 + timedelta(seconds=t + 1.0)),
+        "lat": 63.44 + 0.00001 * t,
+        "lon": 10.35 + 0.0001 * (i % 500),
+        "depth": 8.0,
+        "altitude": 20.0,
+        "speed": 1.5,
+        "heading": 90.0,
+        "msg_id": msg_id,
+    }
 
 
 @dataclass
@@ -246,8 +317,8 @@ def main(argv: list[str] | None = None) -> None:
         say("module docstring of `benchmarks/scale.py` for the set-up and the definitions.")
         say()
         say("| vehicles | offered /s | committed /s | p50 ms | p99 ms | max ms | backlog first → last | "
-            "RSS MiB first → last third | drain after span s |")  # fmt: skip
-        say("|---:|---:|---:|---:|---:|---:|---|---|---:|")
+            "RSS MiB first → last third | drain after span s | first contact s |")  # fmt: skip
+        say("|---:|---:|---:|---:|---:|---:|---|---|---:|---:|")
         for n in sizes:
             sub = root / f"intake-{n}"
             sub.mkdir()
@@ -260,10 +331,29 @@ def main(argv: list[str] | None = None) -> None:
             say(
                 f"| {n:,} | {n:,} | {r.rate:,.0f} | {r.pct(0.5):.1f} | {r.pct(0.99):.1f} | "
                 f"{max(r.latencies_ms):.1f} | {b0:,.0f} → {b1:,.0f} | {m0:,.0f} → {m1:,.0f} | "
-                f"{r.drain_s:.2f} |"
+                f"{r.drain_s:.2f} | {r.first_contact_s:.2f} |"
             )
         say()
-        say("Backlog and memory: mean of the first and the last third of the per-second samples.")
+        say("Backlog and memory: mean of the first and the last third of the per-second samples. First")
+        say("contact: one vector from every vehicle before the span; each vehicle's first message is an")
+        say("availability transition the manager notifies with one history commit of its own.")
+        say()
+        cap_dir = root / "capacity"
+        cap_dir.mkdir()
+        n_cap = 2_000 if args.quick else 10_000
+        intake_ms, writer_ms, prof = capacity(n_cap, cap_dir)
+        say(f"### Where the time goes: CPU per state vector, {n_cap:,} vectors flat out, no pacing")
+        say()
+        say("| path | CPU ms per vector | vectors/s one core could take |")
+        say("|---|---:|---:|")
+        say(f"| intake: bus, parse, 50-vector commits | {intake_ms:.3f} | {1000 / intake_ms:,.0f} |")
+        say(f"| graph writer draining that journal | {writer_ms:.3f} | {1000 / writer_ms:,.0f} |")
+        say()
+        say("The intake path under cProfile, by own time (profiling inflates, the order is what counts):")
+        say()
+        say("```")
+        say(prof)
+        say("```")
         say()
         say(
             "## Mission start on large plans (validation included, fresh manager each, after a warm-up start)"

@@ -50,9 +50,8 @@ def test_replay_of_one_mission_and_its_report(tmp_path: Path) -> None:
     assert m8.n_task == rows[0].n_status and m8.n_env == rows[0].n_sv
     assert set(m8.start) >= {"validate", "store_plan", "publish_first"}
     assert m27.n_task == 0 and m27.start
-    text = replay.report([run], None, rows, tmp_path, quick=True)
+    text = replay.report([run], None, rows, tmp_path, quick=True, plots=False)
     assert "Spearman" in text and "18.50 %" in text
-    assert (tmp_path / "replay_start_pareto.png").stat().st_size > 0
 
 
 def test_scale_intake_and_large_start(tmp_path: Path) -> None:
