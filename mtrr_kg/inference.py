@@ -318,15 +318,18 @@ class InferenceEngine:
         mid = scope.mission.mission_id
         mgraph = vocab.mission_graph(mid)
         failed: dict[str, list[Row]] = {}
-        for row in self._select("failed-task", missionGraph=mgraph):
+        for row in self._select("unable-to-fulfil", missionGraph=mgraph):
             failed.setdefault(str(row["vehicle"]), []).append(row)
         for vehicle_iri, rows in failed.items():
             if vehicle_iri not in scope.vehicles:
                 continue
-            tasks = ", ".join(str(r["action"]) for r in rows)
+            causes = [
+                f"task failed: {r['action']}" if "action" in r else f"critical event {r['eventType']}"
+                for r in rows
+            ]
             yield (
                 (mid, vehicle_iri, "VehicleUnableToFulfill"),
-                _Finding(f"task failed: {tasks}", tuple(str(r["report"]) for r in rows)),
+                _Finding("; ".join(causes), tuple(str(r["report"]) for r in rows)),
             )
 
     def _state_rules(

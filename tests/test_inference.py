@@ -328,3 +328,31 @@ def test_fleet_shapes_check_the_per_vehicle_thresholds(prop: URIRef, value: Lite
     fleet.add((NTNU, prop, value))
     report = validate_fleet(fleet)
     assert report.conforms is ok, report.text()
+
+
+def test_a_critical_vehicle_event_makes_it_unable_to_fulfil(rig: Rig) -> None:
+    def event(severity: str, msg_id: str) -> None:
+        rig.bus.publish(
+            protocol.events_topic("NTNU"),
+            {
+                "vehicle": "NTNU",
+                "time": protocol.format_time(rig.clock.now),
+                "type": "THRUSTER",
+                "severity": severity,
+                "description": "port thruster stalled",
+                "msg_id": msg_id,
+            },
+        )
+        rig.bus.pump()
+
+    event("warning", "e1")
+    rig.manager.infer()
+    assert rig.kinds("VehicleUnableToFulfill") == []
+    event("critical", "e2")
+    rig.manager.infer()
+    event("critical", "e3")
+    rig.manager.infer()
+    assert rig.kinds("VehicleUnableToFulfill") == ["event_inferred"]
+    raised = rig.events("VehicleUnableToFulfill")[0]
+    assert raised.detail["evidence"] == [str(vocab.data_iri("event", "NTNU", "e2"))]
+    assert "critical event THRUSTER" in raised.detail["description"]
