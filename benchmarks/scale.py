@@ -18,8 +18,9 @@ Vehicles and manager share one process (and the GIL), as in ``mtrr demo``.
   every second; "no growth" means its last samples are not above its early ones.
 - **memory**: resident set size (psutil) every second.
 
-Start: plans of 100, 1,000 and 10,000 actions over the four example vehicles (shape of
-:mod:`benchmarks.plans`), each started on a fresh manager, validation included.
+Start: plans of 100 and 1,000 actions (``--plans 100,1000,10000`` adds the 10,000-action plan, which
+takes minutes) over the four example vehicles (shape of :mod:`benchmarks.plans`), each started on a
+fresh manager after a warm-up start, validation included.
 """
 
 from __future__ import annotations
@@ -291,12 +292,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="short spans, 10 and 100 vehicles, small plans")
     parser.add_argument("--span", type=float, help="seconds per fleet size (default 30; quick 3)")
     parser.add_argument("--sizes", type=str, help="comma-separated fleet sizes (default 10,100,1000)")
-    parser.add_argument("--plans", type=str, help="comma-separated plan sizes (default 100,1000,10000)")
+    parser.add_argument(
+        "--plans", type=str, help="comma-separated plan sizes (default 100,1000; 10000 takes minutes)"
+    )
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args(argv)
     span = args.span or (3.0 if args.quick else 30.0)
     sizes = [int(x) for x in (args.sizes or ("10,100" if args.quick else "10,100,1000")).split(",")]
-    plan_sizes = [int(x) for x in (args.plans or ("100,1000" if args.quick else "100,1000,10000")).split(",")]
+    plan_sizes = [int(x) for x in (args.plans or ("100" if args.quick else "100,1000")).split(",")]
     args.out.mkdir(parents=True, exist_ok=True)
     root = Path(tempfile.mkdtemp(prefix="mtrr-bench-scale-"))
     lines: list[str] = []
