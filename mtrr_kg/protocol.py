@@ -461,6 +461,15 @@ def decode(topic: str, payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES) ->
     nested = any(type(v) is dict or type(v) is list for v in value.values())
     if nested and _depth(value) > MAX_DEPTH:
         raise MessageError(f"{topic}: nesting deeper than {MAX_DEPTH} levels")
+    if "\\u" in text:
+        # A \uD800-style escape decodes to a lone surrogate: valid JSON, but not Unicode text that any
+        # store can hold (it failed deep in the history driver). Only escapes can produce one.
+        try:
+            json.dumps(value, ensure_ascii=False).encode("utf-8")
+        except UnicodeEncodeError:
+            raise MessageError(
+                f"{topic}: a string holds a lone surrogate escape (not valid Unicode)"
+            ) from None
     return value
 
 

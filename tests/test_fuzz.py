@@ -336,3 +336,17 @@ def test_a_lone_surrogate_parameter_is_a_query_error(running: Running) -> None:
     # Regression: it reached the store's driver and raised UnicodeEncodeError (found by the fuzzer).
     with pytest.raises(MtrrError, match="not valid UTF-8"):
         run_select(running.graph, "analyst/tasks-by-status", state="\ud800")
+
+
+def test_a_lone_surrogate_escape_in_a_report_is_refused_and_writes_nothing(running: Running) -> None:
+    # Regression (found by the long fuzz run): "\ud800" is valid JSON but no store can hold it; it
+    # failed inside the history driver, leaving the report neither stored nor cleanly refused.
+    event = dict(BASES["events"], msg_id="\\ud800")
+    payload = json.dumps(event).replace("\\\\ud800", "\\ud800").encode()
+    with pytest.raises(MessageError, match="lone surrogate"):
+        protocol.parse_event(protocol.events_topic("NTNU"), payload)
+    before = running.counts()
+    running.bus.publish(protocol.events_topic("NTNU"), payload, qos=1)
+    running.bus.pump()
+    assert running.counts() == before
+    assert running.notes[-1].kind == "message_refused"
