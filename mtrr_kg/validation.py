@@ -35,6 +35,7 @@ from rdflib import BNode, Graph, Literal, URIRef
 from rdflib.term import Node
 
 from mtrr_kg import vocab as V
+from mtrr_kg.errors import InputError
 from mtrr_kg.plan import local_name
 from mtrr_kg.resources import ontology_dir, shapes_dir
 
@@ -332,7 +333,12 @@ def _run_shapes(data: Graph, shapes: _Shapes) -> list[_Result]:
 
 def _ox_term(term: Node) -> ox.NamedNode | ox.BlankNode | ox.Literal:
     if isinstance(term, URIRef):
-        return ox.NamedNode(str(term))
+        try:
+            return ox.NamedNode(str(term))
+        except ValueError as exc:
+            # rdflib's Turtle parser lets some invalid IRIs through (spaces, '<'); refuse the input here
+            # instead of failing with a bare ValueError (found by the plan fuzzer).
+            raise InputError(f"invalid IRI <{term}> in the RDF input: {exc}") from None
     if isinstance(term, BNode):
         return ox.BlankNode(str(term))
     assert isinstance(term, Literal)

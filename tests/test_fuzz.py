@@ -350,3 +350,17 @@ def test_a_lone_surrogate_escape_in_a_report_is_refused_and_writes_nothing(runni
     running.bus.pump()
     assert running.counts() == before
     assert running.notes[-1].kind == "message_refused"
+
+
+def test_a_plan_with_an_iri_rdflib_lets_through_is_an_input_error(running: Running) -> None:
+    # Regression (found by the long fuzz run): a space inside <...> passed rdflib's parser and failed
+    # in the SHACL-SPARQL step with a bare ValueError.
+    plan = plan_text("badiri").replace("fleet:NTNU ;", "< https://example.org/trondheim/fleet/NTNU> ;", 1)
+    before = running.counts()
+    try:
+        result = running.manager.start_mission(plan, None)
+    except MtrrError as exc:
+        assert "invalid IRI" in str(exc)
+    else:
+        assert not result.accepted
+    assert running.counts() == before
