@@ -122,6 +122,7 @@ def _run_one(
         steps += 1
         if steps % 6 == 0:  # about a simulated minute per graph write: fewer, larger transactions
             station.writer.pump()
+            manager.infer(flush=False)  # event rules on what just reached the graph (plume, battery…)
         if on_step is not None:
             on_step(station, sim, mission_id)
     bus.pump()
