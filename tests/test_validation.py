@@ -122,7 +122,8 @@ def test_turtle_renderer_is_a_shacl_report(fleet: Graph) -> None:
     report = validate_plan(read_rdf(DATA / "plans" / "duplicate-sequence.ttl"), fleet)
     g = Graph().parse(data=report.to_turtle(), format="turtle")
     assert len(list(g.subjects(V.RDF.type, V.SH.ValidationReport))) == 1
-    assert len(list(g.subjects(V.RDF.type, V.SH.ValidationResult))) == len(report.problems) == 2
+    # Two actions share a sequence: the second is reported against the first (one result per clash).
+    assert len(list(g.subjects(V.RDF.type, V.SH.ValidationResult))) == len(report.problems) == 1
     assert set(g.objects(None, V.SH.sourceConstraint)) == {URIRef(MTRRSH + "SequenceUnique")}
 
 
