@@ -616,7 +616,9 @@ class MissionManager:
             record.add(triple)
         for triple in vehicle_desc:
             record.add(triple)
-        plan_text = record.serialize(format="turtle")
+        # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
+        # rdflib's pretty Turtle writer, which was a third of a 62-action start.
+        plan_text = record.serialize(format="nt")
         try:
             self.history.record_mission(
                 mission, vehicles, mode=mode, plan_text=plan_text, state=MissionState.ACTIVE, time=now
