@@ -169,8 +169,11 @@ def measure(rig: Rig, starts_n: int, missions_n: int) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
-    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--out", type=Path, help="the Markdown report (quick: in a temp folder)")
     args = parser.parse_args(argv)
+    args.out = args.out or (
+        Path(tempfile.gettempdir()) / "mtrr-bench-quick" / "manager.md" if args.quick else RESULTS
+    )
     starts_n = 5 if args.quick else 20
     missions_n = 1 if args.quick else 4
     root = Path(tempfile.mkdtemp(prefix="mtrr-bench-manager-"))

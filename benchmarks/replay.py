@@ -49,6 +49,8 @@ from mtrr_kg.store.history import History
 from mtrr_kg.transport.inprocess import InProcessBus
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: Smoke runs write here, never over the committed results.
+QUICK_OUT = Path(tempfile.gettempdir()) / "mtrr-bench-quick"
 PAPER = Path("/work/shared/data/paper")
 T0 = datetime(2026, 3, 1, 8, 0, tzinfo=UTC)
 
@@ -144,6 +146,8 @@ def bulk_trickle(folder: Path, n: int) -> dict[str, float]:
         bus = InProcessBus()
         manager = MissionManager(graph, history, bus)
         manager.writer.bulk = bulk
+        if bulk and hasattr(manager.writer, "bulk_min"):
+            manager.writer.bulk_min = 1  # force the bulk loader on every batch (the old default)
         total = 0.0
         for k in range(n):
             p = _vector("NTNU", T0 + timedelta(seconds=k), f"trickle-{k}", k)
@@ -218,10 +222,7 @@ def replay(graph_url: str, folder: Path, rows: list[MissionRow], name: str) -> R
     vehicles = _Vehicles(bus)
     manager = MissionManager(graph, history, bus)
     manager.intake_batch = 1
-    writer = manager.writer
-    # One-report batches: the engine's bulk loader costs ~0.2 s a call on disk (measured below), so
-    # the trickle goes through the atomic load, as a writer fed one report at a time should.
-    writer.bulk = False
+    writer = manager.writer  # its defaults: live (small) batches take the atomic load
     manager.load_fleet(read_rdf(examples_dir() / "fleet.ttl"))
     manager.attach()
     out: list[MissionTimes] = []
@@ -489,8 +490,9 @@ def main(argv: list[str] | None = None) -> None:
         "--fraction", type=float, default=0.25, help="share of each mission's reports replayed (default 0.25)"
     )
     parser.add_argument("--no-server", action="store_true", help="skip the Oxigraph server and the seed")
-    parser.add_argument("--out", type=Path, default=RESULTS, help="folder for replay.md and the PNGs")
+    parser.add_argument("--out", type=Path, help="folder for replay.md and the PNGs (quick: a temp folder)")
     args = parser.parse_args(argv)
+    args.out = args.out or (QUICK_OUT if args.quick else RESULTS)
     rows = load_missions()
     if args.missions:
         wanted = {int(x) for x in args.missions.split(",")}
@@ -524,9 +526,10 @@ def main(argv: list[str] | None = None) -> None:
             "\n## The writer on a trickle (embedded graph on disk, one vector per batch)\n\n"
             + "| graph load | ms per one-vector batch |\n|---|---:|\n"
             + "".join(f"| {k} | {v:.2f} |\n" for k, v in trickle.items())
-            + "\nThe writer's default (`bulk=True`) uses the engine's bulk loader for every batch; on a "
-            "trickle of one-report batches that is far slower than the atomic load (the replay sets "
-            "`writer.bulk = False`). `mtrr serve` at low report rates pays this: see docs/performance.md.\n"
+            + "\nThe engine's bulk loader forced on every one-vector batch (the writer's behaviour before "
+            "it took the bulk loader only for writes of `bulk_min` entries or more) against the atomic "
+            "load (what the writer now does for live batches). Under heavy disk contention the bulk call "
+            "cost about 200 ms; see docs/performance.md.\n"
         )
         (args.out / "replay.md").write_text(text)
         print(text)

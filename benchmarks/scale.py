@@ -295,8 +295,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--plans", type=str, help="comma-separated plan sizes (default 100,1000; 10000 takes minutes)"
     )
-    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--out", type=Path, help="folder for the results (quick: a temp folder)")
     args = parser.parse_args(argv)
+    args.out = args.out or (Path(tempfile.gettempdir()) / "mtrr-bench-quick" if args.quick else RESULTS)
     span = args.span or (3.0 if args.quick else 30.0)
     sizes = [int(x) for x in (args.sizes or ("10,100" if args.quick else "10,100,1000")).split(",")]
     plan_sizes = [int(x) for x in (args.plans or ("100" if args.quick else "100,1000")).split(",")]
