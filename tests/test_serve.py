@@ -221,7 +221,12 @@ def test_serve_and_sim_complete_a_mission_over_mosquitto(serve: Serve, tmp_path:
         stderr=(tmp_path / "sim.log").open("wb"),
     )
     try:
-        time.sleep(1.0)
+        sim_log = tmp_path / "sim.log"
+        deadline = time.monotonic() + 60
+        while b"simulating" not in sim_log.read_bytes():  # subscribed: it can answer REPORT_STATE
+            assert sim.poll() is None and time.monotonic() < deadline, sim_log.read_text()
+            time.sleep(0.2)
+        time.sleep(0.5)  # a first state vector from each vehicle reaches the manager
         started = serve.mtrr(
             "mission", "start", str(EXAMPLES / "plan-trial.ttl"), "--fleet", str(EXAMPLES / "fleet.ttl")
         )
