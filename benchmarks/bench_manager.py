@@ -52,13 +52,19 @@ class StampedBus(InProcessBus):
         self.task_sent: dict[str, float] = {}
         self.last_task: dict[str, dict[str, Any]] = {}
 
-    def publish(self, topic: str, payload: Mapping[str, Any] | bytes, qos: int = 1) -> None:
+    def publish(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | bytes,
+        qos: int = 1,
+        on_sent: Callable[[], None] | None = None,
+    ) -> None:
         if topic.endswith("/tasks"):
             code = protocol.vehicle_of(topic)[0]
             self.task_sent[code] = time.perf_counter()
             if isinstance(payload, Mapping):
                 self.last_task[code] = dict(payload)
-        super().publish(topic, payload, qos)
+        super().publish(topic, payload, qos, on_sent)
 
 
 class Rig:

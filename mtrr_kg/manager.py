@@ -19,6 +19,7 @@ Ordering and durability (see docs/operations.md):
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -774,8 +775,12 @@ class MissionManager:
     # ------------------------------------------------------------------ dispatch
     def _dispatch(self, rt: MissionRuntime, vvs: list[VirtualVehicle]) -> dict[str, str | None]:
         """Publish each vehicle's pending work, its current task (task mode) or its whole plan (full
-        mode), then record every dispatch in one history commit. Returns codename → first task sent."""
-        sent: list[tuple[VirtualVehicle, list[Task]]] = []
+        mode). Returns codename → first task sent.
+
+        The dispatch is recorded in history only once the transport has handed the message over (for
+        MQTT QoS 1: the broker's PUBACK), so a recorded dispatch is one the broker holds; a crash
+        before that leaves it unrecorded, and :meth:`restore` sends it again.
+        """
         first: dict[str, str | None] = {}
         for vv in vvs:
             if rt.mode == "full":
@@ -783,9 +788,7 @@ class MissionManager:
                 if vv.dispatched or not tasks:
                     first[vv.codename] = None
                     continue
-                self.transport.publish(
-                    protocol.tasks_topic(vv.codename), protocol.full_plan_message(rt.mission_id, tasks), qos=1
-                )
+                message = protocol.full_plan_message(rt.mission_id, tasks)
                 vv.dispatched = True
                 for t in tasks:
                     vv.states[t.task] = TaskState.DISPATCHED
@@ -794,18 +797,29 @@ class MissionManager:
                     first[vv.codename] = None
                     continue
                 task = vv.mark_dispatched()
-                self.transport.publish(protocol.tasks_topic(vv.codename), protocol.task_message(task), qos=1)
+                message = protocol.task_message(task)
                 tasks = [task]
             first[vv.codename] = tasks[0].task
-            sent.append((vv, tasks))
-        if sent:
-            now = self.clock()
-            with self.history.batch() as b:
-                for vv, tasks in sent:
-                    for t in tasks:
-                        b.record_dispatch(rt.mission_id, vv.vehicle.iri, t, now)
-                        b.set_task_state(rt.mission_id, t.task, TaskState.DISPATCHED, now)
+            self.transport.publish(
+                protocol.tasks_topic(vv.codename),
+                message,
+                qos=1,
+                on_sent=functools.partial(self._record_dispatch, rt.mission_id, vv.vehicle.iri, tasks),
+            )
         return first
+
+    def _record_dispatch(self, mission_id: str, vehicle_iri: str, tasks: list[Task]) -> None:
+        """Record tasks the transport has handed over (runs on the transport's thread for MQTT)."""
+        with self._lock:
+            now = self.clock()
+            try:
+                with self.history.batch() as b:
+                    for t in tasks:
+                        b.record_dispatch(mission_id, vehicle_iri, t, now)
+                        b.set_task_state(mission_id, t.task, TaskState.DISPATCHED, now)
+            except StoreError as exc:
+                # The message is with the broker; unrecorded, it is sent again after a restart.
+                log.error("dispatch of %s not recorded: %s", [t.task for t in tasks], exc)
 
     # ------------------------------------------------------------------ activity 2: task reports
     def on_task_status(self, topic: str, payload: bytes) -> None:

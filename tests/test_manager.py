@@ -346,10 +346,10 @@ def test_restart_sends_a_task_whose_dispatch_was_lost(rig: Rig) -> None:
     rig.bus.pump()
     real_publish = rig.bus.publish
 
-    def crash_on_tasks(topic: str, payload: object, qos: int = 1) -> None:
+    def crash_on_tasks(topic: str, payload: object, qos: int = 1, on_sent: object = None) -> None:
         if topic.endswith("/tasks"):
             raise RuntimeError("power cut")  # the manager dies between commit and publish
-        real_publish(topic, payload, qos)  # type: ignore[arg-type]
+        real_publish(topic, payload, qos, on_sent)  # type: ignore[arg-type]
 
     rig.bus.publish = crash_on_tasks  # type: ignore[method-assign]
     rig.fleet.report("NTNU", "COMPLETED")

@@ -53,8 +53,19 @@ class Transport(ABC):
     """
 
     @abstractmethod
-    def publish(self, topic: str, payload: Mapping[str, Any] | bytes, qos: int = 1) -> None:
-        """Send ``payload`` (a JSON object, or bytes already encoded) on ``topic``."""
+    def publish(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | bytes,
+        qos: int = 1,
+        on_sent: Callable[[], None] | None = None,
+    ) -> None:
+        """Send ``payload`` (a JSON object, or bytes already encoded) on ``topic``.
+
+        ``on_sent`` is called once the message is out of this process's hands: for MQTT QoS 1 when
+        the broker acknowledged it (PUBACK), for QoS 0 when it was written to the socket, in process
+        when it was queued. It may run on the transport's thread; it must not block.
+        """
 
     @abstractmethod
     def subscribe(self, pattern: str, handler: Handler, qos: int = 1) -> Subscription:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from mtrr_kg.transport.base import Handler, Subscription, Transport, encode, topic_matches
@@ -26,12 +26,20 @@ class InProcessBus(Transport):
         self.log: list[tuple[str, bytes]] = []
         self.keep_log = True
 
-    def publish(self, topic: str, payload: Mapping[str, Any] | bytes, qos: int = 1) -> None:
+    def publish(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | bytes,
+        qos: int = 1,
+        on_sent: Callable[[], None] | None = None,
+    ) -> None:
         data = encode(payload)
         with self._lock:
             self._queue.append((topic, data))
             if self.keep_log:
                 self.log.append((topic, data))
+        if on_sent is not None:
+            on_sent()  # queued is delivered, in one process
 
     def subscribe(self, pattern: str, handler: Handler, qos: int = 1) -> Subscription:
         sub = Subscription(pattern, handler, qos)

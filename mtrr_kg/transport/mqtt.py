@@ -34,7 +34,7 @@ import socket
 import ssl
 import threading
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import urlsplit
@@ -125,6 +125,8 @@ class MqttTransport(Transport):
         self._early: deque[paho.MQTTMessage] = deque(maxlen=MAX_EARLY_MESSAGES)
         self._local = threading.local()
         self._closed = False
+        self._sent_lock = threading.Lock()
+        self._on_sent: dict[int, Callable[[], None]] = {}
         self._session_present = False
         self._client = paho.Client(
             CallbackAPIVersion.VERSION2,
@@ -142,6 +144,7 @@ class MqttTransport(Transport):
         self._client.on_disconnect = self._on_disconnect
         self._client.on_message = self._on_message
         self._client.on_subscribe = self._on_subscribe
+        self._client.on_publish = self._on_publish
 
     # --- connection -----------------------------------------------------------------------------
 
@@ -198,18 +201,43 @@ class MqttTransport(Transport):
 
     # --- Transport ----------------------------------------------------------------------------------
 
-    def publish(self, topic: str, payload: Mapping[str, Any] | bytes, qos: int = 1) -> None:
-        """Queue ``payload`` in the client; QoS 0 messages are dropped (and counted) while offline."""
+    def publish(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | bytes,
+        qos: int = 1,
+        on_sent: Callable[[], None] | None = None,
+    ) -> None:
+        """Queue ``payload`` in the client; QoS 0 messages are dropped (and counted) while offline.
+
+        ``on_sent`` runs on paho's network thread when the broker acknowledged a QoS 1 message (or a
+        QoS 0 one was written out); a QoS 0 message dropped offline never calls it."""
         if _is_state(topic):
             qos = self.state_qos
-        info = self._client.publish(topic, encode(payload), qos=qos)
-        if info.rc == MQTTErrorCode.MQTT_ERR_NO_CONN:
-            if qos == 0:
-                self.dropped += 1
-                return
-        elif info.rc != MQTTErrorCode.MQTT_ERR_SUCCESS:
-            raise TransportError(f"publish on {topic} failed: {paho.error_string(info.rc)}")
+        # Hold the lock across publish and registration: the acknowledgement may arrive on the network
+        # thread before publish() returns, and must find its callback.
+        with self._sent_lock:
+            info = self._client.publish(topic, encode(payload), qos=qos)
+            if info.rc == MQTTErrorCode.MQTT_ERR_NO_CONN:
+                if qos == 0:
+                    self.dropped += 1
+                    return
+            elif info.rc != MQTTErrorCode.MQTT_ERR_SUCCESS:
+                raise TransportError(f"publish on {topic} failed: {paho.error_string(info.rc)}")
+            if on_sent is not None:
+                self._on_sent[info.mid] = on_sent
         self.published += 1
+
+    def _on_publish(
+        self, client: paho.Client, userdata: Any, mid: int, reason: ReasonCode, properties: Properties
+    ) -> None:
+        with self._sent_lock:
+            callback = self._on_sent.pop(mid, None)
+        if callback is not None:
+            try:
+                callback()
+            except Exception:  # a failing callback must not kill the network thread
+                log.exception("on_sent callback for message %d failed", mid)
 
     def subscribe(self, pattern: str, handler: Handler, qos: int = 1, timeout: float = 10.0) -> Subscription:
         """Subscribe and, when connected and not called from a handler, wait for the broker's SUBACK."""
