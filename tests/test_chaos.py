@@ -51,7 +51,7 @@ def test_duplicated_reordered_delayed_reports_change_nothing(tmp_path: Path) -> 
     published = 0
     inner = bus.publish
 
-    def counting(topic: str, payload: object, qos: int = 1) -> None:
+    def counting(topic: str, payload: object, qos: int = 1, on_sent: object = None) -> None:
         nonlocal published
         if topic.startswith("mtrr/vehicles/") and topic.rsplit("/", 1)[1] in (
             "state",
@@ -59,7 +59,7 @@ def test_duplicated_reordered_delayed_reports_change_nothing(tmp_path: Path) -> 
             "events",
         ):
             published += 1
-        inner(topic, payload, qos)  # type: ignore[arg-type]
+        inner(topic, payload, qos, on_sent)  # type: ignore[arg-type]
 
     bus.publish = counting  # type: ignore[method-assign]
     faults = Faults(duplicate_prob=0.25, reorder_prob=0.25)

@@ -338,3 +338,30 @@ def test_queued_messages_reach_a_handler_subscribed_after_connect(
     last.connect(timeout=5)
     time.sleep(0.5)
     assert late.items == []
+
+
+@pytest.mark.real
+def test_on_sent_runs_once_the_broker_acknowledged_even_after_an_outage(
+    mosquitto: Broker, client_factory: Callable[..., MqttTransport]
+) -> None:
+    pub = client_factory("dispatcher")
+    acked: list[str] = []
+    done = threading.Event()
+
+    def sent(name: str) -> Callable[[], None]:
+        def callback() -> None:
+            acked.append(name)
+            if len(acked) == 2:
+                done.set()
+
+        return callback
+
+    pub.publish("mtrr/acked", b"1", qos=1, on_sent=sent("online"))
+    mosquitto.stop()
+    time.sleep(0.3)
+    pub.publish("mtrr/acked", b"2", qos=1, on_sent=sent("offline"))
+    time.sleep(0.5)
+    assert acked == ["online"]  # the second is queued in the client: not acknowledged yet
+    mosquitto.start()
+    assert done.wait(30)
+    assert acked == ["online", "offline"]

@@ -30,6 +30,7 @@ Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
 from __future__ import annotations
 
 import logging
+import queue
 import socket
 import ssl
 import threading
@@ -127,6 +128,11 @@ class MqttTransport(Transport):
         self._closed = False
         self._sent_lock = threading.Lock()
         self._on_sent: dict[int, Callable[[], None]] = {}
+        self._acks: queue.SimpleQueue[int | None] = queue.SimpleQueue()
+        self._callback_thread = threading.Thread(
+            target=self._run_callbacks, name=f"mqtt-sent-{client_id}", daemon=True
+        )
+        self._callback_thread.start()
         self._session_present = False
         self._client = paho.Client(
             CallbackAPIVersion.VERSION2,
@@ -190,6 +196,8 @@ class MqttTransport(Transport):
         self._closed = True
         self._client.disconnect()
         self._client.loop_stop()
+        self._acks.put(None)  # after the acknowledgements already received: they run first
+        self._callback_thread.join(timeout=5)
 
     def __enter__(self) -> MqttTransport:
         if not self.connected:
@@ -231,13 +239,23 @@ class MqttTransport(Transport):
     def _on_publish(
         self, client: paho.Client, userdata: Any, mid: int, reason: ReasonCode, properties: Properties
     ) -> None:
-        with self._sent_lock:
-            callback = self._on_sent.pop(mid, None)
-        if callback is not None:
-            try:
-                callback()
-            except Exception:  # a failing callback must not kill the network thread
-                log.exception("on_sent callback for message %d failed", mid)
+        # paho calls this holding its own message lock: running the callback here (it takes the
+        # manager's lock) could deadlock with a thread that holds the manager's lock and publishes.
+        # Hand the acknowledgement to the callback thread instead.
+        self._acks.put(mid)
+
+    def _run_callbacks(self) -> None:
+        while True:
+            mid = self._acks.get()
+            if mid is None:
+                return
+            with self._sent_lock:  # publish() registers under this lock before we can look
+                callback = self._on_sent.pop(mid, None)
+            if callback is not None:
+                try:
+                    callback()
+                except Exception:  # a failing callback must not stop the others
+                    log.exception("on_sent callback for message %d failed", mid)
 
     def subscribe(self, pattern: str, handler: Handler, qos: int = 1, timeout: float = 10.0) -> Subscription:
         """Subscribe and, when connected and not called from a handler, wait for the broker's SUBACK."""
