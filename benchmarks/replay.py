@@ -51,7 +51,8 @@ from mtrr_kg.transport.inprocess import InProcessBus
 RESULTS = Path(__file__).resolve().parent / "results"
 #: Smoke runs write here, never over the committed results.
 QUICK_OUT = Path(tempfile.gettempdir()) / "mtrr-bench-quick"
-PAPER = Path("/work/shared/data/paper")
+#: The trial's Tables 3-8 as CSV, transcribed from the paper (benchmarks/data/paper/README.md).
+PAPER = Path(__file__).resolve().parent / "data" / "paper"
 T0 = datetime(2026, 3, 1, 8, 0, tzinfo=UTC)
 
 # Our sub-activity → the paper's column and label, per activity.
