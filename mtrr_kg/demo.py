@@ -75,6 +75,9 @@ def run_demo(
     # Group-commit each simulation step's state vectors (nothing acknowledges them one by one here).
     station.manager.intake_batch = 10_000
     sim = SimFleet(bus, vehicles, start_time=datetime.now(UTC), seed=seed)
+    # The manager lives in simulated time too: report times, contact timeouts and overdue tasks
+    # are then judged on the clock the vehicles report in.
+    station.manager.clock = lambda: sim.now
     outcomes: list[MissionOutcome] = []
     try:
         station.manager.load_fleet(fleet_graph)

@@ -925,6 +925,9 @@ class MissionManager:
         if ended:
             self._release(vv)
             self._check_mission_end(rt)
+            # The last report of a mission also pays for its end (final flush, rules): kept apart so
+            # it does not pass for the report's own "other".
+            watch.lap("mission_end")
         self.ledger.add(rt.mission_id, "task_report", watch.finish())
         return "accepted"
 

@@ -27,7 +27,7 @@ SUB_ACTIVITIES: dict[str, tuple[str, ...]] = {
         "publish_first",
         "other",
     ),
-    "task_report": ("vehicle_info", "store_status", "notify", "next_action", "other"),
+    "task_report": ("vehicle_info", "store_status", "notify", "next_action", "mission_end", "other"),
     "env_report": ("history", "graph", "salinity", "other"),
     "event_report": ("store_event", "notify", "other"),
 }
