@@ -30,7 +30,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Connection, Engine, create_engine, event, func, select, text, update
+from sqlalchemy import Connection, Engine, and_, create_engine, event, func, or_, select, text, update
 from sqlalchemy import exc as sa_exc
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import StaticPool
@@ -316,14 +316,27 @@ class HistoryBatch:
         for vehicle, msg_id in pairs:
             by_vehicle.setdefault(vehicle, []).append(msg_id)
         found: set[tuple[str, str]] = set()
+        # One statement for many vehicles (an OR of per-vehicle IN lists, each served by the
+        # (vehicle, msg_id) index): a batch from a large fleet spans hundreds of vehicles, and a
+        # statement per vehicle was most of the intake's time.
+        clauses: list[Any] = []
+        size = 0
+
+        def run() -> None:
+            rows = self._c.execute(select(table.c.vehicle, table.c.msg_id).where(or_(*clauses)))
+            found.update((r[0], r[1]) for r in rows)
+            clauses.clear()
+
         for vehicle, ids in by_vehicle.items():
             for i in range(0, len(ids), _IN_CHUNK):
-                rows = self._c.execute(
-                    select(table.c.msg_id).where(
-                        table.c.vehicle == vehicle, table.c.msg_id.in_(ids[i : i + _IN_CHUNK])
-                    )
-                )
-                found.update((vehicle, r[0]) for r in rows)
+                chunk = ids[i : i + _IN_CHUNK]
+                if size + len(chunk) + 1 > _IN_CHUNK and clauses:
+                    run()
+                    size = 0
+                clauses.append(and_(table.c.vehicle == vehicle, table.c.msg_id.in_(chunk)))
+                size += len(chunk) + 1
+        if clauses:
+            run()
         return found
 
     def append_status(self, report: TaskStatusReport, *, accepted: bool, note: str | None = None) -> bool:
