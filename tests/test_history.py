@@ -240,7 +240,7 @@ def test_repeats_are_found_across_a_large_fleet_in_one_batch(history: History) -
     # 700 vehicles x 2 vectors: the repeat check spans many vehicles and several statements.
     items = [(vector(n, vehicle=f"V{n % 700}", msg_id=f"m{n // 700}"), None) for n in range(1400)]
     assert history.append_state_vectors(items[:1000]) == 1000
-    mixed = items[900:] + [(vector(9999, vehicle="NEW", msg_id="m0"), None)]
+    mixed = [*items[900:], (vector(9999, vehicle="NEW", msg_id="m0"), None)]
     assert history.append_state_vectors(mixed) == 401  # 400 of the 500 are new, and NEW
     assert history.count("state_vectors") == 1401
 
