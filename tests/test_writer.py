@@ -10,6 +10,7 @@ import textwrap
 import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from rdflib import Graph, Literal, URIRef
@@ -253,6 +254,31 @@ def test_the_thread_honours_thresholds_and_catches_up_after_an_outage(
         w.stop()
     assert sv_count(graph) == (401, 401) and w.stats.errors >= 3
     assert history.watermark("graph") == history.journal_head()  # stop() persisted it
+
+
+def test_the_idle_thread_waits_even_after_more_notifications_than_entries(
+    history: History, graph: GraphStore
+) -> None:
+    # Regression: notifications counted beyond what was journaled kept the thread from ever waiting;
+    # it re-read the empty journal in a loop that starved every other thread of the GIL.
+    reads = 0
+    real = history.journal_after
+
+    def counting(seq: int, limit: int) -> list[Any]:
+        nonlocal reads
+        reads += 1
+        return real(seq, limit)
+
+    history.journal_after = counting  # type: ignore[method-assign]
+    w = GraphWriter(history, graph, batch_size=10, max_delay=0.2)
+    w.start()
+    try:
+        for _ in range(100):
+            w.notify()  # nothing journaled behind them
+        time.sleep(1.0)
+    finally:
+        w.stop()
+    assert reads < 30, f"the idle writer read the journal {reads} times in one second"
 
 
 def _wait(condition: object, timeout: float = 10.0) -> None:

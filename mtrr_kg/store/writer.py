@@ -206,6 +206,11 @@ class GraphWriter:
     def _pump(self, limit: int) -> int:
         entries = self.history.journal_after(self.watermark, limit)
         if not entries:
+            # The journal is drained: whatever was counted as pending (``notify`` calls can count
+            # more than was journaled) is not. Left high, it kept the thread from ever waiting, and
+            # it re-read the empty journal in a loop that held the GIL from every other thread.
+            with self._cv:
+                self._pending = 0
             return 0
         started = _time.perf_counter()
         self._apply(entries)
