@@ -15,9 +15,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from mtrr_kg import resources
+from mtrr_kg.manager import Adaptation
 from mtrr_kg.model import MissionState
 from mtrr_kg.plan import parse_fleet, read_rdf
-from mtrr_kg.sim.fleet import SimFleet
+from mtrr_kg.sim.fleet import Faults, SimFleet
 from mtrr_kg.station import Station
 from mtrr_kg.transport.inprocess import InProcessBus
 
@@ -60,21 +61,25 @@ def run_demo(
     max_sim_seconds: float = 4 * 3600.0,
     on_step: Callable[[Station, SimFleet, str], None] | None = None,
     seed: int = 7,
+    faults: Faults | None = None,
+    adaptation: Adaptation = "auto",
 ) -> DemoSummary:
     """Run each plan to its end with simulated vehicles; returns what happened.
 
     ``on_step(station, sim, mission_id)`` is called after every simulation step (the live display).
-    A plan that is refused is reported as such and the demo goes on with the next one.
+    A plan that is refused is reported as such and the demo goes on with the next one. ``faults``
+    are injected into the simulated fleet (a vehicle going silent, failing tasks); ``adaptation`` is
+    the manager's reassignment policy (``auto`` here: nobody is there to accept a proposal).
     """
     fleet_file = fleet_path or resources.examples_dir() / "fleet.ttl"
     fleet_graph = read_rdf(fleet_file)
     vehicles = list(parse_fleet(fleet_graph).values())
     bus = InProcessBus()
     bus.keep_log = False
-    station = Station.open(bus, data=data, threaded_writer=False)
+    station = Station.open(bus, data=data, threaded_writer=False, adaptation=adaptation)
     # Group-commit each simulation step's state vectors (nothing acknowledges them one by one here).
     station.manager.intake_batch = 10_000
-    sim = SimFleet(bus, vehicles, start_time=datetime.now(UTC), seed=seed)
+    sim = SimFleet(bus, vehicles, start_time=datetime.now(UTC), seed=seed, faults=faults)
     # The manager lives in simulated time too: report times, contact timeouts and overdue tasks
     # are then judged on the clock the vehicles report in.
     station.manager.clock = lambda: sim.now

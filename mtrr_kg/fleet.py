@@ -115,6 +115,26 @@ class VirtualVehicle:
         self.plan_state = outcome
         return undone
 
+    def replan(self, tasks: list[Task]) -> None:
+        """Take a new task list (after a plan change) and keep every known task's state.
+
+        A plan that ended FAILED or ABORTED stays ended. Otherwise the current task becomes the first
+        one not final; the plan is ACTIVE again when one remains (a vehicle that had completed its plan
+        and receives reassigned or inserted tasks), else COMPLETED.
+        """
+        self.tasks = tasks
+        for t in tasks:
+            self.states.setdefault(t.task, TaskState.PENDING)
+        if self.plan_state in (PlanState.FAILED, PlanState.ABORTED):
+            return
+        self.cursor = next((i for i, t in enumerate(tasks) if not self.states[t.task].is_final), len(tasks))
+        self.plan_state = PlanState.ACTIVE if self.cursor < len(tasks) else PlanState.COMPLETED
+        cur = self.current()
+        self.dispatched = cur is not None and self.states[cur.task] in (
+            TaskState.DISPATCHED,
+            TaskState.RUNNING,
+        )
+
     def restore(self, states: Mapping[str, TaskState], dispatched: Iterable[str]) -> None:
         """Rebuild the position from persisted task states and dispatched task ids (after a restart)."""
         sent = set(dispatched)

@@ -30,10 +30,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 from rdflib import BNode, Graph, URIRef
+from rdflib import Literal as RdfLiteral
 from rdflib.term import Node
 
 from mtrr_kg import protocol, vocab
+from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples
 from mtrr_kg.errors import (
+    ConfigError,
     InputError,
     MessageError,
     MissionError,
@@ -58,7 +61,7 @@ from mtrr_kg.model import (
     Vehicle,
 )
 from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
-from mtrr_kg.queries import load_query, run_update
+from mtrr_kg.queries import load_query, run_select, run_update
 from mtrr_kg.reasoning import vehicle_classes
 from mtrr_kg.registry import (
     NO_MISSION,
@@ -80,6 +83,10 @@ from mtrr_kg.validation import PreconditionState, ValidationReport, validate_pla
 log = logging.getLogger(__name__)
 
 Mode = Literal["task", "full"]
+#: What the manager does with the remaining work of a vehicle that failed, lost contact or was
+#: aborted: propose a capable vehicle to the operator, reassign it at once, or nothing.
+Adaptation = Literal["notify", "auto", "off"]
+ADAPTATION_POLICIES: tuple[str, ...] = ("notify", "auto", "off")
 Clock = Callable[[], datetime]
 
 
@@ -143,6 +150,15 @@ class MissionRuntime:
     mode: Mode
     state: MissionState
     vehicles: dict[str, VirtualVehicle]  # vehicle IRI → virtual vehicle
+    #: The plan as it runs (skolemized, as stored in the mission graph): the plan as started plus
+    #: every plan change applied since (mtrr_kg/adaptation.py).
+    plan: Graph = field(default_factory=Graph)
+    changes: int = 0  # plan changes applied so far
+    #: Work of vehicles that failed, lost contact or were aborted, waiting for another vehicle
+    #: (source vehicle IRI → proposal).
+    proposals: dict[str, Proposal] = field(default_factory=dict)
+    #: Tasks held back by mtrr:dependsOn (task IRI → what it waits for), each notified once.
+    waiting: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     @property
     def mission_id(self) -> str:
@@ -170,6 +186,22 @@ class MissionRuntime:
                 for vv in self.vehicles.values()
             },
         }
+
+
+@dataclass
+class Proposal:
+    """Remaining work of one vehicle, proposed for reassignment (docs/adaptation.md).
+
+    ``units`` are ``(high-level action, undone low-level steps)`` pairs; ``lost`` is True when the
+    vehicle lost contact and its plan is still running (ending it is part of the reassignment).
+    """
+
+    source: str  # vehicle IRI
+    units: list[tuple[str, tuple[str, ...]]]
+    reason: str
+    trigger: str | None = None
+    lost: bool = False
+    notified: tuple[str, ...] | None = None  # the candidates last notified (notify once per change)
 
 
 @dataclass(frozen=True)
@@ -204,6 +236,10 @@ class MissionManager:
             policy's windows when None.
         inference: thresholds of the event rules (:class:`~mtrr_kg.inference.InferenceConfig`);
             the rules run on :meth:`infer` and after the manager's own flush at a mission's end.
+        adaptation: the policy for the remaining work of a vehicle that fails, loses contact
+            (an inferred mtrr:LostContact) or is aborted: ``notify`` (default) proposes a capable
+            free vehicle, which the operator accepts with :meth:`reassign`; ``auto`` reassigns at
+            once and notifies; ``off`` leaves it undone (docs/adaptation.md).
     """
 
     def __init__(
@@ -217,7 +253,13 @@ class MissionManager:
         clock: Clock = utcnow,
         availability: AvailabilityPolicy | None = None,
         inference: InferenceConfig | None = None,
+        adaptation: Adaptation = "notify",
     ) -> None:
+        if adaptation not in ADAPTATION_POLICIES:
+            raise ConfigError(
+                f"adaptation policy {adaptation!r}: expected one of {', '.join(ADAPTATION_POLICIES)}"
+            )
+        self.adaptation: Adaptation = adaptation
         self.graph = graph
         self.history = history
         self.transport = transport
@@ -566,6 +608,17 @@ class MissionManager:
                 report,
             )
         vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles}
+        if mode == "full":
+            owner = {a.iri: a.vehicle for a in mission.actions}
+            crossing = [
+                f"action {a.iri} depends on {d}, an action of another vehicle: full mode sends each "
+                "vehicle's whole plan at once and cannot hold a task back (start it in task mode)"
+                for a in mission.actions
+                for d in a.depends_on
+                if owner.get(d, a.vehicle) != a.vehicle
+            ]
+            if crossing:
+                return self._refused(mission.mission_id, crossing, report)
         watch.lap("validate")
 
         # --- availability (SWARMs 4.2.1): each assigned vehicle heard from recently, else asked
@@ -638,6 +691,8 @@ class MissionManager:
             {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
         )
         rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs)
+        for _s, _p, _o, _g in coord_quads + plan_quads:
+            rt.plan.add((_s, _p, _o))
         watch.lap("parse_vehicles")
 
         # --- subscribe: route the vehicles' reports to this mission
@@ -793,9 +848,24 @@ class MissionManager:
                 for t in tasks:
                     vv.states[t.task] = TaskState.DISPATCHED
             else:
-                if vv.pending_dispatch() is None:
+                pending = vv.pending_dispatch()
+                if pending is None:
                     first[vv.codename] = None
                     continue
+                waits = self._waits_for(rt, pending)
+                if waits:
+                    # mtrr:dependsOn: held back until what it depends on is COMPLETED (any vehicle).
+                    first[vv.codename] = None
+                    if rt.waiting.get(pending.task) != waits:
+                        rt.waiting[pending.task] = waits
+                        self.notify(
+                            "task_waiting",
+                            rt.mission_id,
+                            vv.codename,
+                            {"task": pending.task, "depends_on": list(waits)},
+                        )
+                    continue
+                rt.waiting.pop(pending.task, None)
                 task = vv.mark_dispatched()
                 message = protocol.task_message(task)
                 tasks = [task]
@@ -921,9 +991,19 @@ class MissionManager:
             and vv.pending_dispatch()
         ):
             self._dispatch(rt, [vv])
+        if r.status is TaskStatus.COMPLETED and rt.waiting and rt.state is MissionState.ACTIVE:
+            self._release_waiting(rt)
         watch.lap("next_action")
         if ended:
             self._release(vv)
+            if r.status in (TaskStatus.FAILED, TaskStatus.ABORTED):
+                self._orphan(
+                    rt,
+                    vv,
+                    f"task {task.task} {r.status.value} on {vv.codename}",
+                    str(vocab.data_iri("status", r.vehicle, r.msg_id)),
+                )
+            self._adapt(rt)
             self._check_mission_end(rt)
             # The last report of a mission also pays for its end (final flush, rules): kept apart so
             # it does not pass for the report's own "other".
@@ -1052,12 +1132,16 @@ class MissionManager:
                     for t in rest:
                         b.set_task_state(mission_id, t.task, TaskState.SKIPPED, now)
                 self._release(vv)
+                rt.proposals.pop(vv.vehicle.iri, None)
+                # No proposal: the operator chose to stop this vehicle; `reassign` still moves its
+                # remaining work when asked.
                 self.notify("vehicle_plan_aborted", mission_id, vv.codename, {"reason": reason})
             if vehicle is None:
                 self._set_state(rt, MissionState.ABORTED, reason)
                 self.notify("mission_aborted", mission_id, None, {"reason": reason})
                 self.writer.notify()
             else:
+                self._adapt(rt)
                 self._check_mission_end(rt)
             return rt.summary()
 
@@ -1094,6 +1178,549 @@ class MissionManager:
                 return [self._runtime(mission_id).summary()]
             return [rt.summary() for rt in self.missions.values()]
 
+    # ------------------------------------------------------------------ adaptation (docs/adaptation.md)
+    def reassign(
+        self,
+        mission_id: str,
+        vehicle: str,
+        *,
+        to: str | None = None,
+        decline: bool = False,
+    ) -> dict[str, Any]:
+        """Accept (or ``decline``) the proposal to reassign the remaining work of ``vehicle``
+        (codename) in ``mission_id``: to ``to`` (codename; any capable vehicle of the mission, busy or
+        not: the work goes after its own), else to the proposed free vehicle.
+
+        Returns ``{"mission", "changes": [...], "pending": [...]}``. Raises :class:`UnknownMission`,
+        or :class:`MissionError` naming what is wrong (nothing proposed for it, ``to`` not capable,
+        no capable vehicle free now), changing nothing.
+        """
+        with self._lock:
+            rt = self._runtime(mission_id)
+            if not rt.state.is_active:
+                raise MissionError(f"mission {mission_id!r} is {rt.state.value}: nothing to reassign")
+            source = rt.by_codename(vehicle)
+            if source is None:
+                raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+            proposal = rt.proposals.get(source.vehicle.iri)
+            if (
+                proposal is None
+                and source.plan_state in (PlanState.FAILED, PlanState.ABORTED)
+                and not decline
+            ):
+                units = [u for u in self._units(rt, source) if not self._reassigned(rt, u[0])]
+                if units:
+                    proposal = Proposal(
+                        source.vehicle.iri,
+                        units,
+                        f"operator reassigns the work of {vehicle} ({source.plan_state})",
+                    )
+                    rt.proposals[source.vehicle.iri] = proposal
+            if proposal is None:
+                raise MissionError(
+                    f"nothing of {vehicle} is proposed for reassignment in mission {mission_id!r} "
+                    f"(its plan is {source.plan_state})"
+                )
+            if decline:
+                del rt.proposals[source.vehicle.iri]
+                self.notify(
+                    "reassignment_declined",
+                    mission_id,
+                    vehicle,
+                    {"actions": [u[0] for u in proposal.units]},
+                )
+                self._check_mission_end(rt)
+                return {"mission": mission_id, "changes": [], "pending": []}
+            target: VirtualVehicle | None = None
+            if to is not None:
+                target = rt.by_codename(to)
+                if target is None:
+                    raise MissionError(f"vehicle {to} is not in mission {mission_id!r}")
+            changes = self._reassign(rt, proposal, "operator", target)
+            if not changes:
+                capable = self._candidates(rt, proposal)
+                names = sorted(rt.vehicles[iri].codename for iri in capable if iri in rt.vehicles)
+                if target is not None:
+                    raise MissionError(
+                        f"{to} cannot take over the work of {vehicle} "
+                        f"(capable vehicles of the mission: {', '.join(names) or 'none'})"
+                    )
+                raise MissionError(
+                    f"no capable vehicle of mission {mission_id!r} is free now for the work of {vehicle} "
+                    f"(capable: {', '.join(names) or 'none'}; name one with --to to queue it after its own)"
+                )
+            self._check_mission_end(rt)
+            left = rt.proposals.get(source.vehicle.iri)
+            return {
+                "mission": mission_id,
+                "changes": changes,
+                "pending": [] if left is None else [u[0] for u in left.units],
+            }
+
+    def edit_plan(
+        self,
+        mission_id: str,
+        vehicle: str,
+        kind: str,
+        *,
+        action: str | None = None,
+        after: str | None = None,
+        actions: Graph | str | Path | None = None,
+    ) -> dict[str, Any]:
+        """Edit the plan of ``vehicle`` (codename) in a running mission: ``insert`` the high-level
+        ``actions`` (Turtle, with their low-level steps as in a plan) after ``after`` (default: after
+        its last action), ``replace`` high-level ``action`` by them, or ``skip`` it.
+
+        The plan after the edit is validated by the plan shapes before anything is written; an edit
+        may not touch what the vehicle has started or finished. Returns the change's detail (with its
+        ``number``). Raises :class:`MissionError` (with the shapes' explanation) or
+        :class:`~mtrr_kg.errors.InputError` for unreadable Turtle, changing nothing.
+        """
+        from mtrr_kg.adaptation import EDIT_KINDS, edit_change
+
+        with self._lock:
+            rt = self._runtime(mission_id)
+            if not rt.state.is_active:
+                raise MissionError(
+                    f"mission {mission_id!r} is {rt.state.value}: its plan can no longer change"
+                )
+            vv = rt.by_codename(vehicle)
+            if vv is None:
+                raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+            if vv.plan_state in (PlanState.FAILED, PlanState.ABORTED):
+                raise MissionError(
+                    f"the plan of {vehicle} in mission {mission_id!r} is {vv.plan_state}: "
+                    "reassign its work instead of editing it"
+                )
+            if kind not in EDIT_KINDS:
+                raise MissionError(f"unknown edit {kind!r} (known: {', '.join(EDIT_KINDS)})")
+            insert = None if actions is None else _as_graph(actions, "edit actions")
+            if action is not None:
+                self._check_untouched(rt, vv, action)
+            if after is not None:
+                self._check_not_behind(rt, vv, after)
+            change = edit_change(
+                rt.plan,
+                mission_id=mission_id,
+                mission_iri=rt.mission.iri,
+                number=rt.changes + 1,
+                vehicle=vv.vehicle.iri,
+                kind=kind,  # type: ignore[arg-type]  # checked against EDIT_KINDS above
+                time=self.clock(),
+                target=action,
+                after=after,
+                insert=insert,
+                reason=f"operator {kind} on the plan of {vehicle}",
+            )
+            self._apply_change(rt, change)
+            return {"number": change.number, **change.detail}
+
+    def _check_untouched(self, rt: MissionRuntime, vv: VirtualVehicle, action: str) -> None:
+        """An edit may withdraw only work the vehicle has not started: no step dispatched or final."""
+        for t in vv.tasks:
+            if t.task == action or t.params.get("parent") == action:
+                state = vv.states[t.task]
+                if state is not TaskState.PENDING:
+                    raise MissionError(
+                        f"action {action} of {vv.codename} is already {state.value} ({t.task}): "
+                        "only work not yet sent can be replaced or skipped"
+                    )
+
+    def _check_not_behind(self, rt: MissionRuntime, vv: VirtualVehicle, after: str) -> None:
+        """An insertion point may not lie behind the vehicle's current high-level action."""
+        cur = vv.current()
+        if cur is None:
+            return
+        current_high = cur.params.get("parent") if isinstance(cur.params.get("parent"), str) else cur.task
+        order = [t.params.get("parent") or t.task for t in vv.tasks]
+        if after in order and current_high in order and order.index(after) < order.index(current_high):
+            raise MissionError(
+                f"action {after} of {vv.codename} is behind its current action {current_high}: "
+                "insert after the current action or a later one"
+            )
+
+    def _units(self, rt: MissionRuntime, vv: VirtualVehicle) -> list[tuple[str, tuple[str, ...]]]:
+        """The work ``vv`` left undone, as ``(high-level action, undone steps)`` in its order. For a
+        vehicle that received high-level actions, the steps are the action's decomposition in the plan."""
+        units: dict[str, list[str]] = {}
+        for t in vv.tasks:
+            if vv.states[t.task] is TaskState.COMPLETED:
+                continue
+            parent = t.params.get("parent")
+            if isinstance(parent, str) and t.level == "low":
+                units.setdefault(parent, []).append(t.task)
+            else:
+                units.setdefault(t.task, [])
+        out: list[tuple[str, tuple[str, ...]]] = []
+        for high, steps in units.items():
+            if not steps:
+                kids = [
+                    a
+                    for a in rt.plan.subjects(vocab.parentAction, URIRef(high))
+                    if (a, vocab.PROV.wasInvalidatedBy, None) not in rt.plan
+                ]
+                kids.sort(key=lambda a: _int(rt.plan.value(a, vocab.sequence)))
+                steps = [str(a) for a in kids]
+            out.append((high, tuple(steps)))
+        return out
+
+    def _orphan(self, rt: MissionRuntime, vv: VirtualVehicle, reason: str, trigger: str | None) -> None:
+        """Record the work a vehicle whose plan ended left undone as a proposal (policy permitting)."""
+        if self.adaptation == "off" or not rt.state.is_active:
+            return
+        units = self._units(rt, vv)
+        if units:
+            rt.proposals[vv.vehicle.iri] = Proposal(vv.vehicle.iri, units, reason, trigger)
+
+    def _lost_contact(self, rt: MissionRuntime, vv: VirtualVehicle, event_iri: str, description: str) -> None:
+        """An inferred mtrr:LostContact for a vehicle with a running plan: its work is proposed for
+        reassignment; under ``auto`` its plan ends (ABORT sent, current task FAILED) and the work moves."""
+        if self.adaptation == "off" or not rt.state.is_active or vv.finished:
+            return
+        units = self._units(rt, vv)
+        if not units:
+            return
+        rt.proposals[vv.vehicle.iri] = Proposal(
+            vv.vehicle.iri, units, f"lost contact with {vv.codename}: {description}", event_iri, lost=True
+        )
+        self._adapt(rt)
+
+    def _end_lost(self, rt: MissionRuntime, vv: VirtualVehicle, reason: str) -> None:
+        """End the plan of a vehicle that lost contact, before its work is reassigned: ABORT on its
+        control topic (delivered if it comes back), current task FAILED, the rest SKIPPED."""
+        if vv.finished:
+            return
+        now = self.clock()
+        cur = vv.current()
+        rest = [t for t in vv.tasks[vv.cursor + 1 :] if not vv.states[t.task].is_final]
+        self.transport.publish(
+            protocol.control_topic(vv.codename), protocol.control_message(rt.mission_id, "ABORT"), qos=1
+        )
+        vv.end(PlanState.FAILED, TaskState.FAILED)
+        with self.history.batch() as b:
+            if cur is not None:
+                b.set_task_state(rt.mission_id, cur.task, TaskState.FAILED, now)
+            for t in rest:
+                b.set_task_state(rt.mission_id, t.task, TaskState.SKIPPED, now)
+        self._release(vv)
+        self.notify(
+            "vehicle_plan_finished",
+            rt.mission_id,
+            vv.codename,
+            {"outcome": vv.plan_state, "tasks": len(vv.tasks), "reason": reason},
+        )
+
+    def _candidates(self, rt: MissionRuntime, proposal: Proposal) -> dict[str, tuple[str, list[int]]]:
+        """Vehicles of the mission able to take over units of ``proposal``, by the candidates query
+        over plan, fleet and ontology: vehicle IRI → (level, indexes of the units it can take)."""
+        from mtrr_kg.store.memory import MemoryStore
+        from mtrr_kg.validation import plan_data_graph
+
+        store = MemoryStore()
+        try:
+            store.load(plan_data_graph(rt.plan, self._fleet_graph).serialize(format="nt"), format="ntriples")
+            out: dict[str, tuple[str, list[int]]] = {}
+            for i, (high, _steps) in enumerate(proposal.units):
+                rows = run_select(
+                    store, "adaptation/candidates", action=URIRef(high), source=URIRef(proposal.source)
+                )
+                for row in rows:
+                    iri = str(row["vehicle"])
+                    indexes = out.setdefault(iri, (str(row["level"]), []))[1]
+                    if i not in indexes:
+                        indexes.append(i)
+            return out
+        finally:
+            store.close()
+
+    def _free(self, rt: MissionRuntime, iri: str) -> bool:
+        """A vehicle of the mission that can take work now: its plan completed, reachable."""
+        vv = rt.vehicles.get(iri)
+        if vv is None or vv.plan_state != PlanState.COMPLETED or iri in rt.proposals:
+            return False
+        if self._vehicle_mission.get(vv.codename) not in (None, rt.mission_id):
+            return False  # it has joined another mission since
+        return self.registry.state(vv.codename, self.clock()) is Availability.AVAILABLE
+
+    def _adapt(self, rt: MissionRuntime) -> None:
+        """Move proposed work forward: under ``auto`` reassign what a free capable vehicle can take;
+        under ``notify`` tell the operator the candidates (once per change of them); drop what no
+        vehicle of the mission can ever take, or what waits when no vehicle is left running."""
+        if not rt.state.is_active or not rt.proposals:
+            return
+        for source in list(rt.proposals):
+            proposal = rt.proposals.get(source)
+            if proposal is None:
+                continue
+            try:
+                if self.adaptation == "auto":
+                    self._reassign(rt, proposal, "manager", None)
+                proposal = rt.proposals.get(source)
+                if proposal is None:
+                    continue
+                capable = self._candidates(rt, proposal)
+            except MtrrError as exc:
+                log.error("reassignment of the work of %s failed: %s", source, exc)
+                rt.proposals.pop(source, None)
+                self.notify(
+                    "reassignment_impossible",
+                    rt.mission_id,
+                    rt.vehicles[source].codename,
+                    {"reason": str(exc), "actions": [u[0] for u in (proposal.units if proposal else [])]},
+                )
+                continue
+            codename = rt.vehicles[source].codename
+            running = [iri for iri in capable if iri in rt.vehicles and not rt.vehicles[iri].finished]
+            free = [iri for iri in capable if self._free(rt, iri)]
+            covered = {i for iri in capable for i in capable[iri][1]}
+            actions = [u[0] for u in proposal.units]
+            if not capable or (not running and not free and self.adaptation == "auto"):
+                rt.proposals.pop(source)
+                self.notify(
+                    "reassignment_impossible",
+                    rt.mission_id,
+                    codename,
+                    {
+                        "reason": proposal.reason,
+                        "actions": actions,
+                        "why": "no vehicle of the mission can take this work"
+                        if not capable
+                        else "no capable vehicle of the mission is left running or reachable",
+                    },
+                )
+                continue
+            candidates = tuple(sorted(rt.vehicles[iri].codename for iri in capable))
+            if proposal.notified == candidates + tuple(sorted(rt.vehicles[i].codename for i in free)):
+                continue
+            proposal.notified = candidates + tuple(sorted(rt.vehicles[i].codename for i in free))
+            if self.adaptation == "notify":
+                proposed = free[0] if free else None
+                self.notify(
+                    "reassignment_proposed",
+                    rt.mission_id,
+                    codename,
+                    {
+                        "reason": proposal.reason,
+                        "trigger": proposal.trigger,
+                        "actions": actions,
+                        "candidates": [
+                            {
+                                "vehicle": rt.vehicles[iri].codename,
+                                "level": capable[iri][0],
+                                "free": iri in free,
+                                "actions": [actions[i] for i in capable[iri][1]],
+                            }
+                            for iri in sorted(capable, key=lambda i: rt.vehicles[i].codename)
+                        ],
+                        "uncovered": [actions[i] for i in range(len(actions)) if i not in covered],
+                        "accept": f"mtrr mission reassign {rt.mission_id} {codename}"
+                        + (f" --to {rt.vehicles[proposed].codename}" if proposed else " --to VEHICLE"),
+                    },
+                )
+            else:
+                self.notify(
+                    "reassignment_waiting",
+                    rt.mission_id,
+                    codename,
+                    {
+                        "reason": proposal.reason,
+                        "actions": actions,
+                        "candidates": list(candidates),
+                        "why": "every capable vehicle is busy: the work goes to the first that is free",
+                    },
+                )
+
+    def _reassign(
+        self,
+        rt: MissionRuntime,
+        proposal: Proposal,
+        agent: Literal["manager", "operator"],
+        target: VirtualVehicle | None,
+    ) -> list[dict[str, Any]]:
+        """Apply reassignments of ``proposal``'s units: to ``target`` (operator's choice) or to free
+        capable vehicles, most units first. Returns the changes' details; the proposal keeps what is
+        left (removed when nothing is)."""
+        from mtrr_kg.adaptation import reassignment_change
+
+        done: list[dict[str, Any]] = []
+        while proposal.units:
+            capable = self._candidates(rt, proposal)
+            if target is not None:
+                choices = [target.vehicle.iri] if target.vehicle.iri in capable else []
+            else:
+                choices = [iri for iri in capable if self._free(rt, iri)]
+            if not choices:
+                break
+            # The vehicle taking most of the work; planners first (they take whole actions), then name.
+            best = max(
+                choices,
+                key=lambda iri: (len(capable[iri][1]), capable[iri][0] == "high", rt.vehicles[iri].codename),
+            )
+            level, indexes = capable[best]
+            units = [proposal.units[i] for i in indexes]
+            source_vv = rt.vehicles[proposal.source]
+            if proposal.lost:
+                self._end_lost(rt, source_vv, proposal.reason)
+                proposal.lost = False
+            change = reassignment_change(
+                rt.plan,
+                mission_id=rt.mission_id,
+                mission_iri=rt.mission.iri,
+                number=rt.changes + 1,
+                source=proposal.source,
+                target=best,
+                level="high" if level == "high" else "low",
+                units=units,
+                agent=agent,
+                policy=self.adaptation if agent == "manager" else "notify",
+                time=self.clock(),
+                reason=proposal.reason,
+                trigger=proposal.trigger,
+            )
+            self._apply_change(rt, change)
+            done.append({"number": change.number, **change.detail})
+            proposal.units = [u for i, u in enumerate(proposal.units) if i not in indexes]
+            if target is not None:
+                break
+        if not proposal.units:
+            rt.proposals.pop(proposal.source, None)
+        return done
+
+    def _apply_change(self, rt: MissionRuntime, change: PlanChange) -> None:
+        """Validate the plan after ``change`` with the plan shapes, then write it: the mission graph
+        (removals, then additions), the history (the change, its new actions PENDING, withdrawn ones
+        SKIPPED) — both or neither — and the virtual vehicles; notify; dispatch what it released."""
+        from mtrr_kg.adaptation import to_ntriples
+
+        changed = change.changed(rt.plan)
+        report = validate_plan(changed, self._fleet_graph)
+        if not report.conforms:
+            raise MissionError(
+                f"plan change {change.number} of mission {rt.mission_id!r} refused: the plan after it "
+                "does not conform:\n" + "\n".join(f"  - {p.message}" for p in report.problems)
+            )
+        mgraph = vocab.mission_graph(rt.mission_id)
+        self._store_change(mgraph, change.removed, change.added)
+        now = self.clock()
+        try:
+            with self.history.batch() as b:
+                b.record_plan_change(
+                    rt.mission_id,
+                    change.number,
+                    kind=change.kind,
+                    agent=change.agent,
+                    time=change.time,
+                    detail=change.detail,
+                    removed=to_ntriples(change.removed),
+                    added=to_ntriples(change.added),
+                    actions=change.actions,
+                )
+                for iri in change.withdrawn:
+                    b.set_task_state(rt.mission_id, iri, TaskState.SKIPPED, now)
+        except StoreError:
+            # No partial change: take it out of the graph again.
+            self._store_change(mgraph, change.added, change.removed)
+            raise
+        self.graph.flush()
+        rt.plan = changed
+        rt.changes = change.number
+        self._replan(rt)
+        kind = "reassigned" if change.kind == "reassign" else "plan_edited"
+        vehicle = rt.vehicles.get(str(change.detail.get("to") or change.detail.get("vehicle")))
+        self.notify(
+            kind,
+            rt.mission_id,
+            vehicle.codename if vehicle else None,
+            {"number": change.number, "change": str(change.node), **change.detail},
+        )
+        self.writer.notify()
+        if rt.state is MissionState.ACTIVE:
+            self._dispatch(rt, list(rt.vehicles.values()))
+
+    def _store_change(
+        self,
+        mgraph: URIRef,
+        removed: Iterable[tuple[Node, Node, Node]],
+        added: Iterable[tuple[Node, Node, Node]],
+    ) -> None:
+        for s, p, _o in removed:
+            run_update(self.graph, "store/remove-values", graph=mgraph, s=s, p=p)
+        self.graph.add((s, p, o, mgraph) for s, p, o in added)
+
+    def _replan(self, rt: MissionRuntime) -> None:
+        """Rebuild every vehicle's task list from the dispatch query (after a change), keeping states."""
+        fresh = build_virtual_vehicles(
+            self.graph, rt.mission_id, {iri: vv.vehicle for iri, vv in rt.vehicles.items()}
+        )
+        for iri, vv in rt.vehicles.items():
+            was_finished = vv.finished
+            vv.replan(fresh[iri].tasks)
+            if was_finished and not vv.finished:
+                self._vehicle_mission[vv.codename] = rt.mission_id
+            elif vv.finished:
+                self._release(vv)
+
+    def _reassigned(self, rt: MissionRuntime, iri: str) -> bool:
+        """Whether action ``iri`` was copied to another vehicle by a reassignment."""
+        return (None, vocab.PROV.wasDerivedFrom, URIRef(iri)) in rt.plan
+
+    def _recovered(self, rt: MissionRuntime, vv: VirtualVehicle) -> bool:
+        """Every action ``vv`` left undone was completed by a vehicle it was reassigned to."""
+        return all(self._done(rt, high) for high, _ in self._units(rt, vv))
+
+    def _states(self, rt: MissionRuntime) -> dict[str, TaskState]:
+        out: dict[str, TaskState] = {}
+        for vv in rt.vehicles.values():
+            for t in vv.tasks:
+                out[t.task] = vv.states[t.task]
+        return out
+
+    def _done(self, rt: MissionRuntime, iri: str, states: Mapping[str, TaskState] | None = None) -> bool:
+        """Whether action ``iri`` counts as done for what depends on it: COMPLETED (a high-level action
+        sent as steps: every step COMPLETED; a step of an action sent whole: the action COMPLETED);
+        or a copy of it (reassignment) done; or withdrawn by an edit (a replaced action: its revisions
+        done; a skipped one: nothing to wait for)."""
+        states = states if states is not None else self._states(rt)
+        node = URIRef(iri)
+        P = vocab.PROV
+        if (node, P.wasInvalidatedBy, None) in rt.plan:
+            revisions = [str(r) for r in rt.plan.subjects(P.wasRevisionOf, node)]
+            return all(self._done(rt, r, states) for r in revisions)
+        if any(self._done(rt, str(c), states) for c in rt.plan.subjects(P.wasDerivedFrom, node)):
+            return True
+        if iri in states:
+            return states[iri] is TaskState.COMPLETED
+        steps = [str(a) for a in rt.plan.subjects(vocab.parentAction, node)]
+        sent = [states[a] for a in steps if a in states]
+        if sent:
+            return all(s is TaskState.COMPLETED for s in sent)
+        parent = rt.plan.value(node, vocab.parentAction)
+        if parent is not None and str(parent) in states:
+            return states[str(parent)] is TaskState.COMPLETED
+        return False
+
+    def _waits_for(self, rt: MissionRuntime, task: Task) -> tuple[str, ...]:
+        """The mtrr:dependsOn targets of ``task`` (and of the action it is a step of) not yet done."""
+        node = URIRef(task.task)
+        deps = {str(d) for d in rt.plan.objects(node, vocab.dependsOn)}
+        parent = task.params.get("parent")
+        if isinstance(parent, str):
+            deps |= {str(d) for d in rt.plan.objects(URIRef(parent), vocab.dependsOn)}
+        if not deps:
+            return ()
+        states = self._states(rt)
+        return tuple(sorted(d for d in deps if not self._done(rt, d, states)))
+
+    def _release_waiting(self, rt: MissionRuntime) -> None:
+        """Dispatch the held-back tasks whose dependencies are now done."""
+        held = [
+            vv
+            for vv in rt.vehicles.values()
+            if (cur := vv.pending_dispatch()) is not None and cur.task in rt.waiting
+        ]
+        if held:
+            self._dispatch(rt, held)
+
     # ------------------------------------------------------------------ restart
     def restore(self) -> list[str]:
         """Reload the fleet registry from the fleet graph and every active (or paused) mission from
@@ -1116,16 +1743,23 @@ class MissionManager:
         vehicles_all = parse_fleet(record)
         vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles if iri in vehicles_all}
         mgraph = vocab.mission_graph(mission_id)
+        skolem = _skolemizer(mission_id)
+        coords, rest = _split_coordinates(record, URIRef(mission.iri))
+        fleet_triples = {t for iri in vehicles for t in record.triples((URIRef(iri), None, None))}
+        plan = Graph()
+        for s, p, o in [*coords, *rest]:
+            if (s, p, o) not in fleet_triples:
+                plan.add((skolem(s), p, skolem(o)))
         if not self.graph.ask(load_query("store/mission-stored").text, {"missionGraph": mgraph}):
             # The embedded store lost the plan before it reached disk: store it again from history.
-            skolem = _skolemizer(mission_id)
-            coords, rest = _split_coordinates(record, URIRef(mission.iri))
-            fleet_triples = {t for iri in vehicles for t in record.triples((URIRef(iri), None, None))}
-            self.graph.add(
-                (skolem(s), p, skolem(o), mgraph)
-                for s, p, o in [*coords, *rest]
-                if (s, p, o) not in fleet_triples
-            )
+            self.graph.add((s, p, o, mgraph) for s, p, o in plan)
+        # Replay the plan changes, in order, onto the plan and the graph (harmless when the graph has
+        # them already: a removal takes a value out, the addition puts the same one back).
+        changes = self.history.plan_changes(mission_id)
+        for rec in changes:
+            removed, added = from_ntriples(rec.removed), from_ntriples(rec.added)
+            apply_to_graph(plan, removed, added)
+            self._store_change(mgraph, removed, added)
         desc = Graph()
         for iri in vehicles:
             for p, o in record.predicate_objects(URIRef(iri)):
@@ -1140,7 +1774,16 @@ class MissionManager:
         sent = {d.task.task for d in self.history.dispatches(mission_id)}
         for vv in vvs.values():
             vv.restore(states, sent)
-        rt = MissionRuntime(mission, "full" if mode == "full" else "task", state, vvs)
+        rt = MissionRuntime(mission, "full" if mode == "full" else "task", state, vvs, plan, len(changes))
+        # Work left undone by a vehicle whose plan ended, not yet taken over, is proposed again (the
+        # proposal itself, and a decline, are not persisted: docs/adaptation.md).
+        for vv in vvs.values():
+            if vv.plan_state in (PlanState.FAILED, PlanState.ABORTED) and state.is_active:
+                units = [u for u in self._units(rt, vv) if not self._reassigned(rt, u[0])]
+                if units:
+                    rt.proposals[vv.vehicle.iri] = Proposal(
+                        vv.vehicle.iri, units, f"plan of {vv.codename} ended {vv.plan_state} (restored)"
+                    )
         self.missions[mission_id] = rt
         for vv in vvs.values():
             if not vv.finished:
@@ -1148,6 +1791,7 @@ class MissionManager:
         if state is MissionState.ACTIVE:
             self._dispatch(rt, list(vvs.values()))
         self.notify("mission_restored", mission_id, None, rt.summary()["vehicles"])
+        self._adapt(rt)
         self._check_mission_end(rt)
 
     # ------------------------------------------------------------------ inferred events
@@ -1197,6 +1841,24 @@ class MissionManager:
                 detail["reason"] = change.reason or "condition ended"
             kind = "event_inferred" if change.kind == "raised" else "event_cleared"
             self.notify(kind, e.mission_id, e.vehicle, detail)
+        for change in changes:
+            e = change.event
+            rt = self.missions.get(e.mission_id)
+            vv = rt.vehicles.get(e.vehicle_iri) if rt is not None else None
+            if e.cls != "LostContact" or rt is None or vv is None:
+                continue
+            if change.kind == "raised":
+                self._lost_contact(rt, vv, e.iri, e.description)
+                self._check_mission_end(rt)
+            elif (p := rt.proposals.get(e.vehicle_iri)) is not None and p.lost:
+                # It came back before its plan was ended: nothing to take over.
+                del rt.proposals[e.vehicle_iri]
+                self.notify(
+                    "reassignment_withdrawn",
+                    rt.mission_id,
+                    vv.codename,
+                    {"reason": "contact regained", "actions": [u[0] for u in p.units]},
+                )
 
     def _infer_guarded(self) -> None:
         # After the flush inside a report's handling: a graph failure must not fail the (committed)
@@ -1248,7 +1910,17 @@ class MissionManager:
     def _check_mission_end(self, rt: MissionRuntime) -> None:
         if not rt.state.is_active or not all(vv.finished for vv in rt.vehicles.values()):
             return
-        failed = sorted(vv.codename for vv in rt.vehicles.values() if vv.plan_state == PlanState.FAILED)
+        if rt.proposals:
+            # Every vehicle is done; what is still proposed waits for the operator (policy notify):
+            # `mtrr mission reassign` gives it to a vehicle, `--decline` lets the mission end.
+            return
+        # A vehicle plan that failed does not fail the mission when every action it left undone was
+        # completed by the vehicles it was reassigned to.
+        failed = sorted(
+            vv.codename
+            for vv in rt.vehicles.values()
+            if vv.plan_state == PlanState.FAILED and not self._recovered(rt, vv)
+        )
         state = MissionState.FAILED if failed else MissionState.COMPLETED
         self._roll_up(rt)
         self._set_state(rt, state, "every vehicle plan is over")
@@ -1373,6 +2045,14 @@ def _add_vehicle_classes(descriptions: Graph, source: Graph) -> None:
     where the dispatch query reads them."""
     for triple in vehicle_classes(descriptions, axioms=source):
         descriptions.add(triple)
+
+
+def _int(term: Node | None) -> int:
+    """An integer literal's value (0 for anything else): sort keys of sequence numbers."""
+    try:
+        return int(term.toPython()) if isinstance(term, RdfLiteral) else 0
+    except (TypeError, ValueError):
+        return 0
 
 
 def _text_size(source: Graph | str | Path | None) -> int:

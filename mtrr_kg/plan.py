@@ -23,6 +23,7 @@ __all__ = [
     "DEFAULT_MAX_BYTES",
     "local_name",
     "mission_to_graph",
+    "parse_action",
     "parse_fleet",
     "parse_mission",
     "read_rdf",
@@ -246,7 +247,7 @@ def parse_mission(graph: Graph) -> Mission:
     mission_id = _one(graph, node, V.missionId, what="mission")
     plan = _one(graph, node, V.hasPlan, what="mission")
     assert plan is not None and mission_id is not None  # required=True
-    actions = [_parse_action(graph, a) for a in set(graph.objects(plan, V.hasAction))]
+    actions = [parse_action(graph, a) for a in set(graph.objects(plan, V.hasAction))]
     actions.sort(key=lambda a: (a.vehicle, a.level != "high", a.sequence, a.iri))
     return Mission(
         iri=str(node),
@@ -259,7 +260,8 @@ def parse_mission(graph: Graph) -> Mission:
     )
 
 
-def _parse_action(graph: Graph, node: Node) -> Action:
+def parse_action(graph: Graph, node: Node) -> Action:
+    """One action node of a plan graph as a record; PlanError naming the node when it is malformed."""
     types = set(graph.objects(node, V.RDF.type))
     high, low = V.HighLevelAction in types, V.LowLevelAction in types
     if high == low:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mtrr_kg import config
-from mtrr_kg.manager import MissionManager, Mode
+from mtrr_kg.manager import Adaptation, MissionManager, Mode
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.registry import AvailabilityPolicy
 from mtrr_kg.store.base import GraphStore
@@ -48,10 +48,12 @@ class Station:
         max_delay: float = 0.2,
         threaded_writer: bool = True,
         availability: AvailabilityPolicy | None = None,
+        adaptation: Adaptation = "notify",
     ) -> Station:
         """Open the stores (creating the data folder for the default ones), replay the graph past its
         watermark, reload the fleet registry, restore active missions, and subscribe to vehicles and
-        operator commands. With ``availability``, starts check their vehicles first (docs/fleet.md);
+        operator commands. ``adaptation`` is the reassignment policy (docs/adaptation.md). With
+        ``availability``, starts check their vehicles first (docs/fleet.md);
         the caller then calls ``manager.tick()`` regularly (``mtrr serve`` does every 50 ms)."""
         folder = config.data_dir(data)
         g_url = config.graph_url(graph_url, folder)
@@ -65,7 +67,9 @@ class Station:
             graph.close()
             raise
         # The manager's writer replays what the graph lacks past its watermark as it is built.
-        manager = MissionManager(graph, history, transport, mode=mode, availability=availability)
+        manager = MissionManager(
+            graph, history, transport, mode=mode, availability=availability, adaptation=adaptation
+        )
         writer = manager.writer
         writer.batch_size = batch_size
         writer.max_delay = max_delay

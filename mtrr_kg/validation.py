@@ -21,6 +21,7 @@ Every finding becomes a :class:`Problem` and a ``sh:ValidationResult`` in the re
 
 from __future__ import annotations
 
+import itertools
 import json
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -276,6 +277,7 @@ def validate_plan(
     data = plan_data_graph(plan, fleet)
     results = _run_shapes(data, _shapes(_PLAN_SHAPES))
     results += _geometry_checks(data)
+    results += _dependency_order_checks(data)
     if state is not None:
         results += _precondition_checks(data, state)
     return _report(data, results)
@@ -516,6 +518,60 @@ def _geo(mission: Node, message: str) -> _Result:
         constraint=_check("WktParses"),
         component=_check("WktParses"),
     )
+
+
+def _dependency_order_checks(data: Graph) -> list[_Result]:
+    """A deadlock the dependsOn shapes cannot see: each vehicle runs its high-level actions in
+    sequence order, so A (vehicle 1) depending on D (vehicle 2) while D's vehicle must first do C,
+    which depends on B after A on vehicle 1, never starts. Cycles of mtrr:dependsOn alone are the
+    shapes' (mtrrsh:DependsOnAcyclic); here one finding per cycle through the vehicles' order."""
+    from graphlib import CycleError, TopologicalSorter
+
+    def high(action: Node) -> Node:
+        parent = data.value(action, V.parentAction)
+        return parent if parent is not None else action
+
+    order: dict[Node, set[Node]] = {}  # action → actions that must be done before it starts
+    by_vehicle: dict[Node, list[tuple[int, str, Node]]] = {}
+    for action in data.subjects(V.RDF.type, V.HighLevelAction):
+        vehicle, seq = data.value(action, V.assignedTo), data.value(action, V.sequence)
+        if vehicle is None or not isinstance(seq, Literal):
+            continue
+        try:
+            by_vehicle.setdefault(vehicle, []).append((int(seq.toPython()), str(action), action))
+        except (TypeError, ValueError):
+            continue
+    for actions in by_vehicle.values():
+        actions.sort()
+        for (_, _, before), (_, _, after) in itertools.pairwise(actions):
+            order.setdefault(after, set()).add(before)
+    explicit = False
+    for action, dependency in data.subject_objects(V.dependsOn):
+        a, d = high(action), high(dependency)
+        if a != d:
+            order.setdefault(a, set()).add(d)
+            explicit = True
+    if not explicit:
+        return []
+    try:
+        tuple(TopologicalSorter(order).static_order())
+    except CycleError as exc:
+        cycle = exc.args[1]
+        names = " → ".join(_curie(str(n)) for n in reversed(cycle))
+        return [
+            _Result(
+                focus=cycle[0],
+                message=(
+                    "its vehicle would wait forever: mtrr:dependsOn and the vehicles' sequence order "
+                    f"form a cycle ({names}), so the mission could never finish"
+                ),
+                shape=_check("DependencyOrderAcyclic"),
+                constraint=_check("DependencyOrderAcyclic"),
+                component=_check("DependencyOrderAcyclic"),
+                path=V.dependsOn,
+            )
+        ]
+    return []
 
 
 def _precondition_checks(data: Graph, state: PreconditionState) -> list[_Result]:

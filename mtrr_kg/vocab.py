@@ -231,3 +231,17 @@ INFERRED_EVENT_CLASSES = {
     "PlumeDetected": PlumeDetected,
     "VehicleUnableToFulfill": VehicleUnableToFulfill,
 }
+
+# --- Added with adaptation (issue 6): changes of a running mission's plan. Append-only block. ---
+PlanChange = MTRR.PlanChange
+Reassignment = MTRR.Reassignment
+PlanEdit = MTRR.PlanEdit
+changeOf = MTRR.changeOf
+changeNumber = MTRR.changeNumber
+fromVehicle = MTRR.fromVehicle
+toVehicle = MTRR.toVehicle
+editKind = MTRR.editKind
+adaptationPolicy = MTRR.adaptationPolicy
+reason = MTRR.reason
+ManagerAgent = MTRR.Manager
+OperatorAgent = MTRR.Operator

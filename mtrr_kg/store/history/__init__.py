@@ -37,6 +37,7 @@ from sqlalchemy.pool import StaticPool
 
 from mtrr_kg.errors import ConfigError, HistoryError, StoreUnavailable
 from mtrr_kg.model import (
+    Action,
     EventReport,
     Mission,
     MissionState,
@@ -56,6 +57,7 @@ from mtrr_kg.store.history.records import (
     EventRecord,
     JournalEntry,
     MissionRecord,
+    PlanChangeRecord,
     StateChange,
     StatusRecord,
     TimingRecord,
@@ -68,6 +70,7 @@ __all__ = [
     "HistoryBatch",
     "JournalEntry",
     "MissionRecord",
+    "PlanChangeRecord",
     "StateChange",
     "StatusRecord",
     "TimingRecord",
@@ -242,6 +245,89 @@ class HistoryBatch:
             mid,
             [[a.iri, TaskState.PENDING.value, time.isoformat()] for a in mission.actions],
         )
+
+    def record_plan_change(
+        self,
+        mission_id: str,
+        number: int,
+        *,
+        kind: str,
+        agent: str,
+        time: datetime,
+        detail: Mapping[str, Any],
+        removed: str,
+        added: str,
+        actions: Sequence[Action] = (),
+    ) -> None:
+        """Record change ``number`` (1, 2, … in the order applied) of a running mission's plan: the
+        N-Triples it took out of (``removed``) and put into (``added``) the mission graph, and the
+        ``actions`` it created, each recorded PENDING like the plan's own.
+
+        HistoryError for an unknown mission, a number already recorded, or an action already known.
+        """
+        time = _utc(time, "plan change time")
+        self._mission_iri(mission_id)
+        pc = t.plan_changes
+        taken = self._c.execute(
+            select(pc.c.number).where(pc.c.mission_id == mission_id, pc.c.number == number)
+        ).first()
+        if taken is not None:
+            raise HistoryError(f"mission {mission_id!r}: plan change {number} is already recorded")
+        self._c.execute(
+            pc.insert().values(
+                mission_id=mission_id,
+                number=number,
+                kind=_bounded(kind, 16, "plan change kind"),
+                agent=_bounded(agent, t.NAME_LEN, "plan change agent"),
+                time=time,
+                detail=_json(detail, f"plan change {number}: detail"),
+                removed=removed,
+                added=added,
+            )
+        )
+        if actions:
+            self._c.execute(
+                t.actions.insert(),
+                [
+                    {
+                        "mission_id": mission_id,
+                        "iri": _iri(a.iri, f"mission {mission_id!r}: action IRI"),
+                        "vehicle_iri": _iri(a.vehicle, f"action {a.iri}: vehicle IRI"),
+                        "level": a.level,
+                        "task_type": _bounded(a.task_type, t.NAME_LEN, f"action {a.iri}: type"),
+                        "seq": a.sequence,
+                        "parent_iri": a.parent if a.parent is None else _iri(a.parent, "parent action"),
+                    }
+                    for a in actions
+                ],
+            )
+            states = [
+                {
+                    "mission_id": mission_id,
+                    "action_iri": a.iri,
+                    "state": TaskState.PENDING.value,
+                    "updated": time,
+                }
+                for a in actions
+            ]
+            self._c.execute(t.task_states.insert(), states)
+            self._c.execute(
+                t.task_state_log.insert(),
+                [
+                    {
+                        "mission_id": mission_id,
+                        "action_iri": a.iri,
+                        "state": TaskState.PENDING.value,
+                        "time": time,
+                    }
+                    for a in actions
+                ],
+            )
+            self._journal(
+                journal.TASK,
+                mission_id,
+                [[a.iri, TaskState.PENDING.value, time.isoformat()] for a in actions],
+            )
 
     def set_mission_state(
         self, mission_id: str, state: MissionState, time: datetime, reason: str | None = None
@@ -892,6 +978,25 @@ class History:
                     msg_id=r.msg_id,
                 ),
                 mission_id=r.mission_id,
+            )
+            for r in rows
+        ]
+
+    def plan_changes(self, mission_id: str) -> list[PlanChangeRecord]:
+        """The plan changes of a mission, in the order applied (empty for an unknown id)."""
+        pc = t.plan_changes
+        with self._read() as conn:
+            rows = conn.execute(select(pc).where(pc.c.mission_id == mission_id).order_by(pc.c.number)).all()
+        return [
+            PlanChangeRecord(
+                mission_id=r.mission_id,
+                number=r.number,
+                kind=r.kind,
+                agent=r.agent,
+                time=r.time,
+                detail=json.loads(r.detail),
+                removed=r.removed,
+                added=r.added,
             )
             for r in rows
         ]

@@ -84,6 +84,24 @@ class StateChange:
 
 
 @dataclass(frozen=True)
+class PlanChangeRecord:
+    """One change applied to a running mission's plan (a reassignment or an edit), as recorded.
+
+    ``removed`` and ``added`` are N-Triples of the mission graph's plan; applying the records of a
+    mission in ``number`` order to the plan as started gives the plan as it runs.
+    """
+
+    mission_id: str
+    number: int
+    kind: str  # "reassign" | "edit"
+    agent: str  # "manager" | "operator"
+    time: datetime
+    detail: Mapping[str, Any]
+    removed: str
+    added: str
+
+
+@dataclass(frozen=True)
 class JournalEntry:
     """One entry of the graph journal: ``seq`` is global and increasing, ``payload`` per ``kind``.
 

@@ -231,5 +231,19 @@ writer_state = Table(
     Column("updated", UtcDateTime, nullable=False),
 )
 
+# --- Revision 0003: plan changes (reassignments, edits) made while a mission runs. ---
+plan_changes = Table(
+    "plan_changes",
+    metadata,
+    Column("mission_id", String(ID_LEN), primary_key=True),
+    Column("number", Integer, primary_key=True),  # 1, 2, … within the mission, in the order applied
+    Column("kind", String(16), nullable=False),  # "reassign" | "edit"
+    Column("agent", String(NAME_LEN), nullable=False),  # "manager" (policy auto) or "operator"
+    Column("time", UtcDateTime, nullable=False),
+    Column("detail", LongText, nullable=False),  # JSON object: what, why, from which trigger
+    Column("removed", LongText, nullable=False),  # N-Triples taken out of the mission graph
+    Column("added", LongText, nullable=False),  # N-Triples put into it
+)
+
 #: Tables :meth:`History.count` accepts.
 TABLES = {t.name: t for t in metadata.sorted_tables}
