@@ -1294,6 +1294,11 @@ class MissionManager:
                 )
             if kind not in EDIT_KINDS:
                 raise MissionError(f"unknown edit {kind!r} (known: {', '.join(EDIT_KINDS)})")
+            if actions is not None and _text_size(actions) > self.limits.max_plan_bytes:
+                raise MissionError(
+                    f"the actions to insert are {_text_size(actions)} bytes, over the plan limit of "
+                    f"{self.limits.max_plan_bytes}"
+                )
             insert = None if actions is None else _as_graph(actions, "edit actions")
             if action is not None:
                 self._check_untouched(rt, vv, action)

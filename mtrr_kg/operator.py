@@ -33,7 +33,9 @@ class CommandChannel:
 
     Commands: ``start`` (``plan`` Turtle text, optional ``fleet`` Turtle text and ``mode``),
     ``abort`` (``mission``, optional ``vehicle``), ``pause``, ``resume``, ``status`` (optional
-    ``mission``), ``list``; the fleet registry's ``fleet_load`` (``fleet`` Turtle text),
+    ``mission``), ``list``; ``reassign`` (``mission``, ``vehicle``, optional ``to`` or ``decline``)
+    and ``edit`` (``mission``, ``vehicle``, ``edit``, ``action``/``after``/``actions``), see
+    docs/adaptation.md; the fleet registry's ``fleet_load`` (``fleet`` Turtle text),
     ``fleet_list``, ``fleet_show`` and ``fleet_remove`` (``vehicle`` codename), ``fleet_status``
     (optional ``refresh`` true). A refused start is a reply with ``ok`` false and the explanation.
 
@@ -58,6 +60,8 @@ class CommandChannel:
             "fleet_show": lambda c: self.manager.fleet_show(_need_vehicle(c)),
             "fleet_remove": self._fleet_remove,
             "fleet_status": lambda c: {"vehicles": self.manager.fleet_status()},
+            "reassign": self._reassign,
+            "edit": self._edit,
         }
 
     def attach(self) -> None:
@@ -157,6 +161,27 @@ class CommandChannel:
         vehicle = c.args.get("vehicle")
         return self.manager.abort(_need_mission(c), vehicle if isinstance(vehicle, str) else None)
 
+    def _reassign(self, c: OperatorCommand) -> Mapping[str, Any]:
+        to = _optional_text(c, "to")
+        decline = c.args.get("decline", False)
+        if not isinstance(decline, bool):
+            raise MessageError("operator command 'reassign': field 'decline' must be true or false")
+        return self.manager.reassign(_need_mission(c), _need_vehicle(c), to=to, decline=decline)
+
+    def _edit(self, c: OperatorCommand) -> Mapping[str, Any]:
+        kind = _optional_text(c, "edit")
+        if kind is None:
+            raise MessageError("operator command 'edit': field 'edit' (insert, replace or skip) is required")
+        actions = _optional_text(c, "actions")
+        return self.manager.edit_plan(
+            _need_mission(c),
+            _need_vehicle(c),
+            kind,
+            action=_optional_text(c, "action"),
+            after=_optional_text(c, "after"),
+            actions=actions,
+        )
+
     def _status(self, c: OperatorCommand) -> Mapping[str, Any]:
         return {"missions": self.manager.status(c.mission)}
 
@@ -198,6 +223,15 @@ def _need_vehicle(c: OperatorCommand) -> str:
     if not isinstance(vehicle, str) or not vehicle:
         raise MessageError(f"operator command {c.command!r}: field 'vehicle' (a codename) is required")
     return vehicle
+
+
+def _optional_text(c: OperatorCommand, name: str) -> str | None:
+    value = c.args.get(name)
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value:
+        raise MessageError(f"operator command {c.command!r}: field {name!r} must be a non-empty string")
+    return value
 
 
 def _need_mission(c: OperatorCommand) -> str:

@@ -285,12 +285,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "mission": _id(),
             "plan": {"type": "string", "minLength": 1, "maxLength": MAX_TURTLE_LENGTH},
             "fleet": {"type": "string", "minLength": 1, "maxLength": MAX_TURTLE_LENGTH},
+            "actions": {"type": "string", "minLength": 1, "maxLength": MAX_TURTLE_LENGTH},
             "mode": {"type": "string", "pattern": "^[a-z][a-z_-]{0,31}$"},
         },
         "allOf": [
             {"if": {"properties": {"command": {"const": "start"}}}, "then": {"required": ["plan"]}},
             {
-                "if": {"properties": {"command": {"enum": ["abort", "pause", "resume", "reassign"]}}},
+                "if": {"properties": {"command": {"enum": ["abort", "pause", "resume", "reassign", "edit"]}}},
                 "then": {"required": ["mission"]},
             },
         ],
@@ -318,6 +319,7 @@ KNOWN_COMMANDS = (
     "resume",
     "status",
     "reassign",
+    "edit",
     "list",
     "fleet_load",
     "fleet_list",
@@ -625,9 +627,12 @@ class CommandRejected(MessageError):
 class OperatorCommand:
     """A command from ``mtrr/operator/commands``.
 
-    ``mission`` is required for abort, pause, resume and reassign, optional otherwise (a start's
-    mission id comes from its plan). ``args`` holds every other field: for a start ``plan`` (Turtle
-    text, required), optionally ``fleet`` (Turtle text) and ``mode`` (a lower-case word).
+    ``mission`` is required for abort, pause, resume, reassign and edit, optional otherwise (a
+    start's mission id comes from its plan). ``args`` holds every other field: for a start ``plan``
+    (Turtle text, required), optionally ``fleet`` (Turtle text) and ``mode`` (a lower-case word); for
+    a reassign ``vehicle`` and optionally ``to`` (codenames) or ``decline`` (true); for an edit
+    ``vehicle``, ``edit`` (insert, replace, skip), ``action``, ``after`` (action IRIs) and ``actions``
+    (Turtle text).
     """
 
     request_id: str

@@ -253,3 +253,48 @@ def test_serve_and_sim_complete_a_mission_over_mosquitto(serve: Serve, tmp_path:
         assert history.count("state_vectors") > 0
     finally:
         history.close()
+
+
+def test_operator_cli_edits_a_running_plan_and_reassigns_aborted_work(serve: Serve, tmp_path: Path) -> None:
+    fig4 = "https://example.org/trondheim/mission/fig4/"
+    assert (
+        serve.mtrr(
+            "mission", "start", str(EXAMPLES / "plan-fig4.ttl"), "--fleet", str(EXAMPLES / "fleet.ttl")
+        ).returncode
+        == 0
+    )
+    # The edit is validated by the plan shapes: 9,000 m is deeper than NTNU goes.
+    extra = tmp_path / "transit.ttl"
+    template = (
+        "@prefix mtrr: <https://w3id.org/mtrr#> . @prefix m: <" + fig4 + "> .\n"
+        "@prefix geo: <http://www.opengis.net/ont/geosparql#> .\n"
+        "@prefix xsd: <http://www.w3.org/2001/XMLSchema#> .\n"
+        "m:ntnu-extra a mtrr:HighLevelAction ; mtrr:taskType mtrr:TRANSIT ; mtrr:sequence 1 ;\n"
+        '  mtrr:target [ a geo:Geometry ; geo:asWKT "POINT(10.3550 63.4450)"^^geo:wktLiteral ] ;\n'
+        '  mtrr:depth "DEPTH"^^xsd:decimal .\n'
+    )
+    extra.write_text(template.replace("DEPTH", "9000.0"))
+    refused = serve.mtrr(
+        "mission", "edit", "fig4", "NTNU", "--insert", str(extra), "--after", fig4 + "ntnu-h1"
+    )
+    assert refused.returncode == 1 and "maximum depth" in refused.stderr, refused.stderr
+    extra.write_text(template.replace("DEPTH", "10.0"))
+    inserted = serve.mtrr(
+        "mission", "edit", "fig4", "NTNU", "--insert", str(extra), "--after", fig4 + "ntnu-h1"
+    )
+    assert inserted.returncode == 0 and "inserted " + fig4 + "ntnu-extra" in inserted.stdout, inserted.stderr
+    skipped = serve.mtrr("mission", "edit", "fig4", "NTNU", "--skip", fig4 + "ntnu-h3")
+    assert skipped.returncode == 0 and "withdrawn" in skipped.stdout
+    ntnu = [ln for ln in serve.mtrr("mission", "status", "fig4").stdout.splitlines() if "NTNU" in ln]
+    assert ntnu and "0/3 done" in ntnu[0], ntnu  # h1, the inserted transit, h2 (h3 skipped)
+    # An aborted vehicle's work is not proposed by itself; the operator moves it with --to.
+    assert serve.mtrr("mission", "abort", "fig4", "--vehicle", "PORTO1").returncode == 0
+    busy = serve.mtrr("mission", "reassign", "fig4", "PORTO1")
+    assert busy.returncode == 1 and "no capable vehicle" in busy.stderr, busy.stderr
+    moved = serve.mtrr("mission", "reassign", "fig4", "PORTO1", "--to", "PORTO2")
+    assert (
+        moved.returncode == 0 and "reassigned to https://example.org/trondheim/fleet/PORTO2" in moved.stdout
+    )
+    assert serve.stop() == 0
+    with History(f"sqlite:///{serve.data / 'history.sqlite'}") as history:
+        assert [c.kind for c in history.plan_changes("fig4")] == ["edit", "edit", "reassign"]

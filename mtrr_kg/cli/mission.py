@@ -1,4 +1,5 @@
-"""``mtrr mission start|status|abort|pause|resume``: drive a running ``mtrr serve`` over the broker."""
+"""``mtrr mission start|status|abort|pause|resume|reassign|edit``: drive a running ``mtrr serve``
+over the broker."""
 
 from __future__ import annotations
 
@@ -71,7 +72,7 @@ _json = click.option("--json", "as_json", is_flag=True, help="Print the reply as
 
 @click.group("mission")
 def command() -> None:
-    """Start, inspect, abort, pause and resume missions on a running `mtrr serve`."""
+    """Start, inspect, abort, pause, resume, reassign and edit missions on a running `mtrr serve`."""
 
 
 @command.command("start")
@@ -147,3 +148,97 @@ def pause(mission: str, broker: str, username: str | None, timeout: float, as_js
 def resume(mission: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
     """Continue a paused MISSION where it stopped."""
     _show(_send(broker, username, timeout, "resume", mission), as_json)
+
+
+@command.command("reassign")
+@click.argument("mission")
+@click.argument("vehicle")
+@click.option("--to", "to", help="The vehicle to take the work (codename); default: the proposed one.")
+@click.option("--decline", is_flag=True, help="Decline the proposal: the work stays undone.")
+@broker_options
+@_timeout
+@_json
+@handle_errors
+def reassign(
+    mission: str,
+    vehicle: str,
+    to: str | None,
+    decline: bool,
+    broker: str,
+    username: str | None,
+    timeout: float,
+    as_json: bool,
+) -> None:
+    """Give the remaining work of VEHICLE in MISSION (its plan failed, lost contact or was aborted)
+    to another capable vehicle of the mission: accept a proposal (policy notify), or choose --to.
+    Exit 0 done, 1 refused (the reason names what is wrong)."""
+    if to and decline:
+        raise click.UsageError("--to and --decline exclude each other")
+    args: dict[str, Any] = {"vehicle": vehicle}
+    if to:
+        args["to"] = to
+    if decline:
+        args["decline"] = True
+    reply = _send(broker, username, timeout, "reassign", mission, **args)
+    if reply.ok and not as_json:
+        for change in reply.result.get("changes", []):
+            n = len(change.get("copies", {}))
+            click.echo(f"change {change['number']}: {n} action(s) of {vehicle} reassigned to {change['to']}")
+        if decline:
+            click.echo(f"declined: the work of {vehicle} stays undone")
+        if reply.result.get("pending"):
+            click.echo(f"still proposed: {', '.join(reply.result['pending'])}")
+    _show(reply, as_json)
+
+
+@command.command("edit")
+@click.argument("mission")
+@click.argument("vehicle")
+@click.option("--insert", "insert", type=click.Path(dir_okay=False), help="Turtle file of actions to insert.")
+@click.option("--after", help="Insert after this high-level action (IRI); default: after the last one.")
+@click.option("--replace", "replace", help="Replace this high-level action (IRI) by the --insert actions.")
+@click.option("--skip", "skip", help="Skip this high-level action (IRI) and its steps.")
+@broker_options
+@_timeout
+@_json
+@handle_errors
+def edit(
+    mission: str,
+    vehicle: str,
+    insert: str | None,
+    after: str | None,
+    replace: str | None,
+    skip: str | None,
+    broker: str,
+    username: str | None,
+    timeout: float,
+    as_json: bool,
+) -> None:
+    """Edit the plan of VEHICLE in running MISSION: --insert FILE [--after ACTION], --replace ACTION
+    --insert FILE, or --skip ACTION. The plan after the edit must pass the plan shapes; work already
+    sent cannot be replaced or skipped. Exit 0 applied, 1 refused (with the reasons), 2 bad input."""
+    if sum(x is not None for x in (skip, replace)) > 1 or (skip and (insert or after)):
+        raise click.UsageError("give one of --insert [--after], --replace with --insert, or --skip")
+    if replace and not insert:
+        raise click.UsageError("--replace needs the new actions: --insert FILE")
+    if after and replace:
+        raise click.UsageError("--after goes with a plain --insert")
+    kind = "skip" if skip else "replace" if replace else "insert" if insert else None
+    if kind is None:
+        raise click.UsageError("nothing to do: give --insert, --replace or --skip")
+    args: dict[str, Any] = {"vehicle": vehicle, "edit": kind}
+    if skip or replace:
+        args["action"] = skip or replace
+    if after:
+        args["after"] = after
+    if insert:
+        args["actions"] = _read(insert)
+    reply = _send(broker, username, timeout, "edit", mission, **args)
+    if reply.ok and not as_json:
+        r = reply.result
+        click.echo(
+            f"change {r['number']}: {kind} on the plan of {vehicle}"
+            + (f"; inserted {', '.join(r['inserted'])}" if r.get("inserted") else "")
+            + (f"; withdrawn {', '.join(r['withdrawn'])}" if r.get("withdrawn") else "")
+        )
+    _show(reply, as_json)

@@ -136,6 +136,15 @@ def setup_logging(fmt: str, level: str) -> None:
     envvar="MTRR_REPORT_BURST",
     help="Reports a vehicle may send at once above the rate [MTRR_REPORT_BURST].",
 )
+@click.option(
+    "--adaptation",
+    type=click.Choice(["notify", "auto", "off"]),
+    default="notify",
+    show_default=True,
+    envvar="MTRR_ADAPTATION",
+    help="Work of a vehicle that fails or loses contact: propose a capable vehicle to the operator, "
+    "reassign it at once, or leave it (docs/adaptation.md) [MTRR_ADAPTATION].",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -160,6 +169,7 @@ def command(
     max_plan_bytes: int,
     max_report_rate: float,
     report_burst: int,
+    adaptation: str,
     log_level: str,
 ) -> None:
     """Run the mission manager: vehicles and operator talk to it over the broker.
@@ -203,6 +213,7 @@ def command(
             batch_size=batch_size,
             max_delay=flush_interval,
             availability=policy if check_availability else None,
+            adaptation="auto" if adaptation == "auto" else "off" if adaptation == "off" else "notify",
         )
     except Exception:
         transport.close()
