@@ -11,8 +11,9 @@ from rich.live import Live
 from rich.table import Table
 
 from mtrr_kg.cli.common import handle_errors
+from mtrr_kg.cli.sim import parse_silence
 from mtrr_kg.demo import DemoSummary, run_demo
-from mtrr_kg.sim.fleet import SimFleet
+from mtrr_kg.sim.fleet import Faults, SimFleet
 from mtrr_kg.station import Station
 
 
@@ -86,8 +87,30 @@ def _timings(summary: DemoSummary) -> Table:
     "--fleet", type=click.Path(dir_okay=False, path_type=Path), help="Fleet (default: the trial's)."
 )
 @click.option("--no-live", is_flag=True, help="No live display (logs and CI).")
+@click.option(
+    "--silence",
+    multiple=True,
+    metavar="CODENAME:SECONDS",
+    help="Silence a vehicle after SECONDS of simulated time (repeatable): LostContact is inferred and, "
+    "under --adaptation auto, its remaining work goes to another capable vehicle.",
+)
+@click.option(
+    "--adaptation",
+    type=click.Choice(["auto", "notify", "off"]),
+    default="auto",
+    show_default=True,
+    help="Reassignment policy for a vehicle that fails or goes silent (docs/adaptation.md).",
+)
 @handle_errors
-def command(data: Path, keep: bool, plans: tuple[Path, ...], fleet: Path | None, no_live: bool) -> None:
+def command(
+    data: Path,
+    keep: bool,
+    plans: tuple[Path, ...],
+    fleet: Path | None,
+    no_live: bool,
+    silence: tuple[str, ...],
+    adaptation: str,
+) -> None:
     """Run the example plans end to end: embedded graph, SQLite history, in-process bus, and the four
     trial vehicles simulated (AUVs NTNU, PORTO1, PORTO2; USV MAROB)."""
     console = Console()
@@ -109,7 +132,14 @@ def command(data: Path, keep: bool, plans: tuple[Path, ...], fleet: Path | None,
     if live is not None:
         live.start()
     try:
-        summary = run_demo(data, plans=list(plans) or None, fleet_path=fleet, on_step=on_step)
+        summary = run_demo(
+            data,
+            plans=list(plans) or None,
+            fleet_path=fleet,
+            on_step=on_step,
+            faults=Faults(silence=parse_silence(silence)) if silence else None,
+            adaptation="notify" if adaptation == "notify" else "off" if adaptation == "off" else "auto",
+        )
     finally:
         if live is not None:
             live.stop()
