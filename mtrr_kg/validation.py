@@ -545,14 +545,18 @@ def _dependency_order_checks(data: Graph) -> list[_Result]:
         actions.sort()
         for (_, _, before), (_, _, after) in itertools.pairwise(actions):
             order.setdefault(after, set()).add(before)
-    explicit = False
+    deps: dict[Node, set[Node]] = {}
     for action, dependency in data.subject_objects(V.dependsOn):
         a, d = high(action), high(dependency)
         if a != d:
             order.setdefault(a, set()).add(d)
-            explicit = True
-    if not explicit:
+            deps.setdefault(a, set()).add(d)
+    if not deps:
         return []
+    try:
+        tuple(TopologicalSorter(deps).static_order())
+    except CycleError:
+        return []  # a cycle of mtrr:dependsOn alone: the shapes report it
     try:
         tuple(TopologicalSorter(order).static_order())
     except CycleError as exc:
