@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import threading
@@ -167,6 +168,18 @@ def test_state_rate_and_every_message_passes_the_protocol() -> None:
         if kind in parsers:
             ids.add(parsers[kind](topic, data).msg_id)  # type: ignore[operator]
     assert len(ids) == len([1 for t, _ in bus.log if protocol.vehicle_of(t)[1] in parsers])  # unique
+
+
+def test_state_rate_holds_when_a_step_is_longer_than_the_state_period() -> None:
+    # A sped-up run steps several simulated seconds at once: it must still send state_rate_hz vectors
+    # per vehicle (it used to send one per 1 s sub-step, capping a 5 Hz fleet at 1 Hz), at the due times.
+    bus, fleet = make(state_rate_hz=5.0)
+    run(bus, fleet, 10, dt=2.5)
+    for v in ("NTNU", "PORTO1"):
+        vectors = [protocol.parse_state_vector(t, d) for t, d in bus.messages(protocol.state_topic(v))]
+        assert len(vectors) == 50
+        gaps = {round((b.time - a.time).total_seconds(), 3) for a, b in itertools.pairwise(vectors)}
+        assert gaps == {0.2}
 
 
 def test_duplicate_task_messages_are_executed_once() -> None:

@@ -3,10 +3,10 @@
 :class:`SimFleet` subscribes to each vehicle's ``tasks`` and ``control`` topics. Handlers only queue
 what arrives (they may run on a network thread); :meth:`SimFleet.step` does all the work on the
 caller's thread, deterministically for a given seed: it applies the queued messages, moves every vehicle
-by ``dt`` simulated seconds (in sub-steps of at most ``max_substep``), publishes task status reports,
-events and state vectors (at ``state_rate_hz`` of simulated time), and applies the faults of
-:class:`Faults` to what it sends. :meth:`SimFleet.run` repeats ``step`` in real time, sped up by a
-factor, for ``mtrr sim``.
+by ``dt`` simulated seconds (in sub-steps of at most ``max_substep``, cut where a state vector is due),
+publishes task status reports, events and state vectors (at ``state_rate_hz`` of simulated time, even
+when ``dt`` is longer than the state period), and applies the faults of :class:`Faults` to what it
+sends. :meth:`SimFleet.run` repeats ``step`` in real time, sped up by a factor, for ``mtrr sim``.
 
 The fleet keeps a log of every message it received and sent (:attr:`SimFleet.log`), so reliability
 checks can ask which tasks a vehicle was given, in which order (:meth:`SimFleet.tasks_received`).
@@ -263,6 +263,11 @@ class SimFleet:
         remaining = dt
         while True:
             sub = min(remaining, self.max_substep)
+            if self.state_rate_hz > 0 and self._next_state:
+                # End the sub-step where the next state vector is due: a vehicle sends at most one
+                # per sub-step, so a step longer than the state period would send fewer than asked.
+                due = min(self._next_state.values()) - self.t
+                sub = min(sub, due if due > 1e-9 else 1.0 / self.state_rate_hz)
             self.t += sub
             for codename in sorted(self.vehicles):
                 vehicle = self.vehicles[codename]
