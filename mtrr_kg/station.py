@@ -48,11 +48,17 @@ class Station:
         max_delay: float = 0.2,
         threaded_writer: bool = True,
         availability: AvailabilityPolicy | None = None,
+        intake_batch: int = 1,
+        propagate_store_errors: bool = False,
     ) -> Station:
         """Open the stores (creating the data folder for the default ones), replay the graph past its
         watermark, reload the fleet registry, restore active missions, and subscribe to vehicles and
         operator commands. With ``availability``, starts check their vehicles first (docs/fleet.md);
-        the caller then calls ``manager.tick()`` regularly (``mtrr serve`` does every 50 ms)."""
+        the caller then calls ``manager.tick()`` regularly (``mtrr serve`` does every 50 ms).
+
+        ``intake_batch`` and ``propagate_store_errors`` are set on the manager before it subscribes: a
+        resumed session delivers its backlog during the open, and it must be taken as it will be later
+        (one commit per vector instead of a group commit made a restart under load take tens of s)."""
         folder = config.data_dir(data)
         g_url = config.graph_url(graph_url, folder)
         h_url = config.history_url(history_url, folder)
@@ -66,6 +72,8 @@ class Station:
             raise
         # The manager's writer replays what the graph lacks past its watermark as it is built.
         manager = MissionManager(graph, history, transport, mode=mode, availability=availability)
+        manager.intake_batch = max(1, intake_batch)
+        manager.propagate_store_errors = propagate_store_errors
         writer = manager.writer
         writer.batch_size = batch_size
         writer.max_delay = max_delay

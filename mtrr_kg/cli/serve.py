@@ -203,13 +203,14 @@ def command(
             batch_size=batch_size,
             max_delay=flush_interval,
             availability=policy if check_availability else None,
+            # A QoS 1 vector is acknowledged when its handler returns, so it must be committed by then.
+            # Both are in force from the first message (a resumed session delivers during the open).
+            intake_batch=1 if state_qos == "1" else max(1, intake_batch),
+            propagate_store_errors=True,
         )
     except Exception:
         transport.close()
         raise
-    station.manager.propagate_store_errors = True
-    # A QoS 1 vector is acknowledged when its handler returns, so it must be committed by then.
-    station.manager.intake_batch = 1 if state_qos == "1" else max(1, intake_batch)
     station.manager.set_limits(
         limits.Limits(max_message_bytes, max_plan_bytes, max_report_rate, report_burst)
     )
