@@ -340,6 +340,35 @@ def test_queued_messages_reach_a_handler_subscribed_after_connect(
     assert late.items == []
 
 
+def test_a_flood_of_early_qos0_messages_does_not_push_out_a_qos1_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A restart under load: state vectors (QoS 0) pour in before the handlers are subscribed. They are
+    # capped (oldest dropped); a task status (QoS 1) kept among them must survive, and both kinds are
+    # replayed in arrival order. No broker: the network callback is called directly.
+    import paho.mqtt.client as paho
+
+    from mtrr_kg.transport import mqtt
+
+    monkeypatch.setattr(mqtt, "MAX_EARLY_MESSAGES", 5)
+    transport = MqttTransport(BrokerSettings(url="mqtt://127.0.0.1:1"), client_id="early")
+
+    def message(topic: str, payload: bytes, qos: int) -> paho.MQTTMessage:
+        m = paho.MQTTMessage(topic=topic.encode())
+        m.payload, m.qos = payload, qos
+        return m
+
+    try:
+        transport._on_message(transport._client, None, message(protocol.status_topic("NTNU"), b"s", 1))
+        for i in range(12):
+            transport._on_message(
+                transport._client, None, message(protocol.state_topic("NTNU"), b"%d" % i, 0)
+            )
+        everything = Inbox()
+        transport.subscribe("mtrr/vehicles/#", everything)
+        assert [p for _, p in everything.items] == [b"s", b"7", b"8", b"9", b"10", b"11"]
+    finally:
+        transport.close()
+
+
 @pytest.mark.real
 def test_on_sent_runs_once_the_broker_acknowledged_even_after_an_outage(
     mosquitto: Broker, client_factory: Callable[..., MqttTransport]

@@ -12,9 +12,11 @@ Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
   with the same ``client_id`` comes back. QoS 1 messages published while the connection is down are
   queued in the client and sent on reconnect; QoS 0 ones are dropped and counted in ``dropped``.
 - **Early messages.** A resumed session delivers its queue right after connecting, possibly before the
-  handlers are subscribed. A message that matches no handler yet is kept (up to
-  ``MAX_EARLY_MESSAGES``, unacknowledged under ``ack_after_handler``) and handed, in arrival order, to
-  the first handler subscribed for it. So ``connect`` then ``subscribe`` loses nothing.
+  handlers are subscribed. A message that matches no handler yet is kept (unacknowledged under
+  ``ack_after_handler``) and handed, in arrival order, to the first handler subscribed for it. So
+  ``connect`` then ``subscribe`` loses nothing. QoS 0 and QoS 1 messages are kept apart, up to
+  ``MAX_EARLY_MESSAGES`` each (the oldest dropped beyond, with a warning): a flood of state vectors
+  during a slow start cannot push out a task status.
 - **Reconnect.** paho reconnects with exponential backoff (``reconnect_delay_set``, 1 s up to 30 s);
   on every (re)connection every subscription is re-sent.
 - **Acknowledgement.** By default a QoS 1 message is acknowledged when its handlers have run. With
@@ -123,7 +125,13 @@ class MqttTransport(Transport):
         self._pending_subacks: dict[int, threading.Event] = {}
         # Delivery is serialized, so that early messages replayed by subscribe() keep their order.
         self._deliver = threading.RLock()
-        self._early: deque[paho.MQTTMessage] = deque(maxlen=MAX_EARLY_MESSAGES)
+        # Early messages by QoS (0, 1-2), each with its arrival number, so that both replay in order.
+        self._early: tuple[deque[tuple[int, paho.MQTTMessage]], ...] = (
+            deque(maxlen=MAX_EARLY_MESSAGES),
+            deque(maxlen=MAX_EARLY_MESSAGES),
+        )
+        self._early_seq = 0
+        self._early_dropped = 0
         self._local = threading.local()
         self._closed = False
         self._sent_lock = threading.Lock()
@@ -267,11 +275,17 @@ class MqttTransport(Transport):
                 first = all(s.pattern != pattern for s in self._subs)
                 self._subs.append(sub)
             # Messages that came before any handler for them (a resumed session's queue) go first.
-            early = [m for m in self._early if topic_matches(pattern, m.topic)]
+            early = sorted(
+                (e for kept in self._early for e in kept if topic_matches(pattern, e[1].topic)),
+                key=lambda e: e[0],
+            )
             if early:
-                taken = {id(m) for m in early}  # identity: MQTTMessage equality compares mids only
-                self._early = deque((m for m in self._early if id(m) not in taken), maxlen=MAX_EARLY_MESSAGES)
-                for message in early:
+                taken = {n for n, _ in early}
+                self._early = tuple(
+                    deque((e for e in kept if e[0] not in taken), maxlen=MAX_EARLY_MESSAGES)
+                    for kept in self._early
+                )
+                for _, message in early:
                     self._dispatch(message)
         if first and self.connected:
             in_handler = getattr(self._local, "delivering", False)
@@ -368,9 +382,19 @@ class MqttTransport(Transport):
             with self._lock:
                 matched = any(topic_matches(s.pattern, message.topic) for s in self._subs)
             if not matched:
-                if len(self._early) == MAX_EARLY_MESSAGES:
-                    log.warning("no handler for %s yet; dropping the oldest early message", message.topic)
-                self._early.append(message)
+                kept = self._early[min(message.qos, 1)]
+                if len(kept) == kept.maxlen:
+                    # Once, then every 1,000: a warning per message would slow a start under load.
+                    if self._early_dropped % 1000 == 0:
+                        log.warning(
+                            "no handler for %s yet; dropping the oldest early QoS %d message (%d so far)",
+                            message.topic,
+                            message.qos,
+                            self._early_dropped + 1,
+                        )
+                    self._early_dropped += 1
+                self._early_seq += 1
+                kept.append((self._early_seq, message))
                 return
             self._dispatch(message)
 
