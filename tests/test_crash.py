@@ -9,7 +9,9 @@ mission). See docs/operations.md, "Crash of the manager".
 
 from __future__ import annotations
 
+import math
 import random
+import statistics
 import time
 from pathlib import Path
 
@@ -24,6 +26,7 @@ from mtrr_kg.transport.mqtt import MqttTransport
 from tests.mosquitto import Broker, mosquitto
 from tests.reliability import (
     FLEET,
+    LONG,
     ServeProcess,
     SimThread,
     check_task_log,
@@ -39,10 +42,14 @@ from tests.reliability import (
 
 __all__ = ["mosquitto"]
 
-RATE_HZ = 2.5  # per vehicle per simulated second: x 4 vehicles x SPEEDUP vectors/s nominal
-# 500 vectors/s nominal in the long run (20 restarts in minutes); make test runs lighter. (Near
-# 1,000 msg/s a restart takes 20-40 s on the 2-core machine: see docs/operations.md.)
-SPEEDUP = float(size(20, 50))
+# State vectors per vehicle per simulated second, x 4 vehicles x SPEEDUP = vectors/s nominal: 1,500 in
+# the long run (375 per vehicle, under the default rate limit of 500), 200 in make test. The speed-up
+# stays at x20 so that the fig4 mission is still running at the last kills (at x50 it was over by
+# the 14th of 20).
+RATE_HZ = 18.75 if LONG else 2.5
+SPEEDUP = 20.0
+#: The issue's load: the long run fails if the fleet sent fewer reports per second than this.
+MIN_RATE = 1000 if LONG else 0
 
 
 def start_mission(broker: Broker, mission_id: str) -> str:
@@ -74,9 +81,11 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
     sim = SimThread(mosquitto.url, rate_hz=RATE_HZ, speedup=SPEEDUP).start()
     sqlite = tmp_path / "data" / "history.sqlite"
     t0 = time.monotonic()
+    restarts: list[float] = []
     try:
         plan = start_mission(mosquitto, "crash")
         t0, sent0 = time.monotonic(), sim.published()
+        stored0 = sum(history_ids(sqlite, table)[0] for table in ("state_vectors", "status_reports"))
         seen_sv: set[tuple[str, str]] = set()
         seen_status: set[tuple[str, str]] = set()
         for _ in range(kills):
@@ -90,9 +99,14 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
             seen_sv, seen_status = sv, st
             t_restart = time.monotonic()
             serve.start()
-            print(f"[reliability] restart in {time.monotonic() - t_restart:.1f} s")
+            restarts.append(time.monotonic() - t_restart)
+            print(f"[reliability] restart in {restarts[-1]:.1f} s")
         elapsed = time.monotonic() - t0
         rate = (sim.published() - sent0) / elapsed
+        # What the manager took in over the same time, downtime included (QoS 0 vectors sent while it
+        # is down are lost by design): reports committed to its history per second.
+        stored = sum(history_ids(sqlite, table)[0] for table in ("state_vectors", "status_reports"))
+        intake = (stored - stored0) / (time.monotonic() - t0)
         sim.fleet.stop()
         sent = sent_status(sim)
         # The manager drains what the broker queued for it; a message it took but had not acknowledged
@@ -131,8 +145,15 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
         tasks += got
         repeats += rep
     assert tasks >= len(order), "no task reached the vehicles"
-    print(f"[reliability] crash: {rate:.0f} msg/s; tasks {tasks}, repeats {repeats}")
+    assert rate >= MIN_RATE, f"the fleet sent {rate:.0f} reports/s, under the {MIN_RATE} asked for"
+    print(
+        f"[reliability] crash: {rate:.0f} msg/s sent, {intake:.0f} reports/s stored over {elapsed:.0f} s; "
+        f"restart {min(restarts):.1f}-{max(restarts):.1f} s (median {statistics.median(restarts):.1f}); "
+        f"tasks {tasks}, repeats {repeats}"
+    )
     figure("crash.messages_per_second", int(rate))
+    figure("crash.reports_stored_per_second", int(intake))
+    figure("crash.restart_seconds_max", math.ceil(max(restarts)))
     figure("crash.sigkills_survived", kills)
     figure("crash.state_vectors_kept", n_sv)
     figure("crash.task_status_kept", n_st)
@@ -140,6 +161,31 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
     figure("crash.tasks_resent_after_restart", repeats)
     figure("crash.tasks_recorded_but_undelivered", undelivered)
     print(f"[reliability] crash: {rate:.0f} msgs/s sent by the simulator; serve log tail:\n{serve.tail(5)}")
+
+
+def test_station_takes_a_resumed_sessions_backlog_with_the_serve_settings(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A resumed session delivers its backlog while the station opens, as soon as the manager subscribes.
+    # mtrr serve used to set the intake batch after the open: that backlog was committed one vector at
+    # a time, slower than it arrived under load, and a restart took 20-60 s (docs/operations.md).
+    from mtrr_kg.manager import MissionManager
+    from mtrr_kg.station import Station
+    from mtrr_kg.transport import InProcessBus
+
+    seen: list[tuple[int, bool]] = []
+    attach = MissionManager.attach
+
+    def spy(self: MissionManager) -> None:
+        seen.append((self.intake_batch, self.propagate_store_errors))
+        attach(self)
+
+    monkeypatch.setattr(MissionManager, "attach", spy)
+    station = Station.open(
+        InProcessBus(), data=tmp_path, threaded_writer=False, intake_batch=200, propagate_store_errors=True
+    )
+    station.close()
+    assert seen == [(200, True)]
 
 
 def test_wait_until_reports_what_it_waited_for() -> None:
