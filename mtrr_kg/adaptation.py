@@ -429,6 +429,17 @@ def _insertion(
     highs, lows = ordered(vocab.HighLevelAction), ordered(vocab.LowLevelAction)
     if not highs:
         raise MissionError("the actions to insert hold no mtrr:HighLevelAction")
+    # An insert adds actions: it may describe only them and their own (blank) nodes, never change
+    # what the plan holds already, nor write the provenance the manager writes.
+    own = set(highs) | set(lows) | set(names.values())
+    for s_, p_, _o in triples:
+        if s_ not in own:
+            raise MissionError(
+                f"the actions to insert also say something about {s_}: an insert describes only new "
+                "actions (and their geometry)"
+            )
+        if str(p_).startswith(str(PROV)):
+            raise MissionError(f"the actions to insert use {p_}: provenance is the manager's to write")
     for a in [*highs, *lows]:
         assignee = g.value(a, vocab.assignedTo)
         if assignee is not None and str(assignee) != vehicle:

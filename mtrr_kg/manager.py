@@ -157,8 +157,8 @@ class MissionRuntime:
     #: Work of vehicles that failed, lost contact or were aborted, waiting for another vehicle
     #: (source vehicle IRI → proposal).
     proposals: dict[str, Proposal] = field(default_factory=dict)
-    #: Tasks held back by mtrr:dependsOn (task IRI → what it waits for), each notified once.
-    waiting: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: Tasks held back by mtrr:dependsOn: task IRI → (vehicle IRI, what it waits for), notified once.
+    waiting: dict[str, tuple[str, tuple[str, ...]]] = field(default_factory=dict)
 
     @property
     def mission_id(self) -> str:
@@ -292,6 +292,11 @@ class MissionManager:
         self.availability = availability
         self.registry = AvailabilityTracker(availability)
         self._waits: list[_Wait] = []
+        #: Plan changes recorded in history that the graph has not taken yet (mission graph, removed,
+        #: added), written in order by :meth:`_write_graph_backlog`.
+        self._graph_backlog: list[
+            tuple[URIRef, tuple[tuple[Node, Node, Node], ...], tuple[tuple[Node, Node, Node], ...]]
+        ] = []
         #: The event rules over the graph (queries/rules/); driven by :meth:`infer`.
         self.inference = InferenceEngine(graph, inference)
 
@@ -460,6 +465,8 @@ class MissionManager:
             for t in transitions:
                 self._notify_transition(t)
             self._check_waits(now)
+            if self._graph_backlog:
+                self._write_graph_backlog()
             return transitions
 
     def _fleet_row(self, vehicle: Vehicle, now: datetime) -> dict[str, Any]:
@@ -665,9 +672,11 @@ class MissionManager:
 
         # The history keeps the plan and the vehicles' descriptions as Turtle: on restart they are
         # re-stored if the (not fsync'd) embedded graph lost them.
+        # The plan as stored (blank nodes already named): a restart then rebuilds the very same
+        # node names, which the graph and later plan changes use.
         record = Graph()
-        for triple in plan:
-            record.add(triple)
+        for q_s, q_p, q_o, _g in coord_quads + plan_quads:
+            record.add((q_s, q_p, q_o))
         for triple in vehicle_desc:
             record.add(triple)
         # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
@@ -837,6 +846,7 @@ class MissionManager:
         before that leaves it unrecorded, and :meth:`restore` sends it again.
         """
         first: dict[str, str | None] = {}
+        states: dict[str, TaskState] | None = None
         for vv in vvs:
             if rt.mode == "full":
                 tasks = [t for t in vv.tasks[vv.cursor :] if not vv.states[t.task].is_final]
@@ -852,12 +862,14 @@ class MissionManager:
                 if pending is None:
                     first[vv.codename] = None
                     continue
-                waits = self._waits_for(rt, pending)
+                if states is None and self._dependencies(rt, pending):
+                    states = self._states(rt)  # once per call, only when some task has dependencies
+                waits = self._waits_for(rt, pending, states) if states is not None else ()
                 if waits:
                     # mtrr:dependsOn: held back until what it depends on is COMPLETED (any vehicle).
                     first[vv.codename] = None
-                    if rt.waiting.get(pending.task) != waits:
-                        rt.waiting[pending.task] = waits
+                    if rt.waiting.get(pending.task) != (vv.vehicle.iri, waits):
+                        rt.waiting[pending.task] = (vv.vehicle.iri, waits)
                         self.notify(
                             "task_waiting",
                             rt.mission_id,
@@ -992,10 +1004,17 @@ class MissionManager:
         ):
             self._dispatch(rt, [vv])
         if r.status is TaskStatus.COMPLETED and rt.waiting and rt.state is MissionState.ACTIVE:
-            self._release_waiting(rt)
+            self._release_waiting(rt, self._touched(rt, task))
         watch.lap("next_action")
         if ended:
             self._release(vv)
+            lost = rt.proposals.get(vv.vehicle.iri)
+            if lost is not None and lost.lost and vv.plan_state == PlanState.COMPLETED:
+                # It was judged lost but finished its plan: nothing left to take over.
+                del rt.proposals[vv.vehicle.iri]
+                self.notify(
+                    "reassignment_withdrawn", rt.mission_id, vv.codename, {"reason": "plan completed"}
+                )
             if r.status in (TaskStatus.FAILED, TaskStatus.ABORTED):
                 self._orphan(
                     rt,
@@ -1236,6 +1255,20 @@ class MissionManager:
                 target = rt.by_codename(to)
                 if target is None:
                     raise MissionError(f"vehicle {to} is not in mission {mission_id!r}")
+                if (
+                    target.plan_state in (PlanState.FAILED, PlanState.ABORTED)
+                    or target.vehicle.iri in rt.proposals
+                ):
+                    raise MissionError(
+                        f"{to} cannot take work: its plan in mission {mission_id!r} is {target.plan_state}"
+                    )
+                if rt.mode == "full" and not target.finished:
+                    raise MissionError(
+                        f"{to} is busy and mission {mission_id!r} runs in full mode (each vehicle holds its "
+                        "whole plan): only a vehicle that completed its plan can take more"
+                    )
+                if self._vehicle_mission.get(target.codename) not in (None, mission_id):
+                    raise MissionError(f"{to} has joined mission {self._vehicle_mission[target.codename]!r}")
             changes = self._reassign(rt, proposal, "operator", target)
             if not changes:
                 capable = self._candidates(rt, proposal)
@@ -1294,6 +1327,16 @@ class MissionManager:
                 )
             if kind not in EDIT_KINDS:
                 raise MissionError(f"unknown edit {kind!r} (known: {', '.join(EDIT_KINDS)})")
+            if rt.mode == "full":
+                raise MissionError(
+                    f"mission {mission_id!r} runs in full mode: each vehicle holds its whole plan, which "
+                    "an edit cannot change (edits need task mode)"
+                )
+            if self._vehicle_mission.get(vv.codename) not in (None, mission_id):
+                raise MissionError(
+                    f"{vehicle} has joined mission {self._vehicle_mission[vv.codename]!r} "
+                    "since its plan here ended"
+                )
             if actions is not None and _text_size(actions) > self.limits.max_plan_bytes:
                 raise MissionError(
                     f"the actions to insert are {_text_size(actions)} bytes, over the plan limit of "
@@ -1451,7 +1494,7 @@ class MissionManager:
         """Move proposed work forward: under ``auto`` reassign what a free capable vehicle can take;
         under ``notify`` tell the operator the candidates (once per change of them); drop what no
         vehicle of the mission can ever take, or what waits when no vehicle is left running."""
-        if not rt.state.is_active or not rt.proposals:
+        if not rt.state.is_active or not rt.proposals or self.adaptation == "off":
             return
         for source in list(rt.proposals):
             proposal = rt.proposals.get(source)
@@ -1464,14 +1507,18 @@ class MissionManager:
                 if proposal is None:
                     continue
                 capable = self._candidates(rt, proposal)
+            except StoreError as exc:
+                # A store outage: the proposal stays, the next report or tick tries again.
+                log.error("reassignment of the work of %s deferred: %s", source, exc)
+                continue
             except MtrrError as exc:
                 log.error("reassignment of the work of %s failed: %s", source, exc)
-                rt.proposals.pop(source, None)
+                dropped = rt.proposals.pop(source, None)
                 self.notify(
                     "reassignment_impossible",
                     rt.mission_id,
                     rt.vehicles[source].codename,
-                    {"reason": str(exc), "actions": [u[0] for u in (proposal.units if proposal else [])]},
+                    {"reason": str(exc), "actions": [u[0] for u in (dropped.units if dropped else [])]},
                 )
                 continue
             codename = rt.vehicles[source].codename
@@ -1495,11 +1542,12 @@ class MissionManager:
                 )
                 continue
             candidates = tuple(sorted(rt.vehicles[iri].codename for iri in capable))
-            if proposal.notified == candidates + tuple(sorted(rt.vehicles[i].codename for i in free)):
+            seen = candidates + tuple(sorted(rt.vehicles[i].codename for i in free))
+            if proposal.notified == seen:
                 continue
-            proposal.notified = candidates + tuple(sorted(rt.vehicles[i].codename for i in free))
+            proposal.notified = seen
             if self.adaptation == "notify":
-                proposed = free[0] if free else None
+                proposed = self._best(rt, free, capable) if free else None
                 self.notify(
                     "reassignment_proposed",
                     rt.mission_id,
@@ -1535,6 +1583,15 @@ class MissionManager:
                     },
                 )
 
+    @staticmethod
+    def _best(rt: MissionRuntime, choices: list[str], capable: Mapping[str, tuple[str, list[int]]]) -> str:
+        """The vehicle to take the work: the one that can take most of it; then one that plans
+        onboard (it takes whole actions); then the first codename."""
+        return min(
+            choices,
+            key=lambda iri: (-len(capable[iri][1]), capable[iri][0] != "high", rt.vehicles[iri].codename),
+        )
+
     def _reassign(
         self,
         rt: MissionRuntime,
@@ -1547,6 +1604,10 @@ class MissionManager:
         left (removed when nothing is)."""
         from mtrr_kg.adaptation import reassignment_change
 
+        source_vv = rt.vehicles[proposal.source]
+        if proposal.lost:
+            # Judged lost, it may have gone on reporting since: take over only what is still undone.
+            proposal.units = [u for u in self._units(rt, source_vv) if not self._reassigned(rt, u[0])]
         done: list[dict[str, Any]] = []
         while proposal.units:
             capable = self._candidates(rt, proposal)
@@ -1556,17 +1617,9 @@ class MissionManager:
                 choices = [iri for iri in capable if self._free(rt, iri)]
             if not choices:
                 break
-            # The vehicle taking most of the work; planners first (they take whole actions), then name.
-            best = max(
-                choices,
-                key=lambda iri: (len(capable[iri][1]), capable[iri][0] == "high", rt.vehicles[iri].codename),
-            )
+            best = self._best(rt, choices, capable)
             level, indexes = capable[best]
             units = [proposal.units[i] for i in indexes]
-            source_vv = rt.vehicles[proposal.source]
-            if proposal.lost:
-                self._end_lost(rt, source_vv, proposal.reason)
-                proposal.lost = False
             change = reassignment_change(
                 rt.plan,
                 mission_id=rt.mission_id,
@@ -1582,7 +1635,12 @@ class MissionManager:
                 reason=proposal.reason,
                 trigger=proposal.trigger,
             )
-            self._apply_change(rt, change)
+            changed = self._validate_change(rt, change)
+            if proposal.lost:
+                # Only once the change is known to apply: a refused one leaves the vehicle its plan.
+                self._end_lost(rt, source_vv, proposal.reason)
+                proposal.lost = False
+            self._commit_change(rt, change, changed)
             done.append({"number": change.number, **change.detail})
             proposal.units = [u for i, u in enumerate(proposal.units) if i not in indexes]
             if target is not None:
@@ -1592,44 +1650,58 @@ class MissionManager:
         return done
 
     def _apply_change(self, rt: MissionRuntime, change: PlanChange) -> None:
-        """Validate the plan after ``change`` with the plan shapes, then write it: the mission graph
-        (removals, then additions), the history (the change, its new actions PENDING, withdrawn ones
-        SKIPPED) — both or neither — and the virtual vehicles; notify; dispatch what it released."""
-        from mtrr_kg.adaptation import to_ntriples
+        """Validate and commit ``change`` (see :meth:`_validate_change`, :meth:`_commit_change`)."""
+        self._commit_change(rt, change, self._validate_change(rt, change))
 
+    def _validate_change(self, rt: MissionRuntime, change: PlanChange) -> Graph:
+        """The plan after ``change``, when it conforms to the plan shapes; MissionError otherwise."""
         changed = change.changed(rt.plan)
         report = validate_plan(changed, self._fleet_graph)
-        if not report.conforms:
+        problems = [p.message for p in report.problems]
+        if rt.mode == "full":
+            owner = {str(a): str(v) for a, v in changed.subject_objects(vocab.assignedTo)}
+            problems += [
+                f"action {a.iri} depends on {d}, an action of another vehicle: "
+                "full mode cannot hold a task back"
+                for a in change.actions
+                for d in a.depends_on
+                if owner.get(d, a.vehicle) != a.vehicle
+            ]
+        if problems:
             raise MissionError(
                 f"plan change {change.number} of mission {rt.mission_id!r} refused: the plan after it "
-                "does not conform:\n" + "\n".join(f"  - {p.message}" for p in report.problems)
+                "does not conform:\n" + "\n".join(f"  - {p}" for p in problems)
             )
-        mgraph = vocab.mission_graph(rt.mission_id)
-        self._store_change(mgraph, change.removed, change.added)
+        return changed
+
+    def _commit_change(self, rt: MissionRuntime, change: PlanChange, changed: Graph) -> None:
+        """Write a validated change: the history first (the change, its new actions PENDING,
+        withdrawn ones SKIPPED, one transaction: the record the graph and a restart follow), then
+        the virtual vehicles (from the changed plan, in memory), then the mission graph — a graph
+        that fails is retried on the next change or :meth:`tick`, and a restart replays it anyway.
+        Notifies and dispatches what the change released."""
+        from mtrr_kg.adaptation import to_ntriples
+
         now = self.clock()
-        try:
-            with self.history.batch() as b:
-                b.record_plan_change(
-                    rt.mission_id,
-                    change.number,
-                    kind=change.kind,
-                    agent=change.agent,
-                    time=change.time,
-                    detail=change.detail,
-                    removed=to_ntriples(change.removed),
-                    added=to_ntriples(change.added),
-                    actions=change.actions,
-                )
-                for iri in change.withdrawn:
-                    b.set_task_state(rt.mission_id, iri, TaskState.SKIPPED, now)
-        except StoreError:
-            # No partial change: take it out of the graph again.
-            self._store_change(mgraph, change.added, change.removed)
-            raise
-        self.graph.flush()
+        with self.history.batch() as b:
+            b.record_plan_change(
+                rt.mission_id,
+                change.number,
+                kind=change.kind,
+                agent=change.agent,
+                time=change.time,
+                detail=change.detail,
+                removed=to_ntriples(change.removed),
+                added=to_ntriples(change.added),
+                actions=change.actions,
+            )
+            for iri in change.withdrawn:
+                b.set_task_state(rt.mission_id, iri, TaskState.SKIPPED, now)
         rt.plan = changed
         rt.changes = change.number
         self._replan(rt)
+        self._graph_backlog.append((vocab.mission_graph(rt.mission_id), change.removed, change.added))
+        self._write_graph_backlog()
         kind = "reassigned" if change.kind == "reassign" else "plan_edited"
         vehicle = rt.vehicles.get(str(change.detail.get("to") or change.detail.get("vehicle")))
         self.notify(
@@ -1642,21 +1714,45 @@ class MissionManager:
         if rt.state is MissionState.ACTIVE:
             self._dispatch(rt, list(rt.vehicles.values()))
 
+    def _write_graph_backlog(self) -> None:
+        """Write the plan changes the graph has not taken yet, in order (StoreError: left for later)."""
+        while self._graph_backlog:
+            mgraph, removed, added = self._graph_backlog[0]
+            try:
+                self._store_change(mgraph, removed, added)
+                self.graph.flush()
+            except StoreError as exc:
+                log.error("plan change not yet in the graph (retried later): %s", exc)
+                return
+            self._graph_backlog.pop(0)
+
     def _store_change(
         self,
         mgraph: URIRef,
         removed: Iterable[tuple[Node, Node, Node]],
         added: Iterable[tuple[Node, Node, Node]],
     ) -> None:
+        # A change only ever removes values of functional properties (sequence numbers), so taking
+        # out every value of (s, p) takes out the one triple; replaying it is harmless.
         for s, p, _o in removed:
             run_update(self.graph, "store/remove-values", graph=mgraph, s=s, p=p)
         self.graph.add((s, p, o, mgraph) for s, p, o in added)
 
     def _replan(self, rt: MissionRuntime) -> None:
-        """Rebuild every vehicle's task list from the dispatch query (after a change), keeping states."""
-        fresh = build_virtual_vehicles(
-            self.graph, rt.mission_id, {iri: vv.vehicle for iri, vv in rt.vehicles.items()}
-        )
+        """Rebuild every vehicle's task list (after a change), keeping states: the dispatch query,
+        run over the changed plan and the fleet in memory (the graph store may be behind)."""
+        from mtrr_kg.store.memory import MemoryStore
+
+        mgraph = vocab.mission_graph(rt.mission_id)
+        store = MemoryStore()
+        try:
+            store.load(rt.plan.serialize(format="nt"), format="ntriples", graph=mgraph)
+            store.load(self._fleet_graph.serialize(format="nt"), format="ntriples", graph=vocab.FLEET_GRAPH)
+            fresh = build_virtual_vehicles(
+                store, rt.mission_id, {iri: vv.vehicle for iri, vv in rt.vehicles.items()}
+            )
+        finally:
+            store.close()
         for iri, vv in rt.vehicles.items():
             was_finished = vv.finished
             vv.replan(fresh[iri].tasks)
@@ -1664,6 +1760,9 @@ class MissionManager:
                 self._vehicle_mission[vv.codename] = rt.mission_id
             elif vv.finished:
                 self._release(vv)
+        current = {c.task for vv in rt.vehicles.values() if (c := vv.pending_dispatch()) is not None}
+        for task in [t for t in rt.waiting if t not in current]:
+            del rt.waiting[task]
 
     def _reassigned(self, rt: MissionRuntime, iri: str) -> bool:
         """Whether action ``iri`` was copied to another vehicle by a reassignment."""
@@ -1671,7 +1770,8 @@ class MissionManager:
 
     def _recovered(self, rt: MissionRuntime, vv: VirtualVehicle) -> bool:
         """Every action ``vv`` left undone was completed by a vehicle it was reassigned to."""
-        return all(self._done(rt, high) for high, _ in self._units(rt, vv))
+        states = self._states(rt)
+        return all(self._done(rt, high, states) for high, _ in self._units(rt, vv))
 
     def _states(self, rt: MissionRuntime) -> dict[str, TaskState]:
         out: dict[str, TaskState] = {}
@@ -1680,49 +1780,95 @@ class MissionManager:
                 out[t.task] = vv.states[t.task]
         return out
 
-    def _done(self, rt: MissionRuntime, iri: str, states: Mapping[str, TaskState] | None = None) -> bool:
+    def _done(self, rt: MissionRuntime, iri: str, states: Mapping[str, TaskState], depth: int = 0) -> bool:
         """Whether action ``iri`` counts as done for what depends on it: COMPLETED (a high-level action
         sent as steps: every step COMPLETED; a step of an action sent whole: the action COMPLETED);
         or a copy of it (reassignment) done; or withdrawn by an edit (a replaced action: its revisions
-        done; a skipped one: nothing to wait for)."""
-        states = states if states is not None else self._states(rt)
+        done; a skipped one: nothing to wait for); a step, when the action it belongs to was copied
+        or withdrawn and that is done."""
+        if depth > 64:  # a malformed chain of changes: treat as not done rather than recurse forever
+            return False
         node = URIRef(iri)
         P = vocab.PROV
-        if (node, P.wasInvalidatedBy, None) in rt.plan:
-            revisions = [str(r) for r in rt.plan.subjects(P.wasRevisionOf, node)]
-            return all(self._done(rt, r, states) for r in revisions)
-        if any(self._done(rt, str(c), states) for c in rt.plan.subjects(P.wasDerivedFrom, node)):
+        plan = rt.plan
+        if (node, P.wasInvalidatedBy, None) in plan:
+            revisions = [str(r) for r in plan.subjects(P.wasRevisionOf, node)]
+            return all(self._done(rt, r, states, depth + 1) for r in revisions)
+        if any(self._done(rt, str(c), states, depth + 1) for c in plan.subjects(P.wasDerivedFrom, node)):
+            return True
+        parent = plan.value(node, vocab.parentAction)
+        if (
+            parent is not None
+            and ((None, P.wasDerivedFrom, parent) in plan or (parent, P.wasInvalidatedBy, None) in plan)
+            and self._done(rt, str(parent), states, depth + 1)
+        ):
             return True
         if iri in states:
             return states[iri] is TaskState.COMPLETED
-        steps = [str(a) for a in rt.plan.subjects(vocab.parentAction, node)]
+        steps = [str(a) for a in plan.subjects(vocab.parentAction, node)]
         sent = [states[a] for a in steps if a in states]
         if sent:
             return all(s is TaskState.COMPLETED for s in sent)
-        parent = rt.plan.value(node, vocab.parentAction)
         if parent is not None and str(parent) in states:
             return states[str(parent)] is TaskState.COMPLETED
         return False
 
-    def _waits_for(self, rt: MissionRuntime, task: Task) -> tuple[str, ...]:
-        """The mtrr:dependsOn targets of ``task`` (and of the action it is a step of) not yet done."""
+    def _dependencies(self, rt: MissionRuntime, task: Task) -> set[str]:
+        """The mtrr:dependsOn targets of ``task`` and of the action it is a step of."""
         node = URIRef(task.task)
         deps = {str(d) for d in rt.plan.objects(node, vocab.dependsOn)}
         parent = task.params.get("parent")
         if isinstance(parent, str):
             deps |= {str(d) for d in rt.plan.objects(URIRef(parent), vocab.dependsOn)}
+        return deps
+
+    def _waits_for(
+        self, rt: MissionRuntime, task: Task, states: dict[str, TaskState] | None = None
+    ) -> tuple[str, ...]:
+        """The dependencies of ``task`` not yet done (``states``: the mission's, when computed)."""
+        deps = self._dependencies(rt, task)
         if not deps:
             return ()
-        states = self._states(rt)
+        states = states if states is not None else self._states(rt)
         return tuple(sorted(d for d in deps if not self._done(rt, d, states)))
 
-    def _release_waiting(self, rt: MissionRuntime) -> None:
-        """Dispatch the held-back tasks whose dependencies are now done."""
-        held = [
-            vv
-            for vv in rt.vehicles.values()
-            if (cur := vv.pending_dispatch()) is not None and cur.task in rt.waiting
-        ]
+    def _touched(self, rt: MissionRuntime, task: Task) -> set[str]:
+        """The actions whose "done" may have changed when ``task`` completed: it, the action it is a
+        step of, what either was copied or revised from (transitively), and their steps."""
+        P = vocab.PROV
+        out = {task.task}
+        parent = task.params.get("parent")
+        if isinstance(parent, str):
+            out.add(parent)
+        frontier = list(out)
+        while frontier:
+            node = URIRef(frontier.pop())
+            for prop in (P.wasDerivedFrom, P.wasRevisionOf):
+                for original in rt.plan.objects(node, prop):
+                    if str(original) not in out:
+                        out.add(str(original))
+                        frontier.append(str(original))
+        for high in list(out):
+            out.update(str(a) for a in rt.plan.subjects(vocab.parentAction, URIRef(high)))
+        return out
+
+    def _release_waiting(self, rt: MissionRuntime, touched: set[str] | None = None) -> None:
+        """Dispatch the held-back tasks whose dependencies are now done: those waiting for one of
+        ``touched`` (every held task when None), the mission's states computed once; a held task no
+        longer pending is forgotten."""
+        held: list[VirtualVehicle] = []
+        states: dict[str, TaskState] | None = None
+        for task, (vehicle_iri, deps) in list(rt.waiting.items()):
+            if touched is not None and touched.isdisjoint(deps):
+                continue
+            vv = rt.vehicles[vehicle_iri]
+            cur = vv.pending_dispatch()
+            if cur is None or cur.task != task:
+                del rt.waiting[task]  # withdrawn, or its plan ended
+                continue
+            states = states if states is not None else self._states(rt)
+            if not self._waits_for(rt, cur, states):
+                held.append(vv)
         if held:
             self._dispatch(rt, held)
 
@@ -1750,7 +1896,8 @@ class MissionManager:
         mgraph = vocab.mission_graph(mission_id)
         skolem = _skolemizer(mission_id)
         coords, rest = _split_coordinates(record, URIRef(mission.iri))
-        fleet_triples = {t for iri in vehicles for t in record.triples((URIRef(iri), None, None))}
+        # Vehicle descriptions (of every vehicle recorded with the plan) are the fleet's, not the plan's.
+        fleet_triples = {t for iri in vehicles_all for t in record.triples((URIRef(iri), None, None))}
         plan = Graph()
         for s, p, o in [*coords, *rest]:
             if (s, p, o) not in fleet_triples:
@@ -1780,10 +1927,11 @@ class MissionManager:
         for vv in vvs.values():
             vv.restore(states, sent)
         rt = MissionRuntime(mission, "full" if mode == "full" else "task", state, vvs, plan, len(changes))
-        # Work left undone by a vehicle whose plan ended, not yet taken over, is proposed again (the
+        # Work left undone by a vehicle whose plan FAILED, not yet taken over, is proposed again (the
         # proposal itself, and a decline, are not persisted: docs/adaptation.md).
         for vv in vvs.values():
-            if vv.plan_state in (PlanState.FAILED, PlanState.ABORTED) and state.is_active:
+            # Only a FAILED plan: an ABORTED one may be the operator's choice, which proposes nothing.
+            if vv.plan_state == PlanState.FAILED and state.is_active and self.adaptation != "off":
                 units = [u for u in self._units(rt, vv) if not self._reassigned(rt, u[0])]
                 if units:
                     rt.proposals[vv.vehicle.iri] = Proposal(
@@ -1864,6 +2012,7 @@ class MissionManager:
                     vv.codename,
                     {"reason": "contact regained", "actions": [u[0] for u in p.units]},
                 )
+                self._check_mission_end(rt)
 
     def _infer_guarded(self) -> None:
         # After the flush inside a report's handling: a graph failure must not fail the (committed)

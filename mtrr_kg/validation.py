@@ -534,6 +534,8 @@ def _dependency_order_checks(data: Graph) -> list[_Result]:
     order: dict[Node, set[Node]] = {}  # action → actions that must be done before it starts
     by_vehicle: dict[Node, list[tuple[int, str, Node]]] = {}
     for action in data.subjects(V.RDF.type, V.HighLevelAction):
+        if (action, V.PROV.wasInvalidatedBy, None) in data:
+            continue  # withdrawn by a plan change: no longer in its vehicle's order
         vehicle, seq = data.value(action, V.assignedTo), data.value(action, V.sequence)
         if vehicle is None or not isinstance(seq, Literal):
             continue
@@ -545,12 +547,29 @@ def _dependency_order_checks(data: Graph) -> list[_Result]:
         actions.sort()
         for (_, _, before), (_, _, after) in itertools.pairwise(actions):
             order.setdefault(after, set()).add(before)
+    prov = V.PROV
+
+    def standing(action: Node, depth: int = 0) -> set[Node]:
+        # What a dependency on ``action`` waits for in a running plan: its revisions when an edit
+        # withdrew it, its copies when a reassignment took it over, else itself.
+        if depth > 64:
+            return set()
+        if (action, prov.wasInvalidatedBy, None) in data:
+            return {t for r in data.subjects(prov.wasRevisionOf, action) for t in standing(r, depth + 1)}
+        copies = list(data.subjects(prov.wasDerivedFrom, action))
+        if copies:
+            return {t for c in copies for t in standing(c, depth + 1)}
+        return {action}
+
     deps: dict[Node, set[Node]] = {}
     for action, dependency in data.subject_objects(V.dependsOn):
-        a, d = high(action), high(dependency)
-        if a != d:
-            order.setdefault(a, set()).add(d)
-            deps.setdefault(a, set()).add(d)
+        if (action, prov.wasInvalidatedBy, None) in data:
+            continue
+        a = high(action)
+        for d in {high(t) for t in standing(dependency)} | {high(dependency)}:
+            if a != d and (d, prov.wasInvalidatedBy, None) not in data:
+                order.setdefault(a, set()).add(d)
+                deps.setdefault(a, set()).add(d)
     if not deps:
         return []
     try:

@@ -410,3 +410,147 @@ def test_a_silent_auv_s_work_is_completed_by_another_with_provenance(tmp_path: P
         )
     finally:
         graph.close()
+
+
+# ---------------------------------------------------------------- regressions (review of the adaptation code)
+GEO_WKT = URIRef("http://www.opengis.net/ont/geosparql#asWKT")
+
+
+def test_after_a_restart_copies_keep_their_original_targets(make_rig: Callable[[Adaptation], Rig]) -> None:
+    # Blank-node geometries are named once, at start, and kept in history: a restart must not
+    # rename them, or a copy made after it would point at another action's geometry.
+    rig = make_rig("auto")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    rig.finish("NTNU")
+    rig.restart("auto").restore()
+    rig.bus.pump()
+    rig.fleet.report("NTNU", "RUNNING", task=M4 + "ntnu-h3", mission="fig4")  # heard: available
+    rig.fleet.report("PORTO1", "FAILED")
+    copies = rig.of("reassigned")[0].detail["copies"]
+    src = Graph().parse(FIG4)
+    sent = {t["task"]: t["params"].get("target") for t in rig.fleet["NTNU"].tasks}
+    first = copies[M4 + "porto1-h1"]
+    want = str(src.value(src.value(URIRef(M4 + "porto1-h1"), URIRef(MTRR + "target")), GEO_WKT))
+    assert sent[first] == want
+    for original, copy in copies.items():
+        wkt = src.value(src.value(URIRef(original), URIRef(MTRR + "target")), GEO_WKT)
+        rows = rig.graph.select(
+            "PREFIX mtrr: <https://w3id.org/mtrr#> PREFIX geo: <http://www.opengis.net/ont/geosparql#> "
+            "SELECT ?w WHERE { GRAPH ?g { ?c mtrr:target/geo:asWKT ?w } }",
+            {"c": URIRef(copy)},
+        )
+        assert [str(r["w"]) for r in rows] == [str(wkt)], original
+
+
+def test_under_off_a_restart_proposes_nothing_and_the_mission_ends(
+    make_rig: Callable[[Adaptation], Rig],
+) -> None:
+    rig = make_rig("off")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    rig.fleet.report("PORTO1", "FAILED")
+    rig.finish("NTNU")
+    m = rig.restart("off")
+    m.restore()
+    rig.bus.pump()
+    assert m.missions["fig4"].proposals == {}
+    rig.finish("PORTO2")
+    assert m.missions["fig4"].state is MissionState.FAILED
+
+
+def test_an_operator_abort_is_not_reassigned_after_a_restart(make_rig: Callable[[Adaptation], Rig]) -> None:
+    rig = make_rig("auto")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    rig.finish("NTNU")
+    rig.manager.abort("fig4", "PORTO1")
+    m = rig.restart("auto")
+    m.restore()
+    rig.bus.pump()
+    rig.finish("PORTO2")
+    assert rig.of("reassigned") == []
+    assert m.missions["fig4"].state is MissionState.COMPLETED
+
+
+def test_a_reassignment_that_would_deadlock_its_target_is_refused(
+    make_rig: Callable[[Adaptation], Rig],
+) -> None:
+    # NTNU's h2 waits for PORTO1's h2; giving PORTO1's work to NTNU (after its own h2, h3) would make
+    # NTNU wait for itself.
+    rig = make_rig("notify")
+    assert rig.manager.start_mission(fig4_with(("ntnu-h2", "dependsOn", "porto1-h2")), FLEET).accepted
+    rig.bus.pump()
+    rig.fleet.report("PORTO1", "FAILED")
+    with pytest.raises(MissionError, match="wait forever"):
+        rig.manager.reassign("fig4", "PORTO1", to="NTNU")
+    assert rig.history.plan_changes("fig4") == []
+    assert "PORTO1" in [
+        rig.manager.missions["fig4"].vehicles[i].codename for i in rig.manager.missions["fig4"].proposals
+    ]
+
+
+def test_a_dependency_on_a_step_is_met_when_a_planner_completes_its_action(
+    make_rig: Callable[[Adaptation], Rig],
+) -> None:
+    rig = make_rig("auto")
+    assert rig.manager.start_mission(fig4_with(("porto2-h2", "dependsOn", "porto1-l4")), FLEET).accepted
+    rig.bus.pump()
+    rig.finish("NTNU")
+    rig.fleet.report("PORTO2", "COMPLETED")  # porto2-l1; porto2-l2 waits for porto1-l4
+    rig.fleet.report("PORTO1", "FAILED")  # h1..h3 copied whole to NTNU (a planner: no step copies)
+    assert tasks_of(rig, "PORTO2") == [M4 + "porto2-l1"]
+    rig.finish("NTNU")
+    assert tasks_of(rig, "PORTO2")[-1] == M4 + "porto2-l2"
+    rig.finish("PORTO2")
+    assert rig.manager.missions["fig4"].state is MissionState.COMPLETED
+
+
+def test_reassign_refuses_a_vehicle_whose_plan_ended(make_rig: Callable[[Adaptation], Rig]) -> None:
+    rig = make_rig("notify")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    rig.fleet.report("PORTO2", "FAILED")
+    rig.fleet.report("PORTO1", "FAILED")
+    with pytest.raises(MissionError, match="PORTO2 cannot take work"):
+        rig.manager.reassign("fig4", "PORTO1", to="PORTO2")
+
+
+def test_an_insert_may_not_touch_existing_actions(make_rig: Callable[[Adaptation], Rig]) -> None:
+    rig = make_rig("off")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    sneaky = (HOVER % "10.0") + "\nm:ntnu-h1 mtrr:taskType mtrr:SURVEY .\n"
+    with pytest.raises(MissionError, match="ntnu-h1"):
+        rig.manager.edit_plan("fig4", "NTNU", "insert", actions=sneaky)
+    provenance_ttl = (HOVER % "10.0") + (
+        "\n@prefix prov: <http://www.w3.org/ns/prov#> .\nm:ntnu-hover prov:wasDerivedFrom m:ntnu-h1 .\n"
+    )
+    with pytest.raises(MissionError, match="provenance"):
+        rig.manager.edit_plan("fig4", "NTNU", "insert", actions=provenance_ttl)
+    assert rig.history.plan_changes("fig4") == []
+
+
+def test_edits_are_refused_in_full_mode(make_rig: Callable[[Adaptation], Rig]) -> None:
+    rig = make_rig("off")
+    assert rig.manager.start_mission(FIG4, FLEET, mode="full").accepted
+    with pytest.raises(MissionError, match="full mode"):
+        rig.manager.edit_plan("fig4", "NTNU", "insert", actions=HOVER % "10.0")
+
+
+def test_a_lost_vehicle_that_finishes_lets_the_mission_end(make_rig: Callable[[Adaptation], Rig]) -> None:
+    rig = make_rig("notify")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    rig.manager.infer()  # the contact clock starts
+    rig.finish("NTNU")
+    rig.finish("PORTO2")
+    clock = rig.manager.clock
+    assert isinstance(clock, SlowClock)
+    clock.now += timedelta(seconds=300)
+    rig.manager.infer()  # PORTO1 sent no state vector for 300 s: LostContact, proposal
+    rt = rig.manager.missions["fig4"]
+    assert F + "PORTO1" in rt.proposals
+    rig.finish("PORTO1")  # it was only silent on its state topic
+    assert rt.proposals == {} and "reassignment_withdrawn" in rig.kinds()
+    assert rt.state is MissionState.COMPLETED
