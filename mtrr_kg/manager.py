@@ -297,6 +297,7 @@ class MissionManager:
         self._graph_backlog: list[
             tuple[URIRef, tuple[tuple[Node, Node, Node], ...], tuple[tuple[Node, Node, Node], ...]]
         ] = []
+        self._backlog_tried = 0.0
         #: The event rules over the graph (queries/rules/); driven by :meth:`infer`.
         self.inference = InferenceEngine(graph, inference)
 
@@ -465,8 +466,8 @@ class MissionManager:
             for t in transitions:
                 self._notify_transition(t)
             self._check_waits(now)
-            if self._graph_backlog:
-                self._write_graph_backlog()
+            if self._graph_backlog and time.monotonic() - self._backlog_tried >= 1.0:
+                self._write_graph_backlog()  # at most once a second while the graph refuses
             return transitions
 
     def _fleet_row(self, vehicle: Vehicle, now: datetime) -> dict[str, Any]:
@@ -1716,6 +1717,7 @@ class MissionManager:
 
     def _write_graph_backlog(self) -> None:
         """Write the plan changes the graph has not taken yet, in order (StoreError: left for later)."""
+        self._backlog_tried = time.monotonic()
         while self._graph_backlog:
             mgraph, removed, added = self._graph_backlog[0]
             try:

@@ -554,3 +554,30 @@ def test_a_lost_vehicle_that_finishes_lets_the_mission_end(make_rig: Callable[[A
     rig.finish("PORTO1")  # it was only silent on its state topic
     assert rt.proposals == {} and "reassignment_withdrawn" in rig.kinds()
     assert rt.state is MissionState.COMPLETED
+
+
+def test_a_change_the_graph_refuses_is_kept_and_written_later(
+    make_rig: Callable[[Adaptation], Rig], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mtrr_kg.errors import StoreError
+
+    rig = make_rig("off")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    real_add = rig.graph.add
+
+    def refuse(quads: object) -> int:
+        raise StoreError("graph unavailable (test)")
+
+    monkeypatch.setattr(rig.graph, "add", refuse)
+    rig.manager.edit_plan("fig4", "NTNU", "insert", after=M4 + "ntnu-h1", actions=HOVER % "10.0")
+    assert [c.number for c in rig.history.plan_changes("fig4")] == [1]  # recorded: it applies
+    ask = "PREFIX prov: <http://www.w3.org/ns/prov#> ASK { GRAPH ?g { ?a prov:wasGeneratedBy ?c } }"
+    assert not rig.graph.ask(ask, {"a": URIRef(M4 + "ntnu-hover")})
+    rig.fleet.report("NTNU", "COMPLETED")
+    assert tasks_of(rig, "NTNU")[-1] == M4 + "ntnu-hover"  # the vehicles follow the history
+    monkeypatch.setattr(rig.graph, "add", real_add)
+    rig.manager.edit_plan("fig4", "NTNU", "skip", action=M4 + "ntnu-h3")  # the next change writes both
+    assert rig.graph.ask(ask, {"a": URIRef(M4 + "ntnu-hover")})
+    rows = provenance(rig)
+    assert {int(r["number"]) for r in rows} == {1, 2}
