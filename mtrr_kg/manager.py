@@ -675,14 +675,13 @@ class MissionManager:
         # re-stored if the (not fsync'd) embedded graph lost them.
         # The plan as stored (blank nodes already named): a restart then rebuilds the very same
         # node names, which the graph and later plan changes use.
-        record = Graph()
+        stored_plan = Graph()  # also the runtime's plan (MissionRuntime.plan)
         for q_s, q_p, q_o, _g in coord_quads + plan_quads:
-            record.add((q_s, q_p, q_o))
-        for triple in vehicle_desc:
-            record.add(triple)
+            stored_plan.add((q_s, q_p, q_o))
         # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
-        # rdflib's pretty Turtle writer, which was a third of a 62-action start.
-        plan_text = record.serialize(format="nt")
+        # rdflib's pretty Turtle writer, which was a third of a 62-action start; two N-Triples
+        # documents concatenated are one.
+        plan_text = stored_plan.serialize(format="nt") + vehicle_desc.serialize(format="nt")
         try:
             self.history.record_mission(
                 mission, vehicles, mode=mode, plan_text=plan_text, state=MissionState.ACTIVE, time=now
@@ -700,9 +699,7 @@ class MissionManager:
             mission.mission_id,
             {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
         )
-        rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs)
-        for _s, _p, _o, _g in coord_quads + plan_quads:
-            rt.plan.add((_s, _p, _o))
+        rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs, stored_plan)
         watch.lap("parse_vehicles")
 
         # --- subscribe: route the vehicles' reports to this mission
