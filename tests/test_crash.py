@@ -43,11 +43,11 @@ from tests.reliability import (
 __all__ = ["mosquitto"]
 
 # State vectors per vehicle per simulated second, x 4 vehicles x SPEEDUP = vectors/s nominal: 1,500 in
-# the long run (375 per vehicle, under the default rate limit of 500), 200 in make test. The speed-up
-# stays at x20 so that the fig4 mission is still running at the last kills (at x50 it was over by
-# the 14th of 20).
-RATE_HZ = 18.75 if LONG else 2.5
-SPEEDUP = 20.0
+# the long run (375 per vehicle, under the default rate limit of 500), 200 in make test. The long run
+# goes at x10 so that the fig4 mission is still running at the last kills (at x50 and x20 it was over
+# by the 14th of 20).
+RATE_HZ = 37.5 if LONG else 2.5
+SPEEDUP = float(size(20, 10))
 #: The issue's load: the long run fails if the fleet sent fewer reports per second than this.
 MIN_RATE = 1000 if LONG else 0
 
