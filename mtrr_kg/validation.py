@@ -344,10 +344,14 @@ def _ox_term(term: Node) -> ox.NamedNode | ox.BlankNode | ox.Literal:
     if isinstance(term, BNode):
         return ox.BlankNode(str(term))
     assert isinstance(term, Literal)
-    if term.language:
-        return ox.Literal(str(term), language=term.language)
-    if term.datatype is not None:
-        return ox.Literal(str(term), datatype=ox.NamedNode(str(term.datatype)))
+    try:
+        if term.language:
+            return ox.Literal(str(term), language=term.language)
+        if term.datatype is not None:
+            return ox.Literal(str(term), datatype=ox.NamedNode(str(term.datatype)))
+    except ValueError as exc:
+        # The same leniency for datatype IRIs and language tags (found by the plan fuzzer).
+        raise InputError(f"invalid literal {term.n3()} in the RDF input: {exc}") from None
     return ox.Literal(str(term))
 
 
@@ -372,7 +376,17 @@ def _to_oxigraph(data: Graph) -> ox.Store:
             found = convert[t] = _ox_term(t)
         return found
 
-    store.bulk_extend([ox.Quad(term(s), term(p), term(o)) for s, p, o in data])
+    quads = []
+    for s, p, o in data:
+        if isinstance(s, Literal) or not isinstance(p, URIRef):
+            # rdflib's Turtle parser accepts a literal in the predicate position (`[ "x" "y" ]`), which
+            # RDF does not: refuse the input with the offending triple (found by the plan fuzzer).
+            raise InputError(
+                f"invalid triple in the RDF input: {s.n3()} {p.n3()} {o.n3()} "
+                "(a subject is an IRI or a blank node, a predicate an IRI)"
+            )
+        quads.append(ox.Quad(term(s), term(p), term(o)))
+    store.bulk_extend(quads)
     return store
 
 

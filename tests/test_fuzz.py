@@ -25,6 +25,7 @@ from mtrr_kg.queries import run_select
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.transport import InProcessBus
+from tests.conftest import EXAMPLES
 from tests.reliability import FLEET, figure, plan_text, size
 from tests.scripted import FakeClock
 
@@ -364,3 +365,24 @@ def test_a_plan_with_an_iri_rdflib_lets_through_is_an_input_error(running: Runni
     else:
         assert not result.accepted
     assert running.counts() == before
+
+
+@pytest.mark.parametrize(
+    ("find", "replace", "message"),
+    [
+        # rdflib accepts a literal as predicate inside [ ... ] (found by the long fuzz run: TypeError)
+        ('geo:asWKT "POINT', '"x" "POINT', "invalid triple"),
+        # a datatype IRI with a backslash (found by the long fuzz run: bare ValueError)
+        ("^^geo:wktLiteral", "^^<https://example.org/a\\\\b>", "invalid literal"),
+    ],
+)
+def test_mtrr_validate_refuses_rdf_rdflib_lets_through_with_exit_2(
+    tmp_path: Path, find: str, replace: str, message: str
+) -> None:
+    text = (EXAMPLES / "plan-fig4.ttl").read_text(encoding="utf-8")
+    assert find in text
+    path = tmp_path / "plan.ttl"
+    path.write_text(text.replace(find, replace, 1), encoding="utf-8")
+    result = CliRunner().invoke(cli_main, ["validate", str(path), "--fleet", str(FLEET)])
+    assert result.exit_code == 2, result.output
+    assert message in result.output and "Traceback" not in result.output
