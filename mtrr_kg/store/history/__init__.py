@@ -209,42 +209,11 @@ class HistoryBatch:
                 for iri in dict.fromkeys(mission.vehicles)
             ],
         )
-        if mission.actions:
-            rows = []
-            for a in mission.actions:
-                rows.append(
-                    {
-                        "mission_id": mid,
-                        "iri": _iri(a.iri, f"mission {mid!r}: action IRI"),
-                        "vehicle_iri": _iri(a.vehicle, f"action {a.iri}: vehicle IRI"),
-                        "level": a.level,
-                        "task_type": _bounded(a.task_type, t.NAME_LEN, f"action {a.iri}: type"),
-                        "seq": a.sequence,
-                        "parent_iri": a.parent if a.parent is None else _iri(a.parent, "parent action"),
-                    }
-                )
-            self._c.execute(t.actions.insert(), rows)
-            states = [
-                {"mission_id": mid, "action_iri": a.iri, "state": TaskState.PENDING.value, "updated": time}
-                for a in mission.actions
-            ]
-            self._c.execute(t.task_states.insert(), states)
-            self._c.execute(
-                t.task_state_log.insert(),
-                [
-                    {"mission_id": mid, "action_iri": s["action_iri"], "state": s["state"], "time": time}
-                    for s in states
-                ],
-            )
         self._c.execute(
             t.mission_state_log.insert().values(mission_id=mid, state=state.value, reason=None, time=time)
         )
         self._journal(journal.MISSION, mid, [[mission.iri, state.value, time.isoformat(), None]])
-        self._journal(
-            journal.TASK,
-            mid,
-            [[a.iri, TaskState.PENDING.value, time.isoformat()] for a in mission.actions],
-        )
+        self._insert_actions(mid, mission.actions, time)
 
     def record_plan_change(
         self,
@@ -285,49 +254,32 @@ class HistoryBatch:
                 added=added,
             )
         )
-        if actions:
-            self._c.execute(
-                t.actions.insert(),
-                [
-                    {
-                        "mission_id": mission_id,
-                        "iri": _iri(a.iri, f"mission {mission_id!r}: action IRI"),
-                        "vehicle_iri": _iri(a.vehicle, f"action {a.iri}: vehicle IRI"),
-                        "level": a.level,
-                        "task_type": _bounded(a.task_type, t.NAME_LEN, f"action {a.iri}: type"),
-                        "seq": a.sequence,
-                        "parent_iri": a.parent if a.parent is None else _iri(a.parent, "parent action"),
-                    }
-                    for a in actions
-                ],
-            )
-            states = [
+        self._insert_actions(mission_id, actions, time)
+
+    def _insert_actions(self, mission_id: str, actions: Sequence[Action], time: datetime) -> None:
+        """Record actions of a mission, each PENDING (state, state log and graph journal)."""
+        if not actions:
+            return
+        self._c.execute(
+            t.actions.insert(),
+            [
                 {
                     "mission_id": mission_id,
-                    "action_iri": a.iri,
-                    "state": TaskState.PENDING.value,
-                    "updated": time,
+                    "iri": _iri(a.iri, f"mission {mission_id!r}: action IRI"),
+                    "vehicle_iri": _iri(a.vehicle, f"action {a.iri}: vehicle IRI"),
+                    "level": a.level,
+                    "task_type": _bounded(a.task_type, t.NAME_LEN, f"action {a.iri}: type"),
+                    "seq": a.sequence,
+                    "parent_iri": a.parent if a.parent is None else _iri(a.parent, "parent action"),
                 }
                 for a in actions
-            ]
-            self._c.execute(t.task_states.insert(), states)
-            self._c.execute(
-                t.task_state_log.insert(),
-                [
-                    {
-                        "mission_id": mission_id,
-                        "action_iri": a.iri,
-                        "state": TaskState.PENDING.value,
-                        "time": time,
-                    }
-                    for a in actions
-                ],
-            )
-            self._journal(
-                journal.TASK,
-                mission_id,
-                [[a.iri, TaskState.PENDING.value, time.isoformat()] for a in actions],
-            )
+            ],
+        )
+        pending = TaskState.PENDING.value
+        rows = [{"mission_id": mission_id, "action_iri": a.iri, "state": pending} for a in actions]
+        self._c.execute(t.task_states.insert(), [{**r, "updated": time} for r in rows])
+        self._c.execute(t.task_state_log.insert(), [{**r, "time": time} for r in rows])
+        self._journal(journal.TASK, mission_id, [[a.iri, pending, time.isoformat()] for a in actions])
 
     def set_mission_state(
         self, mission_id: str, state: MissionState, time: datetime, reason: str | None = None
