@@ -1878,6 +1878,12 @@ class MissionManager:
         Returns the restored mission ids."""
         with self._lock:
             self.load_registry()
+            # Availability survives the restart: a vehicle heard from just before it is available
+            # now (until its freshness window passes), not "never seen" until it reports again.
+            now = self.clock()
+            codenames = [v.codename for v in self.fleet.values()]
+            for codename, last in self.history.last_vector_times(codenames).items():
+                self.registry.remember(codename, min(last, now), now)
             restored: list[str] = []
             for rec in self.history.missions([MissionState.ACTIVE, MissionState.PAUSED]):
                 if rec.id in self.missions:

@@ -146,6 +146,15 @@ class AvailabilityTracker:
         c.asked_at = None
         return self._move(c, Availability.AVAILABLE)
 
+    def remember(self, codename: str, last_seen: datetime, now: datetime) -> None:
+        """Seed what a previous run knew (after a restart): ``codename`` was last heard from at
+        ``last_seen``. Never moves a later contact back, and raises no transition: the vehicle is
+        simply available until the freshness window since then has passed."""
+        c = self.contact(codename)
+        if c.last_seen is None or c.last_seen < last_seen:
+            c.last_seen = last_seen
+            c.state = self._evaluate(c, now)
+
     def asked(self, codename: str, now: datetime) -> None:
         """A ``REPORT_STATE`` request was sent to ``codename`` at ``now`` (its timeout starts; a
         request already outstanding keeps its earlier start)."""

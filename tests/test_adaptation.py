@@ -581,3 +581,24 @@ def test_a_change_the_graph_refuses_is_kept_and_written_later(
     assert rig.graph.ask(ask, {"a": URIRef(M4 + "ntnu-hover")})
     rows = provenance(rig)
     assert {int(r["number"]) for r in rows} == {1, 2}
+
+
+def test_availability_survives_a_restart(make_rig: Callable[[Adaptation], Rig]) -> None:
+    # A vehicle heard from just before a restart is available after it (until its freshness window
+    # passes), so a reassignment or a start need not wait for it to report again.
+    rig = make_rig("auto")
+    rig.manager.load_fleet(Graph().parse(FLEET))
+    rig.fleet.state("NTNU")
+    m = rig.restart("auto")
+    m.restore()
+    announced = len(rig.of("vehicle_available"))
+    m.tick()
+    rows = {r["codename"]: r["availability"] for r in m.fleet_list()}
+    assert rows["NTNU"] == "available" and rows["PORTO1"] != "available", rows
+    assert len(rig.of("vehicle_available")) == announced  # seeded, not announced again
+    clock = m.clock
+    assert isinstance(clock, SlowClock)
+    clock.now += timedelta(seconds=120)  # past the 60 s freshness window
+    m.tick()
+    assert {r["codename"]: r["availability"] for r in m.fleet_list()}["NTNU"] != "available"
+    assert [n.vehicle for n in rig.of("vehicle_stale")] == ["NTNU"]

@@ -396,3 +396,14 @@ def test_an_older_schema_is_upgraded_to_head_and_reopening_is_idempotent(db_url:
     with engine.connect() as conn:
         assert conn.execute(sa.text("SELECT version_num FROM alembic_version")).scalars().all() == ["0003"]
     engine.dispose()
+
+
+def test_last_vector_times_per_vehicle(history: History) -> None:
+    history.append_state_vectors([(vector(n), None) for n in (3, 1, 2)])
+    history.append_state_vectors([(vector(5, vehicle="AUV2"), "m")])
+    last = history.last_vector_times(["AUV1", "AUV2", "NEVER"])
+    assert last == {
+        "AUV1": T0 + timedelta(seconds=3, microseconds=7),
+        "AUV2": T0 + timedelta(seconds=5, microseconds=7),
+    }
+    assert all(t.tzinfo is not None for t in last.values())

@@ -879,6 +879,18 @@ class History:
             for r in rows
         ]
 
+    def last_vector_times(self, codenames: Iterable[str]) -> dict[str, datetime]:
+        """codename → time of its latest stored state vector, for the vehicles that have one (one
+        indexed lookup each: ``ix_state_vectors_vehicle_time``)."""
+        sv = t.state_vectors
+        out: dict[str, datetime] = {}
+        with self._read() as conn:
+            for codename in codenames:
+                last = conn.execute(select(func.max(sv.c.time)).where(sv.c.vehicle == codename)).scalar()
+                if last is not None:
+                    out[codename] = t.UtcDateTime().process_result_value(last, conn.dialect) or last
+        return out
+
     def state_vectors(
         self, *, vehicle: str | None = None, mission_id: str | None = None, limit: int | None = None
     ) -> list[StateVector]:
