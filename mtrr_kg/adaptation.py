@@ -45,6 +45,7 @@ __all__ = [
     "edit_change",
     "from_ntriples",
     "reassignment_change",
+    "sequence_key",
     "to_ntriples",
 ]
 
@@ -424,7 +425,7 @@ def _insertion(
 
     def ordered(cls: URIRef) -> list[Node]:
         nodes = list(g.subjects(RDF.type, cls))
-        return sorted(nodes, key=lambda a: (_int(g.value(a, vocab.sequence)), str(a)))
+        return sorted(nodes, key=lambda a: (sequence_key(g.value(a, vocab.sequence)), str(a)))
 
     highs, lows = ordered(vocab.HighLevelAction), ordered(vocab.LowLevelAction)
     if not highs:
@@ -453,7 +454,8 @@ def _insertion(
     return triples, highs, lows
 
 
-def _int(term: Node | None) -> int:
+def sequence_key(term: Node | None) -> int:
+    """An integer literal's value, 0 for anything else: the sort key of ``mtrr:sequence`` values."""
     try:
         return int(term.toPython()) if isinstance(term, RdfLiteral) else 0
     except (TypeError, ValueError):

@@ -30,11 +30,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from rdflib import BNode, Graph, URIRef
-from rdflib import Literal as RdfLiteral
 from rdflib.term import Node
 
 from mtrr_kg import protocol, vocab
-from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples
+from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples, sequence_key
 from mtrr_kg.errors import (
     ConfigError,
     InputError,
@@ -1405,7 +1404,7 @@ class MissionManager:
                     for a in rt.plan.subjects(vocab.parentAction, URIRef(high))
                     if (a, vocab.PROV.wasInvalidatedBy, None) not in rt.plan
                 ]
-                kids.sort(key=lambda a: _int(rt.plan.value(a, vocab.sequence)))
+                kids.sort(key=lambda a: sequence_key(rt.plan.value(a, vocab.sequence)))
                 steps = [str(a) for a in kids]
             out.append((high, tuple(steps)))
         return out
@@ -2204,14 +2203,6 @@ def _add_vehicle_classes(descriptions: Graph, source: Graph) -> None:
     where the dispatch query reads them."""
     for triple in vehicle_classes(descriptions, axioms=source):
         descriptions.add(triple)
-
-
-def _int(term: Node | None) -> int:
-    """An integer literal's value (0 for anything else): sort keys of sequence numbers."""
-    try:
-        return int(term.toPython()) if isinstance(term, RdfLiteral) else 0
-    except (TypeError, ValueError):
-        return 0
 
 
 def _text_size(source: Graph | str | Path | None) -> int:
