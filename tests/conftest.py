@@ -14,6 +14,9 @@ REPO = Path(__file__).resolve().parent.parent
 EXAMPLES = REPO / "examples"
 DATA = Path(__file__).resolve().parent / "data"
 
+# Every `mtrr serve` a test starts listens for HTTP on a free port, never on the shared default 8080.
+os.environ.setdefault("MTRR_HTTP", "127.0.0.1:0")
+
 
 def unavailable(reason: str) -> NoReturn:
     """Skip (locally) or fail (in CI) a test whose real server is not there."""

@@ -145,6 +145,22 @@ def setup_logging(fmt: str, level: str) -> None:
     help="Work of a vehicle that fails or loses contact: propose a capable vehicle to the operator, "
     "reassign it at once, or leave it (docs/adaptation.md) [MTRR_ADAPTATION].",
 )
+@click.option(
+    "--http",
+    "http",
+    default="127.0.0.1:8080",
+    show_default=True,
+    envvar="MTRR_HTTP",
+    help="Address of the HTTP server (SPARQL endpoint, operator console); port 0 picks a free one "
+    "[MTRR_HTTP].",
+)
+@click.option("--no-http", is_flag=True, help="Do not start the HTTP server.")
+@click.option(
+    "--operator-token-file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="File of NAME:TOKEN lines: the operators allowed to command over HTTP (else MTRR_OPERATOR_TOKENS).",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -170,6 +186,9 @@ def command(
     max_report_rate: float,
     report_burst: int,
     adaptation: str,
+    http: str,
+    no_http: bool,
+    operator_token_file: str | None,
     log_level: str,
 ) -> None:
     """Run the mission manager: vehicles and operator talk to it over the broker.
@@ -185,6 +204,14 @@ def command(
     policy = AvailabilityPolicy(
         freshness, refresh_timeout, on_unavailable="drop" if unavailable == "drop" else "refuse"
     )
+    web_settings = None
+    if not no_http:
+        from mtrr_kg.web.access import OperatorTokens
+        from mtrr_kg.web.server import WebSettings, parse_address
+
+        host, port = parse_address(http)
+        web_settings = WebSettings(host, port, OperatorTokens.load(operator_token_file))
+        web_settings.check()
     setup_logging(log_format, log_level)
     log = logging.getLogger("mtrr.serve")
     stop = threading.Event()
@@ -225,6 +252,22 @@ def command(
     station.manager.set_limits(
         limits.Limits(max_message_bytes, max_plan_bytes, max_report_rate, report_burst)
     )
+    web = None
+    if web_settings is not None:
+        from mtrr_kg import config
+        from mtrr_kg.web.server import URL_FILE, WebContext, WebServer, create_app
+
+        try:
+            web = WebServer(
+                create_app(WebContext(station, web_settings)), web_settings.host, web_settings.port
+            )
+        except Exception:
+            station.close()
+            transport.close()
+            raise
+        web.start(config.data_dir(data) / URL_FILE)
+        log.info("HTTP server on %s", web.url)
+        click.echo(f"mtrr serve: HTTP on {web.url}", err=True)
     log.info("serving on %s (restored: %s)", broker, ", ".join(station.restored) or "none")
     click.echo(f"mtrr serve: ready on {broker}", err=True)
     try:
@@ -243,6 +286,8 @@ def command(
                     log.error("event rules failed: %s", exc)
     finally:
         t0 = time.perf_counter()
+        if web is not None:
+            web.stop()
         station.close()
         transport.close()
         log.info("stopped cleanly (final flush %.1f ms)", (time.perf_counter() - t0) * 1000)
