@@ -76,7 +76,7 @@ def _fleet_worker(url: str, vehicles: int, seconds: float, rate: float | None, o
     transport = MqttTransport(BrokerSettings(url=url), client_id="bench-fleet", clean_start=True)
     transport.connect(5)
     records = [Vehicle(f"f:V{i}", f"V{i}", "AUV", max_depth=50.0) for i in range(vehicles)]
-    fleet = SimFleet(transport, records, seed=1, start_time=datetime.now(UTC), log_state_vectors=False)
+    fleet = SimFleet(transport, records, seed=1, log_state_vectors=False)  # live: wall-clock stamps
     period = None if rate is None else vehicles / rate
     start = time.perf_counter()
     steps = 0

@@ -104,11 +104,18 @@ class InferenceConfig:
 class MissionScope:
     """What the engine evaluates of one mission: its plan record and its vehicles' plan controllers
     (vehicle IRI → virtual vehicle). ``active`` is False once the mission is over: its open events are
-    then cleared after a last pass of the report rules (a FAILED task that ended the mission)."""
+    then cleared after a last pass of the report rules (a FAILED task that ended the mission).
+
+    ``heard`` is vehicle IRI → when the last message from it *arrived*, on the evaluating clock (the
+    manager's registry): LostContact measures silence from it, so a vehicle's own clock, ahead or
+    behind, never delays or hastens the event. A vehicle absent from it has not been heard since the
+    mission was first evaluated. None (a library caller without arrival times) falls back on the time
+    of the vehicle's current state vector, never later than the evaluation's ``now``."""
 
     mission: Mission
     vehicles: Mapping[str, VirtualVehicle]
     active: bool = True
+    heard: Mapping[str, datetime] | None = None
 
 
 @dataclass(frozen=True)
@@ -396,11 +403,18 @@ class InferenceEngine:
             if vehicle_iri not in mine:
                 continue
             timeout = _num(row["timeout"]) if "timeout" in row else cfg.contact_timeout
-            last = _datetime(row["time"]) if "time" in row else None
+            if scope.heard is not None:
+                last = scope.heard.get(vehicle_iri)
+            else:
+                last = min(_datetime(row["time"]), now) if "time" in row else None
             since = last if last is not None else self._since[mid]
             silent = (now - since).total_seconds()
             if silent > timeout:
-                what = "no state vector" if last is None else "no state vector since " + last.isoformat()
+                what = (
+                    "nothing heard since the mission started"
+                    if last is None
+                    else "nothing heard since " + last.astimezone(UTC).isoformat()
+                )
                 yield (
                     (mid, vehicle_iri, "LostContact"),
                     _Finding(

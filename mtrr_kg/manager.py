@@ -25,7 +25,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import Any, Literal
 
@@ -34,6 +34,7 @@ from rdflib.term import Node
 
 from mtrr_kg import protocol, vocab
 from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples, sequence_key
+from mtrr_kg.clock import Clock, FutureStamps, utcnow
 from mtrr_kg.errors import (
     ConfigError,
     InputError,
@@ -86,11 +87,6 @@ Mode = Literal["task", "full"]
 #: aborted: propose a capable vehicle to the operator, reassign it at once, or nothing.
 Adaptation = Literal["notify", "auto", "off"]
 ADAPTATION_POLICIES: tuple[str, ...] = ("notify", "auto", "off")
-Clock = Callable[[], datetime]
-
-
-def utcnow() -> datetime:
-    return datetime.now(UTC)
 
 
 @dataclass(frozen=True)
@@ -299,6 +295,8 @@ class MissionManager:
         self._backlog_tried = 0.0
         #: The event rules over the graph (queries/rules/); driven by :meth:`infer`.
         self.inference = InferenceEngine(graph, inference)
+        #: Reports stamped too far ahead of :attr:`clock` (mtrr_kg/clock.py): flagged and counted.
+        self.future_stamps = FutureStamps()
 
     # ------------------------------------------------------------------ wiring
     def attach(self) -> None:
@@ -471,12 +469,14 @@ class MissionManager:
 
     def _fleet_row(self, vehicle: Vehicle, now: datetime) -> dict[str, Any]:
         codename = vehicle.codename
-        return vehicle_row(
+        row = vehicle_row(
             vehicle,
             self.registry.state(codename, now),
             self.registry.contacts.get(codename),
             self._vehicle_mission.get(codename),
         )
+        row["future_reports"] = self.future_stamps.counts.get(codename, 0)  # mtrr_kg/clock.py
+        return row
 
     def _heard(self, codename: str) -> None:
         """A message from ``codename`` arrived: it is available; waits on it may resolve."""
@@ -924,6 +924,7 @@ class MissionManager:
     def _task_status(self, r: TaskStatusReport) -> str:
         watch = Stopwatch()
         self._heard(r.vehicle)
+        self._stamped_ahead("task status", r.vehicle, r.msg_id, r.time, refuse=False)
         rt = self.missions.get(r.mission)
         vv = rt.by_codename(r.vehicle) if rt else None
         task = vv.task(r.task) if vv else None
@@ -1049,6 +1050,9 @@ class MissionManager:
         yet durable. A repeated ``msg_id`` is stored once.
         """
         with self._lock:
+            if self._stamped_ahead("state vector", vector.vehicle, vector.msg_id, vector.time, refuse=True):
+                self._heard(vector.vehicle)  # it arrived: the vehicle is in contact, whatever its clock
+                return
             self._intake.append((vector, self._vehicle_mission.get(vector.vehicle)))
             if len(self._intake) >= self.intake_batch:
                 self._flush_intake()
@@ -1096,6 +1100,7 @@ class MissionManager:
         """Store a vehicle's event report and notify the operator. Returns False for a duplicate."""
         with self._lock:
             self._heard(event.vehicle)
+            self._stamped_ahead("event", event.vehicle, event.msg_id, event.time, refuse=False)
             watch = Stopwatch()
             mission_id = self._vehicle_mission.get(event.vehicle)
             if not self.history.append_event(event, mission_id):
@@ -1975,8 +1980,21 @@ class MissionManager:
         return changes
 
     def _scopes(self) -> list[MissionScope]:
+        # Silence is measured from arrival on this manager's clock (the registry's last seen), never
+        # from the vehicles' own stamps: a skewed vehicle clock neither delays nor hastens LostContact.
+        contacts = self.registry.contacts
         return [
-            MissionScope(rt.mission, dict(rt.vehicles), rt.state.is_active) for rt in self.missions.values()
+            MissionScope(
+                rt.mission,
+                dict(rt.vehicles),
+                rt.state.is_active,
+                heard={
+                    iri: seen
+                    for iri, vv in rt.vehicles.items()
+                    if (c := contacts.get(vv.codename)) is not None and (seen := c.last_seen) is not None
+                },
+            )
+            for rt in self.missions.values()
         ]
 
     def _infer(self) -> list[EventChange]:
@@ -2151,6 +2169,20 @@ class MissionManager:
         detail = {"topic": topic, "limit": limit, "reason": reason}
         self._guard(self.notify, "limit_exceeded", None, vehicle, detail)
         return False
+
+    def _stamped_ahead(
+        self, report: str, vehicle: str, msg_id: str, stamped: datetime, *, refuse: bool
+    ) -> bool:
+        """Whether a report is stamped beyond the tolerance ahead of the manager's clock; if so it is
+        counted and, first of a run, notified (``clock_skew``) and logged (mtrr_kg/clock.py)."""
+        flag = self.future_stamps.check(vehicle, stamped, self.clock())
+        if flag is None:
+            return False
+        if flag.first:
+            detail = flag.detail(report, msg_id, refused=refuse)
+            log.warning("%s", detail["reason"])
+            self.notify("clock_skew", self._vehicle_mission.get(vehicle), vehicle, detail)
+        return True
 
     def _refuse_message(self, topic: str, exc: MessageError) -> None:
         log.warning("refused message on %s: %s", topic, exc)

@@ -356,3 +356,61 @@ def test_a_critical_vehicle_event_makes_it_unable_to_fulfil(rig: Rig) -> None:
     raised = rig.events("VehicleUnableToFulfill")[0]
     assert raised.detail["evidence"] == [str(vocab.data_iri("event", "NTNU", "e2"))]
     assert "critical event THRUSTER" in raised.detail["description"]
+
+
+# --- issue 13.2 / 14.8: silence on the manager's clock, from arrival; future stamps not trusted ---
+_CURRENT = """
+PREFIX mtrr: <https://w3id.org/mtrr#>
+SELECT ?sv WHERE { GRAPH ?fleet { ?v mtrr:currentState ?sv } }"""
+
+
+def _current_state(rig: Rig) -> str | None:
+    rig.manager.flush_intake()
+    rig.manager.writer.flush()
+    rows = rig.graph.select(_CURRENT, {"fleet": vocab.FLEET_GRAPH, "v": NTNU})
+    return str(rows[0]["sv"]) if rows else None
+
+
+def test_a_vehicle_clock_behind_does_not_hasten_lost_contact(rig: Rig) -> None:
+    # Its clock is an hour slow, but it reports every 30 s: it is in contact.
+    for _ in range(6):
+        rig.state(time=protocol.format_time(rig.clock.now - timedelta(hours=1)))
+        rig.wait(30)
+        rig.manager.infer()
+    assert rig.kinds("LostContact") == []
+    rig.wait(130)  # now it falls silent: the timeout counts from the last arrival
+    rig.manager.infer()
+    assert rig.kinds("LostContact") == ["event_inferred"]
+    assert "nothing heard since" in rig.events("LostContact")[0].detail["description"]
+
+
+def test_a_vehicle_clock_ahead_does_not_delay_lost_contact(rig: Rig) -> None:
+    # 25 s ahead: within the tolerance, so its vectors are stored, yet its silence is not shortened.
+    rig.state(time=protocol.format_time(rig.clock.now + timedelta(seconds=25)))
+    rig.wait(125)  # 125 s after its last message arrived > 120 s
+    rig.manager.infer()
+    assert rig.kinds("LostContact") == ["event_inferred"]
+    assert [n for n in rig.notes if n.kind == "clock_skew"] == []
+
+
+def test_a_vector_stamped_in_2099_is_refused_counted_and_pins_nothing(rig: Rig) -> None:
+    before = rig.state(lat=63.44, lon=10.35)
+    assert _current_state(rig) == before
+    future = rig.clock.now.replace(year=2099)
+    rig.state(time=protocol.format_time(future), lat=63.44, lon=10.38)  # east of the area
+    rig.state(time=protocol.format_time(future + timedelta(seconds=1)))
+    skew = [n for n in rig.notes if n.kind == "clock_skew"]
+    assert len(skew) == 1  # one notification for the run of future stamps, every one counted
+    assert skew[0].vehicle == "NTNU" and skew[0].mission == "infer"
+    assert skew[0].detail["refused"] is True and skew[0].detail["time"].startswith("2099-")
+    assert "ahead of the manager's clock" in skew[0].detail["reason"]
+    assert {r["codename"]: r["future_reports"] for r in rig.manager.fleet_list()}["NTNU"] == 2
+    assert _current_state(rig) == before  # not stored: it orders nothing
+    rig.manager.infer()
+    assert rig.kinds("OutOfOperatingArea") == []  # the rules never read the 2099 position
+    after = rig.state()
+    assert _current_state(rig) == after  # later vectors move the current state again
+    assert rig.history.count("state_vectors") == 2
+    rig.wait(130)  # and its silence is measured as anyone's
+    rig.manager.infer()
+    assert rig.kinds("LostContact") == ["event_inferred"]

@@ -427,3 +427,29 @@ def test_operator_notifications_go_out_on_the_notifications_topic(rig: Rig) -> N
     sent = [json.loads(d) for _, d in rig.bus.messages(protocol.NOTIFICATIONS)]
     assert sent[0]["kind"] == "mission_started" and sent[0]["mission"] == "relay"
     assert protocol.parse_notification(json.dumps(sent[0]).encode()).kind == "mission_started"
+
+
+# ---------------------------------------------------------------- vehicle clocks (issue 13.2, 14.8)
+def test_a_status_stamped_in_the_future_is_kept_but_flagged_once(rig: Rig) -> None:
+    assert rig.manager.start_mission(MAROB_ONLY, FLEET).accepted
+    rig.bus.pump()
+    task = rig.fleet["MAROB"].last_task
+    for status, msg_id in (("RUNNING", "far-1"), ("COMPLETED", "far-2")):
+        rig.bus.publish(
+            protocol.status_topic("MAROB"),
+            {
+                "vehicle": "MAROB",
+                "mission": "marob-only",
+                "task": task,
+                "status": status,
+                "time": "2099-01-01T00:00:00Z",
+                "msg_id": msg_id,
+            },
+        )
+        rig.bus.pump()
+    # Its time orders nothing, so the report still counts: the next task went out.
+    assert rig.fleet["MAROB"].last_task != task
+    skew = [n for n in rig.notes if n.kind == "clock_skew"]
+    assert len(skew) == 1 and skew[0].detail["refused"] is False
+    assert skew[0].detail["report"] == "task status" and skew[0].detail["msg_id"] == "far-1"
+    assert {r["codename"]: r["future_reports"] for r in rig.manager.fleet_list()}["MAROB"] == 2

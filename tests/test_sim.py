@@ -410,3 +410,40 @@ def test_cli_runs_the_example_fleet(mosquitto: Broker) -> None:
     assert result.exit_code == 0, result.output
     assert "simulating NTNU (AUV), PORTO1 (AUV), PORTO2 (AUV), MAROB (USV)" in result.output
     assert seen == {"NTNU", "PORTO1", "PORTO2", "MAROB"}
+
+
+# --- plausibility (issue 13.13) -------------------------------------------------------------------
+
+
+def test_a_vehicle_at_its_battery_reserve_says_so_fails_its_task_and_surfaces() -> None:
+    bus, fleet = make()
+    porto = fleet.vehicles["PORTO1"]
+    porto.battery = 10.5
+    far = "POINT(10.4000 63.4600)"  # kilometres away: it cannot get there on its reserve
+    bus.publish(protocol.tasks_topic("PORTO1"), protocol.task_message(task("t1", depth=20.0, target=far)))
+    run(bus, fleet, 120)
+    assert porto.depth > 5.0 or porto.returning
+    run(bus, fleet, 600)
+    events = [protocol.parse_event(t, d) for t, d in bus.messages(protocol.events_topic("PORTO1"))]
+    reserve = [e for e in events if e.type == "BATTERY_RESERVE"]
+    assert len(reserve) == 1 and reserve[0].severity == "critical"
+    assert "m:t1 FAILED" in reserve[0].description and "reserve of 10 %" in reserve[0].description
+    assert statuses(bus, "PORTO1")[-1][:2] == ("m:t1", "FAILED")
+    assert porto.returning and porto.depth == 0.0 and porto.battery >= 0.0
+    # Work sent afterwards fails at once instead of draining the battery to 0 %.
+    bus.publish(protocol.tasks_topic("PORTO1"), protocol.task_message(task("t2", seq=2)))
+    run(bus, fleet, 5)
+    assert statuses(bus, "PORTO1")[-1] == ("m:t2", "FAILED", 0.0)
+    assert all(not (t == "m:t2" and s == "RUNNING") for t, s, _ in statuses(bus, "PORTO1"))
+
+
+def test_a_live_fleet_sped_up_never_stamps_a_time_in_the_future() -> None:
+    bus = InProcessBus()
+    fleet = SimFleet(bus, TRIAL_FLEET, seed=1)  # live: no start time, as `mtrr sim` runs it
+    bus.publish(protocol.tasks_topic("PORTO1"), protocol.task_message(task("t1", speed=1.5)))
+    run(bus, fleet, 3600, dt=60.0)  # an hour of simulated time in well under a second
+    after = datetime.now(UTC)
+    times = [protocol.parse_state_vector(t, d).time for t, d in bus.messages(protocol.state_topic("NTNU"))]
+    times += [protocol.parse_task_status(t, d).time for t, d in bus.messages(protocol.status_topic("PORTO1"))]
+    assert len(times) > 100 and max(times) <= after
+    assert fleet.t == pytest.approx(3600.0)  # the physics did run the hour

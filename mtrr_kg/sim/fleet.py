@@ -8,6 +8,12 @@ publishes task status reports, events and state vectors (at ``state_rate_hz`` of
 when ``dt`` is longer than the state period), and applies the faults of :class:`Faults` to what it
 sends. :meth:`SimFleet.run` repeats ``step`` in real time, sped up by a factor, for ``mtrr sim``.
 
+Report times. A fleet given a ``start_time`` stamps its reports with simulated time
+(``start_time + t``): deterministic, for tests and for the demo, whose manager runs on that same
+clock. A live fleet (no ``start_time``) stamps them with the wall clock at sending, so that with a
+speed-up no stored time lies in the future of a real manager's clock (which would refuse such state
+vectors: mtrr_kg/clock.py); its physics still runs ``speedup`` times faster. ``clock`` overrides both.
+
 The fleet keeps a log of every message it received and sent (:attr:`SimFleet.log`), so reliability
 checks can ask which tasks a vehicle was given, in which order (:meth:`SimFleet.tasks_received`).
 Long runs pass ``log_state_vectors=False`` so that the log holds task traffic and events only.
@@ -97,6 +103,7 @@ class SimFleet:
         home: tuple[float, float] = HOME,
         max_substep: float = 1.0,
         log_state_vectors: bool = True,
+        clock: Callable[[], datetime] | None = None,
     ) -> None:
         if state_rate_hz < 0:
             raise ConfigError(f"state rate {state_rate_hz} Hz: must be >= 0 (0 = no periodic state)")
@@ -104,6 +111,10 @@ class SimFleet:
         self.frame = LocalFrame(*home)
         self.plume = plume if plume is not None else GaussianPlume()
         self.start_time = start_time or datetime.now(UTC)
+        #: What reports are stamped with (see the module docstring).
+        self.stamp: Callable[[], datetime] = clock or (
+            (lambda: self.now) if start_time is not None else (lambda: datetime.now(UTC))
+        )
         self.state_rate_hz = state_rate_hz
         self.faults = faults or Faults()
         self.max_substep = max_substep
@@ -173,7 +184,7 @@ class SimFleet:
                     command = protocol.parse_control(topic, payload)
                     self.log.append(LogEntry(self.t, "in", topic, protocol.decode(topic, payload)))
                     if command.command == "ABORT":
-                        for r in vehicle.abort(self.now, command.mission, next(self._ids(codename))):
+                        for r in vehicle.abort(self.stamp(), command.mission, next(self._ids(codename))):
                             self._send_status(r)
                     else:
                         self._send_state(vehicle)
@@ -212,7 +223,7 @@ class SimFleet:
         self._publish(report.vehicle, topic, protocol.status_message(report), protocol.QOS["task_status"])
 
     def _send_state(self, vehicle: SimVehicle) -> None:
-        vector = vehicle.state_vector(self.now, next(self._ids(vehicle.codename)), self.plume)
+        vector = vehicle.state_vector(self.stamp(), next(self._ids(vehicle.codename)), self.plume)
         topic = protocol.state_topic(vehicle.codename)
         self._publish(vehicle.codename, topic, protocol.state_message(vector), protocol.QOS["state"])
         if vector.salinity is not None and abs(vector.salinity - self.plume.background) > PLUME_THRESHOLD_PSU:
@@ -231,12 +242,14 @@ class SimFleet:
         self, vehicle: SimVehicle, kind: str, severity: Literal["info", "warning", "critical"], text: str
     ) -> None:
         report = EventReport(
-            vehicle.codename, self.now, kind, severity, text, next(self._ids(vehicle.codename))
+            vehicle.codename, self.stamp(), kind, severity, text, next(self._ids(vehicle.codename))
         )
         topic = protocol.events_topic(vehicle.codename)
         self._publish(vehicle.codename, topic, protocol.event_message(report), protocol.QOS["events"])
 
     def _check_battery(self, vehicle: SimVehicle) -> None:
+        if vehicle.returning:
+            return  # the reserve event said it all
         for level, severity in ((BATTERY_CRITICAL, "critical"), (BATTERY_WARNING, "warning")):
             key = (vehicle.codename, f"battery:{severity}")
             if vehicle.battery <= level and key not in self._warned:
@@ -272,7 +285,11 @@ class SimFleet:
             for codename in sorted(self.vehicles):
                 vehicle = self.vehicles[codename]
                 fail = self._will_fail(vehicle)
-                for report in vehicle.advance(sub, self.now, self._ids(codename), fail_next=fail):
+                reports = vehicle.advance(sub, self.stamp(), self._ids(codename), fail_next=fail)
+                notice = vehicle.take_reserve_notice()
+                if notice is not None:  # the reason first, then the FAILED it explains
+                    self._send_event(vehicle, "BATTERY_RESERVE", "critical", notice)
+                for report in reports:
                     self._send_status(report)
                 self._check_battery(vehicle)
                 if self.state_rate_hz > 0 and self.t + 1e-9 >= self._next_state[codename]:

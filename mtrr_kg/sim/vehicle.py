@@ -16,6 +16,11 @@ vehicle is (a HOVER still holds).
 Reports: RUNNING with progress 0 when a task starts, RUNNING at each 25 % of progress, COMPLETED with
 progress 100 at the end. ABORT stops the vehicle and reports ABORTED for the current task; the queue is
 emptied. A task already received (same mission and task IRI) is ignored: the link may repeat messages.
+
+Battery: it drains with time and speed. At its reserve (``reserve``, default ``BATTERY_RESERVE`` %)
+the vehicle gives up: its current task is reported FAILED, its queue is emptied, every task it is
+sent afterwards fails at once, and it heads back to the frame's origin at the surface (the fleet
+sends a critical ``BATTERY_RESERVE`` event saying so, just before the FAILED report).
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ CRUISE_SPEED = {"AUV": 1.5, "USV": 2.5}
 MAX_SPEED = {"AUV": 3.0, "USV": 6.0}
 HOTEL_DRAIN = 0.01  # % of battery per second, whatever the speed
 PROPULSION_DRAIN = 0.004  # % per second per (m/s)²
+BATTERY_RESERVE = 10.0  # % kept to come home: below it the vehicle abandons its work
 
 
 class TaskFailure(Exception):
@@ -81,6 +87,11 @@ class SimVehicle:
     seen_tasks: set[tuple[str, str]] = field(default_factory=set)
     #: Every task received, in arrival order (mission, task IRI), duplicates excluded.
     received: list[tuple[str, str]] = field(default_factory=list)
+    reserve: float = BATTERY_RESERVE
+    #: At its battery reserve: it works no more and heads home at the surface.
+    returning: bool = False
+    #: Why it gave up, once, for the fleet to report (taken by :meth:`take_reserve_notice`).
+    reserve_notice: str | None = None
 
     @classmethod
     def from_record(
@@ -147,6 +158,8 @@ class SimVehicle:
         """
         ids = iter(next_msg_id)
         reports: list[TaskStatusReport] = []
+        if self.returning:
+            return self._return_home(dt, now, ids)
         if self.current is None and self.queue:
             task = self.queue.popleft()
             try:
@@ -159,6 +172,8 @@ class SimVehicle:
             reports.append(self._report(task, TaskStatus.RUNNING, now, next(ids), 0.0))
             self.current.last_progress_report = 0.0
         self._drain(dt)
+        if self.battery <= self.reserve:
+            return reports + self._give_up(now, ids)
         cur = self.current
         if cur is None:
             self.speed = 0.0
@@ -178,6 +193,44 @@ class SimVehicle:
         if 0 < step < 100 and step > cur.last_progress_report:
             cur.last_progress_report = step
             reports.append(self._report(cur.task, TaskStatus.RUNNING, now, next(ids), step))
+        return reports
+
+    def take_reserve_notice(self) -> str | None:
+        """Why the vehicle gave up at its battery reserve, once (then None)."""
+        notice, self.reserve_notice = self.reserve_notice, None
+        return notice
+
+    def _give_up(self, now: datetime, ids: Iterable[str]) -> list[TaskStatusReport]:
+        """At the reserve: the current task FAILED, the queue dropped, homeward from now on."""
+        self.returning = True
+        cur = self.current
+        what = f"task {cur.task.task} FAILED, " if cur is not None else ""
+        self.reserve_notice = (
+            f"battery at {self.battery:.1f} %, its reserve of {self.reserve:g} %: {what}"
+            "returning to the surface and home"
+        )
+        reports = []
+        if cur is not None:
+            progress = self._progress(cur)
+            reports.append(self._report(cur.task, TaskStatus.FAILED, now, next(iter(ids)), progress))
+            self.current = None
+        return reports + self._return_home(0.0, now, ids)
+
+    def _return_home(self, dt: float, now: datetime, ids: Iterable[str]) -> list[TaskStatusReport]:
+        """Homeward at the surface; whatever is queued (or sent since) fails at once."""
+        it = iter(ids)
+        reports = [self._report(t, TaskStatus.FAILED, now, next(it), 0.0) for t in self.queue]
+        self.queue.clear()
+        self._drain(dt)
+        self.depth = max(0.0, self.depth - VERTICAL_SPEED * dt)
+        speed = min(CRUISE_SPEED.get(self.kind, 1.5), MAX_SPEED.get(self.kind, 3.0))
+        dist = math.hypot(self.east, self.north)
+        step = min(dist, speed * dt)
+        if dist > 1e-9 and step > 0:
+            self.heading = heading_deg(-self.east, -self.north)
+            self.east -= self.east / dist * step
+            self.north -= self.north / dist * step
+        self.speed = step / dt if dt > 0 else 0.0
         return reports
 
     def state_vector(self, now: datetime, msg_id: str, plume: GaussianPlume | None) -> StateVector:
