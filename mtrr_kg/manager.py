@@ -602,7 +602,8 @@ class MissionManager:
         )
         report = validate_plan(plan, known, state=state)
         if not report.conforms:
-            return self._refused(mission.mission_id, [p.message for p in report.problems], report)
+            # The same lines as `mtrr validate` prints: each names its action, type and vehicle.
+            return self._refused(mission.mission_id, [p.text() for p in report.problems], report)
         vehicles_all = parse_fleet(known)
         missing = [v for v in mission.vehicles if v not in vehicles_all]
         if missing:
@@ -1659,7 +1660,7 @@ class MissionManager:
         """The plan after ``change``, when it conforms to the plan shapes; MissionError otherwise."""
         changed = change.changed(rt.plan)
         report = validate_plan(changed, self._fleet_graph)
-        problems = [p.message for p in report.problems]
+        problems = [p.text() for p in report.problems]  # as `mtrr validate` explains them
         if rt.mode == "full":
             owner = {str(a): str(v) for a, v in changed.subject_objects(vocab.assignedTo)}
             problems += [
