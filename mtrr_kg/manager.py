@@ -60,6 +60,7 @@ from mtrr_kg.model import (
     TaskStatusReport,
     Vehicle,
 )
+from mtrr_kg.outcome import MissionOutcome, Outcome, VehicleOutcome
 from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
 from mtrr_kg.queries import load_query, run_select, run_update
 from mtrr_kg.reasoning import vehicle_classes
@@ -154,6 +155,8 @@ class MissionRuntime:
     proposals: dict[str, Proposal] = field(default_factory=dict)
     #: Tasks held back by mtrr:dependsOn: task IRI → (vehicle IRI, what it waits for), notified once.
     waiting: dict[str, tuple[str, tuple[str, ...]]] = field(default_factory=dict)
+    #: What the mission did, once it is over (mtrr_kg/outcome.py).
+    outcome: MissionOutcome | None = None
 
     @property
     def mission_id(self) -> str:
@@ -166,6 +169,7 @@ class MissionRuntime:
         return None
 
     def summary(self) -> dict[str, Any]:
+        outcomes = self.outcome.detail()["vehicles"] if self.outcome is not None else {}
         return {
             "mission": self.mission_id,
             "state": self.state.value,
@@ -177,9 +181,11 @@ class MissionRuntime:
                     "current": (cur.task if (cur := vv.current()) else None),
                     "done": sum(1 for s in vv.states.values() if s is TaskState.COMPLETED),
                     "tasks": len(vv.tasks),
+                    **({"outcome": outcomes[vv.codename]["outcome"]} if vv.codename in outcomes else {}),
                 }
                 for vv in self.vehicles.values()
             },
+            **({"outcome": self.outcome.summary()} if self.outcome is not None else {}),
         }
 
 
@@ -1159,8 +1165,10 @@ class MissionManager:
                 # remaining work when asked.
                 self.notify("vehicle_plan_aborted", mission_id, vv.codename, {"reason": reason})
             if vehicle is None:
-                self._set_state(rt, MissionState.ABORTED, reason)
-                self.notify("mission_aborted", mission_id, None, {"reason": reason})
+                outcome = self._outcome(rt, aborted=True)
+                self._set_state(rt, MissionState.ABORTED, f"{reason}; {outcome.summary()}")
+                self._record_outcome(rt, outcome)
+                self.notify("mission_aborted", mission_id, None, {"reason": reason, **outcome.detail()})
                 self.writer.notify()
             else:
                 self._adapt(rt)
@@ -2091,26 +2099,47 @@ class MissionManager:
             # Every vehicle is done; what is still proposed waits for the operator (policy notify):
             # `mtrr mission reassign` gives it to a vehicle, `--decline` lets the mission end.
             return
-        # A vehicle plan that failed does not fail the mission when every action it left undone was
-        # completed by the vehicles it was reassigned to.
-        failed = sorted(
-            vv.codename
-            for vv in rt.vehicles.values()
-            if vv.plan_state == PlanState.FAILED and not self._recovered(rt, vv)
-        )
-        state = MissionState.FAILED if failed else MissionState.COMPLETED
+        # The final state says what happened (mtrr_kg/outcome.py): COMPLETED only when every
+        # vehicle's work was done (a failed or aborted plan whose work its reassigned copies
+        # completed counts as done), else PARTIAL, ABORTED or FAILED.
+        outcome = self._outcome(rt)
         self._roll_up(rt)
-        self._set_state(rt, state, "every vehicle plan is over")
-        self.notify(
-            "mission_completed" if state is MissionState.COMPLETED else "mission_failed",
-            rt.mission_id,
-            None,
-            {v.codename: v.plan_state for v in rt.vehicles.values()},
-        )
+        self._set_state(rt, outcome.state, f"every vehicle plan is over; {outcome.summary()}")
+        self._record_outcome(rt, outcome)
+        self.notify(outcome.notification, rt.mission_id, None, outcome.detail())
         self._flush_intake()
         self.persist_timings()
         self.writer.flush()
         self._infer_guarded()
+
+    def _outcome(self, rt: MissionRuntime, *, aborted: bool = False) -> MissionOutcome:
+        """Each vehicle's outcome (its plan's end, RECOVERED when reassigned copies did the rest,
+        DROPPED when left out at the start) and the mission's final state."""
+        vehicles = []
+        for vv in rt.vehicles.values():
+            out: Outcome
+            if vv.plan_state == PlanState.COMPLETED:
+                out = "COMPLETED"
+            elif self._recovered(rt, vv):
+                out = "RECOVERED"
+            else:  # a plan still running when the whole mission is aborted ends ABORTED
+                out = "FAILED" if vv.plan_state == PlanState.FAILED else "ABORTED"
+            done = sum(1 for s in vv.states.values() if s is TaskState.COMPLETED)
+            vehicles.append(VehicleOutcome(vv.codename, vv.vehicle.iri, out, done, len(vv.tasks)))
+        for iri in rt.mission.vehicles:
+            if iri not in rt.vehicles:  # dropped at the start: unavailable (docs/fleet.md)
+                codename = self.fleet[iri].codename if iri in self.fleet else iri
+                vehicles.append(VehicleOutcome(codename, iri, "DROPPED"))
+        return MissionOutcome.judge(rt.mission_id, vehicles, aborted=aborted)
+
+    def _record_outcome(self, rt: MissionRuntime, outcome: MissionOutcome) -> None:
+        """Keep the outcome (status) and put it in the mission graph; the history holds its summary
+        already, so a graph that refuses is logged, not fatal."""
+        rt.outcome = outcome
+        try:
+            self.graph.add(outcome.quads(rt.mission.iri))
+        except StoreError as exc:
+            log.error("outcome of mission %r not in the graph: %s", rt.mission_id, exc)
 
     def _roll_up(self, rt: MissionRuntime) -> None:
         """Give a final state to the plan's actions that were never dispatched: a high-level action

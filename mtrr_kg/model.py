@@ -30,7 +30,10 @@ class MissionState(StrEnum):
 
     ACTIVE = "ACTIVE"
     PAUSED = "PAUSED"
+    #: Final states (mtrr_kg/outcome.py): every vehicle's work done; some done, the rest aborted
+    #: or dropped; aborted (by the operator, or every plan aborted); a task failed, not recovered.
     COMPLETED = "COMPLETED"
+    PARTIAL = "PARTIAL"
     ABORTED = "ABORTED"
     FAILED = "FAILED"
 

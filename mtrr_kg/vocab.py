@@ -187,12 +187,30 @@ MissionPaused = MTRR.MissionPaused
 MissionCompleted = MTRR.MissionCompleted
 MissionAborted = MTRR.MissionAborted
 MissionFailed = MTRR.MissionFailed
+MissionPartial = MTRR.MissionPartial
 MISSION_STATES = {
     "ACTIVE": MissionActive,
     "PAUSED": MissionPaused,
     "COMPLETED": MissionCompleted,
+    "PARTIAL": MissionPartial,
     "ABORTED": MissionAborted,
     "FAILED": MissionFailed,
+}
+
+# How each vehicle's plan ended in a finished mission (mtrr_kg/outcome.py)
+VehicleOutcome = MTRR.VehicleOutcome
+vehicleOutcome = MTRR.vehicleOutcome
+outcomeOf = MTRR.outcomeOf
+planOutcome = MTRR.planOutcome
+tasksCompleted = MTRR.tasksCompleted
+tasksAssigned = MTRR.tasksAssigned
+PlanOutcome = MTRR.PlanOutcome
+PLAN_OUTCOMES = {
+    "COMPLETED": MTRR.PlanCompleted,
+    "RECOVERED": MTRR.PlanRecovered,
+    "FAILED": MTRR.PlanFailed,
+    "ABORTED": MTRR.PlanAborted,
+    "DROPPED": MTRR.PlanDropped,
 }
 
 # Task lifecycle states (model.TaskState value -> individual)

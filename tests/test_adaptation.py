@@ -470,7 +470,9 @@ def test_an_operator_abort_is_not_reassigned_after_a_restart(make_rig: Callable[
     rig.bus.pump()
     rig.finish("PORTO2")
     assert rig.of("reassigned") == []
-    assert m.missions["fig4"].state is MissionState.COMPLETED
+    # PORTO1's work is undone: the mission says so (issue 13.3; it used to end COMPLETED).
+    assert m.missions["fig4"].state is MissionState.PARTIAL
+    assert m.missions["fig4"].summary()["vehicles"]["PORTO1"]["outcome"] == "ABORTED"
 
 
 def test_a_reassignment_that_would_deadlock_its_target_is_refused(

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from mtrr_kg import protocol
+from mtrr_kg import protocol, vocab
 from mtrr_kg.errors import MissionError, UnknownMission
 from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import MissionState, Notification, TaskState
@@ -275,7 +275,8 @@ def test_abort_one_vehicle_plan_the_others_go_on(rig: Rig) -> None:
     assert len(rig.fleet["MAROB"].tasks) == 1
     run_to_end(rig, "relay")
     assert len(rig.fleet["NTNU"].tasks) == 3
-    assert rig.manager.missions["relay"].state is MissionState.COMPLETED
+    # MAROB's plan was aborted: the mission did not complete (issue 13.3).
+    assert rig.manager.missions["relay"].state is MissionState.PARTIAL
     assert rig.history.task_states("relay")[rig.fleet["MAROB"].last_task] is TaskState.ABORTED
 
 
@@ -453,3 +454,85 @@ def test_a_status_stamped_in_the_future_is_kept_but_flagged_once(rig: Rig) -> No
     assert len(skew) == 1 and skew[0].detail["refused"] is False
     assert skew[0].detail["report"] == "task status" and skew[0].detail["msg_id"] == "far-1"
     assert {r["codename"]: r["future_reports"] for r in rig.manager.fleet_list()}["MAROB"] == 2
+
+
+# ---------------------------------------------------------------- final state (issue 13.3)
+_OUTCOMES = """
+PREFIX mtrr: <https://w3id.org/mtrr#>
+SELECT ?state ?vehicle ?outcome ?done ?tasks WHERE {
+  GRAPH ?g {
+    ?mission mtrr:missionState ?state ; mtrr:vehicleOutcome ?o .
+    ?o a mtrr:VehicleOutcome ; mtrr:outcomeOf ?vehicle ; mtrr:planOutcome ?outcome ;
+       mtrr:tasksCompleted ?done ; mtrr:tasksAssigned ?tasks .
+  }
+}"""
+
+
+def _graph_outcomes(rig: Rig, mission: str) -> set[tuple[str, str, str, int, int]]:
+    rig.manager.writer.flush()
+    rows = rig.graph.select(_OUTCOMES, {"g": vocab.mission_graph(mission)})
+    local = lambda t: str(t).rsplit("#", 1)[-1].rsplit("/", 1)[-1]  # noqa: E731
+    return {
+        (local(r["state"]), local(r["vehicle"]), local(r["outcome"]), int(r["done"]), int(r["tasks"]))
+        for r in rows
+    }
+
+
+def test_a_mission_with_an_aborted_vehicle_ends_partial_everywhere(rig: Rig) -> None:
+    rig.manager.start_mission(RELAY, FLEET)
+    rig.bus.pump()
+    rig.manager.abort("relay", "MAROB")
+    run_to_end(rig, "relay")
+    rt = rig.manager.missions["relay"]
+    assert rt.state is MissionState.PARTIAL
+    # status
+    status = rig.manager.status("relay")[0]
+    assert status["state"] == "PARTIAL"
+    assert status["vehicles"]["MAROB"]["outcome"] == "ABORTED"
+    assert status["vehicles"]["NTNU"]["outcome"] == "COMPLETED"
+    assert status["outcome"] == "PARTIAL: MAROB ABORTED (0/3 tasks), NTNU COMPLETED (3/3 tasks)"
+    # history
+    record = rig.history.mission("relay")
+    assert record is not None and record.state is MissionState.PARTIAL
+    assert "MAROB ABORTED (0/3 tasks)" in (record.reason or "")
+    # notification
+    [end] = [n for n in rig.notes if n.kind.startswith("mission_") and n.kind != "mission_started"]
+    assert end.kind == "mission_partial"
+    assert end.detail["vehicles"]["MAROB"] == {"outcome": "ABORTED", "done": 0, "tasks": 3}
+    # graph
+    assert _graph_outcomes(rig, "relay") == {
+        ("MissionPartial", "MAROB", "PlanAborted", 0, 3),
+        ("MissionPartial", "NTNU", "PlanCompleted", 3, 3),
+    }
+
+
+def test_every_vehicle_aborted_one_by_one_ends_aborted_and_a_failure_ends_failed(rig: Rig) -> None:
+    rig.manager.start_mission(RELAY, FLEET)
+    rig.bus.pump()
+    rig.manager.abort("relay", "MAROB")
+    rig.manager.abort("relay", "NTNU")
+    assert rig.manager.missions["relay"].state is MissionState.ABORTED
+    assert rig.kinds()[-1] == "mission_aborted"
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    rig.fleet.report("PORTO1", "FAILED")
+    rig.manager.reassign("fig4", "PORTO1", decline=True)  # its work stays undone
+    run_to_end(rig, "fig4")
+    fig4 = rig.manager.status("fig4")[0]
+    assert fig4["state"] == "FAILED"
+    assert {c: v["outcome"] for c, v in fig4["vehicles"].items()} == {
+        "NTNU": "COMPLETED",
+        "PORTO1": "FAILED",
+        "PORTO2": "COMPLETED",
+    }
+
+
+def test_a_whole_mission_abort_reports_each_vehicles_outcome(rig: Rig) -> None:
+    rig.manager.start_mission(RELAY, FLEET)
+    rig.bus.pump()
+    rig.manager.abort("relay")
+    [end] = [n for n in rig.notes if n.kind == "mission_aborted"]
+    assert end.detail["reason"] == "operator" and end.detail["state"] == "ABORTED"
+    assert set(end.detail["vehicles"]) == {"MAROB", "NTNU"}
+    assert all(v["outcome"] == "ABORTED" for v in end.detail["vehicles"].values())
+    assert ("MissionAborted", "NTNU", "PlanAborted", 0, 3) in _graph_outcomes(rig, "relay")

@@ -330,7 +330,9 @@ def test_drop_policy_starts_without_the_silent_vehicle(dropping: Rig) -> None:
         if not rt.state.is_active:
             break
         rig.fleet.report("NTNU", "COMPLETED")
-    assert rt.state is MissionState.COMPLETED
+    # MAROB's actions were never done: PARTIAL, MAROB DROPPED (issue 13.3; it used to end COMPLETED).
+    assert rt.state is MissionState.PARTIAL
+    assert rt.outcome is not None and "MAROB DROPPED (0/0 tasks)" in rt.outcome.summary()
 
 
 def test_drop_policy_refuses_when_no_vehicle_is_available(dropping: Rig) -> None:
