@@ -13,7 +13,9 @@ How a change is written into the plan (docs/adaptation.md):
 * A reassignment copies each remaining high-level action of the vehicle that failed (its undone steps
   too, when the new vehicle needs the decomposition) to the new vehicle, after that vehicle's own
   actions; each copy ``prov:wasDerivedFrom`` the action it takes over, and the original keeps its
-  record (FAILED, ABORTED or SKIPPED by the vehicle that had it).
+  record (FAILED, ABORTED or SKIPPED by the vehicle that had it). A copy is named after its original
+  and its new vehicle (``…/a3`` → ``…/a3-copy-NTNU``, then ``…/a3-copy-NTNU-2`` if taken) and labelled
+  ``rdfs:label "copy of a3"``, so that every listing can say what it is (:func:`copy_label`).
 * An insert adds the operator's actions after a given high-level action of one vehicle; a replace
   withdraws one and inserts its revision (``prov:wasRevisionOf``); a skip withdraws one.
 
@@ -27,10 +29,11 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any, Literal
+from urllib.parse import quote
 
 from rdflib import BNode, Graph, URIRef
 from rdflib import Literal as RdfLiteral
-from rdflib.namespace import PROV, RDF, XSD
+from rdflib.namespace import PROV, RDF, RDFS, XSD
 from rdflib.term import Node
 
 from mtrr_kg import vocab
@@ -42,6 +45,7 @@ __all__ = [
     "EDIT_KINDS",
     "PlanChange",
     "apply_to_graph",
+    "copy_label",
     "edit_change",
     "from_ntriples",
     "reassignment_change",
@@ -53,9 +57,10 @@ Triple = tuple[Node, Node, Node]
 EditKind = Literal["insert", "replace", "skip"]
 EDIT_KINDS: tuple[str, ...] = ("insert", "replace", "skip")
 
-#: Properties of an action that a copy does not take over: they say who does it, when, and from where.
+#: Properties of an action that a copy does not take over: they say who does it, when, and from where
+#: (and its label: a copy gets its own, "copy of …").
 _NOT_COPIED = {vocab.assignedTo, vocab.sequence, vocab.parentAction, PROV.wasGeneratedBy, PROV.wasDerivedFrom}
-_NOT_COPIED |= {PROV.wasInvalidatedBy, PROV.wasRevisionOf}
+_NOT_COPIED |= {PROV.wasInvalidatedBy, PROV.wasRevisionOf, RDFS.label}
 
 
 @dataclass(frozen=True)
@@ -120,6 +125,34 @@ def change_node(mission_id: str, number: int) -> URIRef:
 
 def _copy_iri(mission_id: str, number: int, index: int) -> URIRef:
     return vocab.data_iri("change", mission_id, str(number), "action", str(index))
+
+
+#: Longest copy IRI made from its original's (the history's IRI column holds 500 characters).
+_MAX_COPY_IRI = 500
+
+
+def local_name(iri: str) -> str:
+    """The last segment of an IRI (after ``#`` or the last ``/``): ``…/fig4/porto1-h1`` → ``porto1-h1``."""
+    return iri.rsplit("#", 1)[-1].rsplit("/", 1)[-1] or iri
+
+
+def copy_label(original: str) -> str:
+    """What a listing says of a copy of ``original``: ``copy of porto1-h1``."""
+    return f"copy of {local_name(original)}"
+
+
+def _readable_copy_iri(original: URIRef, codename: str, taken: set[URIRef], plan: Graph) -> URIRef | None:
+    """``<original>-copy-<codename>`` (``-2``, ``-3``… when that name is already used in the plan or by
+    this change); None when the original's IRI is too long to extend."""
+    base = f"{original}-copy-{quote(codename, safe='-._~')}"
+    for n in range(1, 1000):
+        candidate = URIRef(base if n == 1 else f"{base}-{n}")
+        if len(candidate) > _MAX_COPY_IRI:
+            return None
+        used = (candidate, None, None) in plan or (None, None, candidate) in plan
+        if not used and candidate not in taken:
+            return candidate
+    return None
 
 
 def _max_sequence(plan: Graph, vehicle: URIRef, level_class: URIRef) -> int:
@@ -195,13 +228,15 @@ def reassignment_change(
     time: datetime,
     reason: str,
     trigger: str | None = None,
+    target_codename: str | None = None,
 ) -> PlanChange:
     """Copy remaining work of vehicle ``source`` to vehicle ``target``.
 
     ``units`` are ``(high-level action, undone low-level steps)`` pairs in the order the source had
     them; ``level`` is the level ``target`` receives: ``high`` copies each high-level action alone (the
     target plans onboard), ``low`` copies it with its undone steps (the target needs the
-    decomposition). Copies go after the target's own actions, in the same order.
+    decomposition). Copies go after the target's own actions, in the same order, each named after
+    its original and ``target_codename`` (default: the target IRI's last segment) and labelled.
     """
     node = change_node(mission_id, number)
     plan_node = _plan_node(plan, mission_iri)
@@ -215,8 +250,11 @@ def reassignment_change(
     created: list[URIRef] = []
     copies: dict[str, str] = {}
 
+    codename = target_codename or local_name(target)
+
     def copy(original: URIRef, seq: int, parent: URIRef | None) -> URIRef:
-        new = _copy_iri(mission_id, number, len(created) + 1)
+        readable = _readable_copy_iri(original, codename, set(created), plan)
+        new = readable if readable is not None else _copy_iri(mission_id, number, len(created) + 1)
         created.append(new)
         copies[str(original)] = str(new)
         for p, o in plan.predicate_objects(original):
@@ -224,6 +262,7 @@ def reassignment_change(
                 added.append((new, p, o))
         added.extend(
             [
+                (new, RDFS.label, RdfLiteral(copy_label(str(original)))),
                 (plan_node, vocab.hasAction, new),
                 (new, vocab.assignedTo, vehicle),
                 (new, vocab.sequence, RdfLiteral(seq)),
@@ -250,6 +289,7 @@ def reassignment_change(
         "reason": reason,
         "trigger": trigger,
         "copies": copies,
+        "labels": {c: copy_label(o) for o, c in copies.items()},  # copy → "copy of …"
     }
     return PlanChange(
         mission_id,

@@ -179,6 +179,8 @@ class MissionRuntime:
                     "level": vv.level,
                     "plan": vv.plan_state,
                     "current": (cur.task if (cur := vv.current()) else None),
+                    # What a reassigned copy is ("copy of a3": mtrr_kg/adaptation.py), else None.
+                    "current_label": _label(self.plan, cur.task) if cur else None,
                     "done": sum(1 for s in vv.states.values() if s is TaskState.COMPLETED),
                     "tasks": len(vv.tasks),
                     **({"outcome": outcomes[vv.codename]["outcome"]} if vv.codename in outcomes else {}),
@@ -1645,6 +1647,7 @@ class MissionManager:
                 time=self.clock(),
                 reason=proposal.reason,
                 trigger=proposal.trigger,
+                target_codename=rt.vehicles[best].codename,
             )
             changed = self._validate_change(rt, change)
             if proposal.lost:
@@ -2257,6 +2260,11 @@ def _decide(rt: MissionRuntime, vv: VirtualVehicle, task: Task, status: TaskStat
     if status is TaskStatus.FAILED:
         return _Decision(True, None, TaskState.FAILED, PlanState.FAILED)
     return _Decision(True, None, TaskState.ABORTED, PlanState.ABORTED)
+
+
+def _label(plan: Graph, iri: str) -> str | None:
+    label = plan.value(URIRef(iri), vocab.RDFS.label)
+    return None if label is None else str(label)
 
 
 def _add_vehicle_classes(descriptions: Graph, source: Graph) -> None:

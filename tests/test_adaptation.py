@@ -604,3 +604,52 @@ def test_availability_survives_a_restart(make_rig: Callable[[Adaptation], Rig]) 
     m.tick()
     assert {r["codename"]: r["availability"] for r in m.fleet_list()}["NTNU"] != "available"
     assert [n.vehicle for n in rig.of("vehicle_stale")] == ["NTNU"]
+
+
+# ---------------------------------------------------------------- readable copies (issue 13.14)
+def test_reassigned_copies_are_named_after_their_original_and_say_so_where_listed(
+    make_rig: Callable[[Adaptation], Rig],
+) -> None:
+    rig = make_rig("auto")
+    assert rig.manager.start_mission(FIG4, FLEET).accepted
+    rig.bus.pump()
+    rig.finish("NTNU")
+    rig.fleet.report("PORTO1", "FAILED")
+    copies = rig.of("reassigned")[0].detail["copies"]
+    assert copies == {M4 + f"porto1-h{i}": M4 + f"porto1-h{i}-copy-NTNU" for i in (1, 2, 3)}
+    assert rig.of("reassigned")[0].detail["labels"][M4 + "porto1-h1-copy-NTNU"] == "copy of porto1-h1"
+    # mission status
+    ntnu = rig.manager.status("fig4")[0]["vehicles"]["NTNU"]
+    assert ntnu["current"] == M4 + "porto1-h1-copy-NTNU" and ntnu["current_label"] == "copy of porto1-h1"
+    # the graph's listings
+    rig.manager.writer.flush()
+    rows = run_select(rig.graph, "analyst/tasks-by-status", missionId=Literal("fig4"))
+    labels = {str(r["action"]): str(r["label"]) for r in rows if "label" in r}
+    assert labels == {c: "copy of " + o.rsplit("/", 1)[-1] for o, c in copies.items()}
+    rows = run_select(rig.graph, "analyst/plan-changes", missionId=Literal("fig4"))
+    assert {str(r["label"]) for r in rows if "label" in r} == {f"copy of porto1-h{i}" for i in (1, 2, 3)}
+
+
+def test_a_copy_name_already_taken_gets_a_number() -> None:
+    from mtrr_kg.adaptation import apply_to_graph, reassignment_change
+
+    plan = Graph().parse(FIG4)
+    made = []
+    for number in (1, 2):
+        change = reassignment_change(
+            plan,
+            mission_id="fig4",
+            mission_iri=M4 + "mission",
+            number=number,
+            source=F + "PORTO1",
+            target=F + "PORTO2",
+            level="high",
+            units=[(M4 + "porto1-h1", ())],
+            agent="operator",
+            policy="notify",
+            time=datetime(2026, 12, 12, 10, 0, tzinfo=UTC),
+            reason="test",
+        )
+        apply_to_graph(plan, change.removed, change.added)
+        made += list(change.detail["copies"].values())
+    assert made == [M4 + "porto1-h1-copy-PORTO2", M4 + "porto1-h1-copy-PORTO2-2"]

@@ -57,6 +57,7 @@ def _show(reply: Reply, as_json: bool) -> None:
                 click.echo(
                     f"  {codename:<10} {v['level']:<4} {v['plan']:<9} {v['done']}/{v['tasks']} done"
                     + (f", current {v['current']}" if v["current"] else "")
+                    + (f" ({v['current_label']})" if v.get("current_label") else "")
                 )
     if not reply.ok:
         if not as_json:
@@ -184,6 +185,9 @@ def reassign(
         for change in reply.result.get("changes", []):
             n = len(change.get("copies", {}))
             click.echo(f"change {change['number']}: {n} action(s) of {vehicle} reassigned to {change['to']}")
+            labels = change.get("labels", {})
+            for copy in change.get("copies", {}).values():
+                click.echo(f"  {copy}" + (f" ({labels[copy]})" if copy in labels else ""))
         if decline:
             click.echo(f"declined: the work of {vehicle} stays undone")
         if reply.result.get("pending"):
