@@ -206,6 +206,12 @@ class InferenceEngine:
         self._loaded = True
         return len(self.open)
 
+    def open_events(self, mission_id: str) -> list[InferredEvent]:
+        """The events of ``mission_id`` raised and not cleared, oldest first (``mission status``)."""
+        with self._lock:
+            mine = [e for e in self.open.values() if e.mission_id == mission_id]
+        return sorted(mine, key=lambda e: (e.time, e.cls, e.vehicle))
+
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, scopes: Iterable[MissionScope], now: datetime) -> list[EventChange]:
         """Run every rule for each mission in ``scopes`` at time ``now`` (aware); write the events

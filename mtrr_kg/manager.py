@@ -1204,11 +1204,13 @@ class MissionManager:
             return rt.summary()
 
     def status(self, mission_id: str | None = None) -> list[dict[str, Any]]:
-        """Summaries of one mission or of every mission this manager runs or ran since it started."""
+        """Summaries of one mission or of every mission this manager runs or ran since it started,
+        each with its open proposals, waiting tasks and open events (mtrr_kg/mission_status.py)."""
+        from mtrr_kg.mission_status import mission_status
+
         with self._lock:
-            if mission_id is not None:
-                return [self._runtime(mission_id).summary()]
-            return [rt.summary() for rt in self.missions.values()]
+            runtimes = [self._runtime(mission_id)] if mission_id is not None else list(self.missions.values())
+            return [mission_status(rt, self.inference.open_events(rt.mission_id)) for rt in runtimes]
 
     # ------------------------------------------------------------------ adaptation (docs/adaptation.md)
     def reassign(

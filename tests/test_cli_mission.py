@@ -1,16 +1,21 @@
-"""`mtrr mission …` against a running `mtrr serve` over a real Mosquitto, as an operator meets it:
-refusals explained as `mtrr validate` explains them (issue 13.4)."""
+"""`mtrr mission …` and `mtrr watch` against a running `mtrr serve` over a real Mosquitto, as an
+operator meets them: refusals explained as `mtrr validate` explains them (issue 13.4); a status that
+shows what is open, a live watch, and serve's log of each mission's life (issue 13.6)."""
 
 from __future__ import annotations
 
+import json
+import signal
 import subprocess
+import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import DATA, EXAMPLES
 from tests.mosquitto import mosquitto  # noqa: F401  (fixture)
-from tests.test_serve import MTRR, Serve, _env, serve  # noqa: F401  (fixture)
+from tests.test_serve import MTRR, Serve, _clients, _env, serve  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.real
 
@@ -60,3 +65,112 @@ def test_start_and_edit_refusals_explain_as_validate_does(serve: Serve, tmp_path
     edited = serve.mtrr("mission", "edit", "fig4", "NTNU", "--insert", str(insert))
     assert edited.returncode == 1
     assert expected[0] in edited.stderr, (expected[0], edited.stderr)
+
+
+def test_status_shows_what_is_open_watch_follows_and_serve_logs_each_mission(
+    serve: Serve,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    pub, _sub = _clients()
+    empty = serve.mtrr("mission", "status")
+    assert empty.returncode == 0 and empty.stdout.strip() == "no missions", empty.stdout + empty.stderr
+    watch_err = tmp_path / "watch.err"
+    watcher = subprocess.Popen(
+        [*MTRR, "watch", "--broker", serve.broker.url, "--format", "json"],
+        env=_env(serve.data),
+        stdout=subprocess.PIPE,
+        stderr=watch_err.open("wb"),
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while b"watching" not in watch_err.read_bytes():
+            assert watcher.poll() is None and time.monotonic() < deadline, watch_err.read_text()
+            time.sleep(0.1)
+        # fig4, with PORTO2's first step waiting for NTNU's first action.
+        plan = tmp_path / "fig4-waits.ttl"
+        plan.write_text(
+            (EXAMPLES / "plan-fig4.ttl").read_text()
+            + f"\n<{FIG4}porto2-l1> <https://w3id.org/mtrr#dependsOn> "
+            f"<{FIG4}ntnu-h1> .\n"
+        )
+        assert serve.mtrr("mission", "start", str(plan), "--fleet", FLEET).returncode == 0
+        too_deep = str(DATA / "plans" / "too-deep.ttl")
+        assert serve.mtrr("mission", "start", too_deep, "--fleet", FLEET).returncode == 1
+        failed = {
+            "vehicle": "PORTO1",
+            "mission": "fig4",
+            "task": FIG4 + "porto1-l1",
+            "status": "FAILED",
+            "time": datetime.now(UTC).isoformat().replace("+00:00", "Z"),
+            "msg_id": "porto1-failed-1",
+        }
+        host, port = serve.broker.host, str(serve.broker.port)
+        out = subprocess.run(
+            [
+                pub,
+                "-h",
+                host,
+                "-p",
+                port,
+                "-t",
+                "mtrr/vehicles/PORTO1/task_status",
+                "-q",
+                "1",
+                "-m",
+                json.dumps(failed),
+            ],
+            capture_output=True,
+            timeout=30,
+        )
+        assert out.returncode == 0, out.stderr
+        # The rules run once a second: the failure becomes an open VehicleUnableToFulfill event.
+        deadline = time.monotonic() + 20
+        while True:
+            status = serve.mtrr("mission", "status", "fig4")
+            if "open event: VehicleUnableToFulfill" in status.stdout or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
+        text = status.stdout
+        assert "open event: VehicleUnableToFulfill (critical) PORTO1" in text, text
+        assert "proposed for reassignment: the work of PORTO1" in text, text
+        assert "accept: mtrr mission reassign fig4 PORTO1 --to VEHICLE" in text, text
+        assert f"waiting: {FIG4}porto2-l1 (PORTO2) for {FIG4}ntnu-h1" in text, text
+        as_json = json.loads(serve.mtrr("mission", "status", "fig4", "--json").stdout)
+        [m] = as_json["result"]["missions"]
+        assert [p["vehicle"] for p in m["proposals"]] == ["PORTO1"]
+        assert m["waiting"] == [
+            {"task": FIG4 + "porto2-l1", "vehicle": "PORTO2", "depends_on": [FIG4 + "ntnu-h1"]}
+        ]
+        assert [e["class"] for e in m["events"]] == ["VehicleUnableToFulfill"]
+        assert serve.mtrr("mission", "pause", "fig4").returncode == 0
+        assert serve.mtrr("mission", "abort", "fig4").returncode == 0
+        time.sleep(1.0)  # let the last notifications reach the watcher
+    finally:
+        watcher.send_signal(signal.SIGTERM)
+        lines, _ = watcher.communicate(timeout=30)
+    assert watcher.returncode == 0, watch_err.read_text()
+    seen = [json.loads(line) for line in lines.splitlines()]  # one JSON object per line
+    kinds = [n["kind"] for n in seen]
+    for kind in (
+        "mission_started",
+        "mission_refused",
+        "task_failed",
+        "reassignment_proposed",
+        "event_inferred",
+        "mission_paused",
+        "mission_aborted",
+    ):
+        assert kind in kinds, (kind, kinds)
+    assert serve.stop() == 0
+    log = serve.log.read_text()
+    mission_log = [line for line in log.splitlines() if " INFO mtrr.missions: " in line]
+    for kind in (
+        "mission_started mission fig4",
+        "mission_refused mission too-deep",
+        "mission_paused mission fig4",
+    ):
+        assert any(kind in line for line in mission_log), (kind, mission_log)
+    assert any("mission_aborted mission fig4: aborted (operator)" in line for line in mission_log), (
+        mission_log
+    )

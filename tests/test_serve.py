@@ -27,6 +27,8 @@ MTRR = [sys.executable, "-m", "mtrr_kg"]
 def _env(data: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("MTRR_")}
     env["MTRR_DATA"] = str(data)
+    # Never the shared default HTTP port 8080 (conftest sets MTRR_HTTP; the filter above dropped it).
+    env["MTRR_HTTP"] = os.environ.get("MTRR_HTTP", "127.0.0.1:0")
     env["PYTHONPATH"] = str(REPO)
     return env
 

@@ -29,6 +29,7 @@ _COMMAND_MODULES = (
     "query",
     "kg",
     "events",
+    "watch",
     "report",
     "serve",
     "sim",

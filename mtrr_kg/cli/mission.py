@@ -12,6 +12,7 @@ import click
 
 from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
 from mtrr_kg.cli.options import broker_options
+from mtrr_kg.cli.status_view import mission_lines
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
 from mtrr_kg.operator import OperatorClient
@@ -51,14 +52,11 @@ def _show(reply: Reply, as_json: bool) -> None:
         result = dict(reply.result)
         if "explanation" in result:
             click.echo(result["explanation"])
+        if result.get("missions") == []:
+            click.echo("no missions")
         for m in result.get("missions", [result] if "state" in result else []):
-            click.echo(f"mission {m['mission']}: {m['state']} ({m['mode']} mode)")
-            for codename, v in sorted(m["vehicles"].items()):
-                click.echo(
-                    f"  {codename:<10} {v['level']:<4} {v['plan']:<9} {v['done']}/{v['tasks']} done"
-                    + (f", current {v['current']}" if v["current"] else "")
-                    + (f" ({v['current_label']})" if v.get("current_label") else "")
-                )
+            for line in mission_lines(m):
+                click.echo(line)
     if not reply.ok:
         if not as_json:
             click.echo(f"mtrr: error: {reply.error}", err=True)
@@ -110,7 +108,9 @@ def start(
 @_json
 @handle_errors
 def status(mission: str | None, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
-    """Show one mission, or every mission of the running manager."""
+    """Show one mission, or every mission of the running manager: each vehicle's progress, the
+    outcome once over, open reassignment proposals, tasks waiting on a dependency and open inferred
+    events ("no missions" when it runs none)."""
     _show(_send(broker, username, timeout, "status", mission), as_json)
 
 

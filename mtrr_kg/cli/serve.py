@@ -17,6 +17,7 @@ from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import MtrrError
+from mtrr_kg.notifications import mission_logger
 
 
 class JsonFormatter(logging.Formatter):
@@ -252,6 +253,8 @@ def command(
     station.manager.set_limits(
         limits.Limits(max_message_bytes, max_plan_bytes, max_report_rate, report_burst)
     )
+    # Each mission start, refusal, pause, abort and end at INFO (restores happened during the open).
+    station.manager.observe(mission_logger(logging.getLogger("mtrr.missions")))
     web = None
     if web_settings is not None:
         from mtrr_kg import config
