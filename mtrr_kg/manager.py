@@ -2123,13 +2123,17 @@ class MissionManager:
         vehicles = []
         for vv in rt.vehicles.values():
             out: Outcome
-            if vv.plan_state == PlanState.COMPLETED:
+            done = sum(1 for s in vv.states.values() if s is TaskState.COMPLETED)
+            if vv.plan_state == PlanState.COMPLETED and done == len(vv.tasks):
                 out = "COMPLETED"
             elif self._recovered(rt, vv):
                 out = "RECOVERED"
+            elif vv.plan_state == PlanState.COMPLETED:
+                # Every task final but not all done: a plan rebuilt after a restart from SKIPPED
+                # tasks (a vehicle dropped at the start, or aborted before its first dispatch).
+                out = "ABORTED" if done else "DROPPED"
             else:  # a plan still running when the whole mission is aborted ends ABORTED
                 out = "FAILED" if vv.plan_state == PlanState.FAILED else "ABORTED"
-            done = sum(1 for s in vv.states.values() if s is TaskState.COMPLETED)
             vehicles.append(VehicleOutcome(vv.codename, vv.vehicle.iri, out, done, len(vv.tasks)))
         for iri in rt.mission.vehicles:
             if iri not in rt.vehicles:  # dropped at the start: unavailable (docs/fleet.md)

@@ -411,3 +411,26 @@ def test_a_dropped_vehicle_gets_nothing_after_a_restart(dropping: Rig) -> None:
     assert rig.fleet["MAROB"].tasks == []
     marob = restarted.missions["relay"].by_codename("MAROB")
     assert marob is not None and marob.finished and marob.current() is None
+
+
+def test_a_vehicle_dropped_at_the_start_stays_dropped_after_a_restart(dropping: Rig) -> None:
+    rig = dropping
+    rig.fleet.state("NTNU")
+    rig.manager.start_mission(RELAY)
+    rig.clock.advance(5)
+    rig.manager.tick()
+    rig.bus.pump()
+    rig.fleet.report("NTNU", "COMPLETED")
+    rig.manager.detach()  # a restart: MAROB's SKIPPED actions come back as a plan with nothing left
+    m = MissionManager(rig.graph, rig.history, rig.bus, clock=rig.clock)
+    m.attach()
+    m.restore()
+    rig.manager = m
+    rig.bus.pump()
+    rt = m.missions["relay"]
+    for _ in range(20):
+        if not rt.state.is_active:
+            break
+        rig.fleet.report("NTNU", "COMPLETED")
+    assert rt.state is MissionState.PARTIAL
+    assert rt.summary()["vehicles"]["MAROB"]["outcome"] == "DROPPED"
