@@ -60,7 +60,7 @@ from mtrr_kg.model import (
     TaskStatusReport,
     Vehicle,
 )
-from mtrr_kg.outcome import MissionOutcome, Outcome, VehicleOutcome
+from mtrr_kg.outcome import MissionOutcome, VehicleOutcome, vehicle_outcome
 from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
 from mtrr_kg.queries import load_query, run_select, run_update
 from mtrr_kg.reasoning import vehicle_classes
@@ -2118,23 +2118,9 @@ class MissionManager:
         self._infer_guarded()
 
     def _outcome(self, rt: MissionRuntime, *, aborted: bool = False) -> MissionOutcome:
-        """Each vehicle's outcome (its plan's end, RECOVERED when reassigned copies did the rest,
-        DROPPED when left out at the start) and the mission's final state."""
-        vehicles = []
-        for vv in rt.vehicles.values():
-            out: Outcome
-            done = sum(1 for s in vv.states.values() if s is TaskState.COMPLETED)
-            if vv.plan_state == PlanState.COMPLETED and done == len(vv.tasks):
-                out = "COMPLETED"
-            elif self._recovered(rt, vv):
-                out = "RECOVERED"
-            elif vv.plan_state == PlanState.COMPLETED:
-                # Every task final but not all done: a plan rebuilt after a restart from SKIPPED
-                # tasks (a vehicle dropped at the start, or aborted before its first dispatch).
-                out = "ABORTED" if done else "DROPPED"
-            else:  # a plan still running when the whole mission is aborted ends ABORTED
-                out = "FAILED" if vv.plan_state == PlanState.FAILED else "ABORTED"
-            vehicles.append(VehicleOutcome(vv.codename, vv.vehicle.iri, out, done, len(vv.tasks)))
+        """Each vehicle's outcome and the mission's final state (mtrr_kg/outcome.py)."""
+        recovered = functools.partial(self._recovered, rt)
+        vehicles = [vehicle_outcome(vv, functools.partial(recovered, vv)) for vv in rt.vehicles.values()]
         for iri in rt.mission.vehicles:
             if iri not in rt.vehicles:  # dropped at the start: unavailable (docs/fleet.md)
                 codename = self.fleet[iri].codename if iri in self.fleet else iri

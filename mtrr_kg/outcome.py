@@ -20,7 +20,7 @@ vehicle, :meth:`MissionOutcome.quads`).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -28,10 +28,11 @@ from rdflib import Literal as RdfLiteral
 from rdflib import URIRef
 
 from mtrr_kg import vocab
-from mtrr_kg.model import MissionState
+from mtrr_kg.fleet import PlanState, VirtualVehicle
+from mtrr_kg.model import MissionState, TaskState
 from mtrr_kg.store.base import Quad
 
-__all__ = ["MissionOutcome", "Outcome", "VehicleOutcome", "final_state"]
+__all__ = ["MissionOutcome", "Outcome", "VehicleOutcome", "final_state", "vehicle_outcome"]
 
 #: How one vehicle's plan ended (the keys of ``vocab.PLAN_OUTCOMES``).
 Outcome = Literal["COMPLETED", "RECOVERED", "FAILED", "ABORTED", "DROPPED"]
@@ -50,6 +51,24 @@ class VehicleOutcome:
 
     def text(self) -> str:
         return f"{self.codename} {self.outcome} ({self.done}/{self.tasks} tasks)"
+
+
+def vehicle_outcome(vv: VirtualVehicle, recovered: Callable[[], bool]) -> VehicleOutcome:
+    """The outcome of ``vv``'s plan; ``recovered()`` says whether every action it left undone was
+    completed by the vehicles it was reassigned to (asked only for a plan not completed)."""
+    out: Outcome
+    done = sum(1 for s in vv.states.values() if s is TaskState.COMPLETED)
+    if vv.plan_state == PlanState.COMPLETED and done == len(vv.tasks):
+        out = "COMPLETED"
+    elif recovered():
+        out = "RECOVERED"
+    elif vv.plan_state == PlanState.COMPLETED:
+        # Every task final but not all done: a plan rebuilt after a restart from SKIPPED tasks (a
+        # vehicle dropped at the start, or aborted before its first dispatch).
+        out = "ABORTED" if done else "DROPPED"
+    else:  # a plan still running when the whole mission is aborted ends ABORTED
+        out = "FAILED" if vv.plan_state == PlanState.FAILED else "ABORTED"
+    return VehicleOutcome(vv.codename, vv.vehicle.iri, out, done, len(vv.tasks))
 
 
 def final_state(outcomes: Iterable[Outcome]) -> MissionState:
