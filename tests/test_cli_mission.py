@@ -8,13 +8,14 @@ import json
 import signal
 import subprocess
 import time
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
 
+from mtrr_kg.store.history import History
 from tests.conftest import DATA, EXAMPLES
-from tests.mosquitto import mosquitto  # noqa: F401  (fixture)
+from tests.mosquitto import Broker, mosquitto  # noqa: F401  (fixture)
 from tests.test_serve import MTRR, Serve, _clients, _env, serve  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.real
@@ -174,3 +175,46 @@ def test_status_shows_what_is_open_watch_follows_and_serve_logs_each_mission(
     assert any("mission_aborted mission fig4: aborted (operator)" in line for line in mission_log), (
         mission_log
     )
+
+
+def test_serve_clock_tolerance_flags_and_refuses_a_vector_stamped_ahead(
+    mosquitto: Broker,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    pub, _sub = _clients()
+    s = Serve(mosquitto, tmp_path / "data", "--no-check-availability", "--clock-tolerance", "5")
+    try:
+        assert s.mtrr("fleet", "load", FLEET).returncode == 0  # NTNU is a registered vehicle
+        ahead = datetime.now(UTC) + timedelta(seconds=15)  # accepted by the default 30 s, not by 5 s
+        vector = {
+            "vehicle": "NTNU",
+            "time": ahead.isoformat().replace("+00:00", "Z"),
+            "lat": 63.44,
+            "lon": 10.35,
+            "depth": 5.0,
+            "altitude": 20.0,
+            "speed": 1.0,
+            "heading": 90.0,
+            "msg_id": "ahead-1",
+        }
+        host, port = mosquitto.host, str(mosquitto.port)
+        topic = "mtrr/vehicles/NTNU/state"
+        out = subprocess.run(
+            [pub, "-h", host, "-p", port, "-t", topic, "-q", "1", "-m", json.dumps(vector)],
+            capture_output=True,
+            timeout=30,
+        )
+        assert out.returncode == 0, out.stderr
+        deadline = time.monotonic() + 20
+        while "ahead of the manager's clock" not in s.log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert "ahead of the manager's clock (tolerance 5 s)" in s.log.read_text()
+        assert s.stop() == 0
+    finally:
+        if s.proc.poll() is None:
+            s.proc.kill()
+            s.proc.wait()
+    with History(f"sqlite:///{s.data / 'history.sqlite'}") as history:
+        assert history.count("state_vectors") == 0
+        skew = [n for n in history.notifications() if n.kind == "clock_skew"]
+    assert len(skew) == 1 and skew[0].vehicle == "NTNU" and skew[0].detail["tolerance_s"] == 5.0

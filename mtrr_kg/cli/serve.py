@@ -15,6 +15,7 @@ import click
 from mtrr_kg import limits
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
+from mtrr_kg.clock import DEFAULT_FUTURE_TOLERANCE, FutureStamps
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import MtrrError
 from mtrr_kg.notifications import mission_logger
@@ -138,6 +139,15 @@ def setup_logging(fmt: str, level: str) -> None:
     help="Reports a vehicle may send at once above the rate [MTRR_REPORT_BURST].",
 )
 @click.option(
+    "--clock-tolerance",
+    type=click.FloatRange(min=0),
+    default=DEFAULT_FUTURE_TOLERANCE,
+    show_default=True,
+    envvar="MTRR_CLOCK_TOLERANCE",
+    help="Seconds a report's time may lie ahead of this manager's clock; beyond, it is flagged "
+    "(clock_skew) and a state vector is refused [MTRR_CLOCK_TOLERANCE].",
+)
+@click.option(
     "--adaptation",
     type=click.Choice(["notify", "auto", "off"]),
     default="notify",
@@ -186,6 +196,7 @@ def command(
     max_plan_bytes: int,
     max_report_rate: float,
     report_burst: int,
+    clock_tolerance: float,
     adaptation: str,
     http: str,
     no_http: bool,
@@ -253,6 +264,7 @@ def command(
     station.manager.set_limits(
         limits.Limits(max_message_bytes, max_plan_bytes, max_report_rate, report_burst)
     )
+    station.manager.future_stamps = FutureStamps(clock_tolerance)
     # Each mission start, refusal, pause, abort and end at INFO (restores happened during the open).
     station.manager.observe(mission_logger(logging.getLogger("mtrr.missions")))
     web = None
