@@ -63,7 +63,7 @@ def _echo_new(fleet: SimFleet, start: int) -> int:
     default=1.0,
     show_default=True,
     type=click.FloatRange(min=0, min_open=True),
-    help="Simulated seconds per real second.",
+    help="Simulated seconds per real second (reports are stamped with the wall clock when sent).",
 )
 @click.option(
     "--rate",
