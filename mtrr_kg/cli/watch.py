@@ -22,7 +22,7 @@ from mtrr_kg.notifications import one_line
 
 @click.command("watch")
 @broker_options
-@click.option("--mission", help="Only this mission's notifications (and those of no mission: none).")
+@click.option("--mission", help="Only the notifications about this mission.")
 @click.option(
     "--format",
     "output_format",
