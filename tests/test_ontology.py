@@ -134,6 +134,19 @@ def _written_by_the_store() -> Graph:
     written = Graph()
     for s, p, o, _ in Dataset().parse(data=nquads, format="nquads").quads():
         written.add((s, p, o))
+    # A finished mission's outcome (mtrr_kg/outcome.py), with both ends of the mission.
+    from mtrr_kg.outcome import MissionOutcome, VehicleOutcome
+
+    outcome = MissionOutcome.judge(
+        "fig4",
+        [
+            VehicleOutcome("NTNU", vehicle, "COMPLETED", 3, 3),
+            VehicleOutcome("MAROB", vehicle[:-4] + "MAROB", "ABORTED", 0, 2),
+        ],
+    )
+    for s, p, o, _ in outcome.quads(mission):
+        written.add((s, p, o))
+    written.add((URIRef(mission), vocab.missionState, vocab.MISSION_STATES[outcome.state.value]))
     return written
 
 
