@@ -1994,8 +1994,10 @@ class MissionManager:
         return changes
 
     def _scopes(self) -> list[MissionScope]:
-        # Silence is measured from arrival on this manager's clock (the registry's last seen), never
-        # from the vehicles' own stamps: a skewed vehicle clock neither delays nor hastens LostContact.
+        # Silence is measured from arrival on this manager's clock (the registry), never from the
+        # vehicles' own stamps: a skewed vehicle clock neither delays nor hastens LostContact. A
+        # vehicle not heard since a restart counts from the first evaluation (its remembered last
+        # seen is a vehicle stamp: an hour-slow clock would make it look lost at once).
         contacts = self.registry.contacts
         return [
             MissionScope(
@@ -2005,7 +2007,7 @@ class MissionManager:
                 heard={
                     iri: seen
                     for iri, vv in rt.vehicles.items()
-                    if (c := contacts.get(vv.codename)) is not None and (seen := c.last_seen) is not None
+                    if (c := contacts.get(vv.codename)) is not None and (seen := c.arrived) is not None
                 },
             )
             for rt in self.missions.values()

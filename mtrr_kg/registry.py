@@ -81,6 +81,9 @@ class Contact:
     codename: str
     state: Availability = Availability.STALE
     last_seen: datetime | None = None  # manager time of the last message from the vehicle
+    #: Manager time of the last message that arrived in this run (``seen``), None when only
+    #: remembered from a previous run: LostContact counts silence from arrivals it observed.
+    arrived: datetime | None = None
     asked_at: datetime | None = None  # an outstanding REPORT_STATE request, if any
 
 
@@ -142,7 +145,7 @@ class AvailabilityTracker:
         """A message from ``codename`` arrived at ``now``: it is available. Returns the transition,
         or None when it was available already."""
         c = self.contact(codename)
-        c.last_seen = now
+        c.last_seen = c.arrived = now
         c.asked_at = None
         return self._move(c, Availability.AVAILABLE)
 

@@ -414,3 +414,14 @@ def test_a_vector_stamped_in_2099_is_refused_counted_and_pins_nothing(rig: Rig) 
     rig.wait(130)  # and its silence is measured as anyone's
     rig.manager.infer()
     assert rig.kinds("LostContact") == ["event_inferred"]
+
+
+def test_after_a_restart_a_slow_vehicle_clock_does_not_make_it_lost_at_once(rig: Rig) -> None:
+    rig.state(time=protocol.format_time(rig.clock.now - timedelta(hours=1)))  # an hour-slow clock
+    rig.wait(10)
+    manager = rig.restart()  # availability is seeded from that stamp: it is not an arrival
+    manager.infer()
+    assert rig.kinds("LostContact") == []
+    rig.wait(130)  # silent for a timeout after the restart: lost
+    manager.infer()
+    assert rig.kinds("LostContact") == ["event_inferred"]
