@@ -245,3 +245,10 @@ adaptationPolicy = MTRR.adaptationPolicy
 reason = MTRR.reason
 ManagerAgent = MTRR.Manager
 OperatorAgent = MTRR.Operator
+
+# --- Added with plan interchange (issue 17): imported plans. Append-only block. ---
+duration = MTRR.duration
+needsCapability = MTRR.needsCapability
+PlanImport = MTRR.PlanImport
+fileName = MTRR.fileName
+sha256 = MTRR.sha256
