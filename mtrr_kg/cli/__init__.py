@@ -21,7 +21,8 @@ def main() -> None:
     """mtrr-kg: a knowledge-graph-first mission manager for cooperative autonomous vehicles."""
 
 
-# Command modules, in help order. Each has a top-level ``command`` (a click command or group).
+# Command modules, in help order. Each has a top-level ``command`` (a click command or group), or
+# ``commands``, a tuple of them.
 _COMMAND_MODULES = (
     "validate",
     "mission",
@@ -33,9 +34,12 @@ _COMMAND_MODULES = (
     "serve",
     "sim",
     "demo",
+    "interchange",
 )
 
 for _name in _COMMAND_MODULES:
     _module_name = f"mtrr_kg.cli.{_name}"
     if importlib.util.find_spec(_module_name) is not None:
-        main.add_command(importlib.import_module(_module_name).command)
+        _module = importlib.import_module(_module_name)
+        for _command in getattr(_module, "commands", None) or (_module.command,):
+            main.add_command(_command)

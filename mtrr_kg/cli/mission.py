@@ -14,6 +14,7 @@ from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
 from mtrr_kg.cli.options import broker_options
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
+from mtrr_kg.interchange import fleet_codenames, import_plan, is_foreign_plan
 from mtrr_kg.operator import OperatorClient
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import Reply
@@ -81,6 +82,13 @@ def command() -> None:
     "--fleet", type=click.Path(dir_okay=False), help="Fleet description (Turtle) of the plan's vehicles."
 )
 @click.option(
+    "--vehicle",
+    "vehicles",
+    multiple=True,
+    help="For a QGroundControl .plan: the vehicle's codename; for a Neptus .nmisz/.nmis: "
+    "NEPTUS_ID=CODENAME (repeatable). The file is converted (docs/interchange.md), then validated.",
+)
+@click.option(
     "--mode",
     type=click.Choice(["task", "full"]),
     default="task",
@@ -92,10 +100,38 @@ def command() -> None:
 @_json
 @handle_errors
 def start(
-    plan: str, fleet: str | None, mode: str, broker: str, username: str | None, timeout: float, as_json: bool
+    plan: str,
+    fleet: str | None,
+    vehicles: tuple[str, ...],
+    mode: str,
+    broker: str,
+    username: str | None,
+    timeout: float,
+    as_json: bool,
 ) -> None:
-    """Validate PLAN and start it. Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
-    args: dict[str, Any] = {"plan": _read(plan), "mode": mode}
+    """Validate PLAN (Turtle, or a QGroundControl .plan / Neptus .nmisz with --vehicle) and start it.
+    Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
+    if is_foreign_plan(plan):
+        if not vehicles:
+            raise click.UsageError("a QGroundControl or Neptus plan needs --vehicle (docs/interchange.md)")
+        # Vehicle IRIs come from --fleet, else from the running manager's registry.
+        known = (
+            fleet_codenames(read_rdf(Path(fleet)))
+            if fleet
+            else {
+                str(row["codename"]): str(row["iri"])
+                for row in _send(broker, username, timeout, "fleet_list", None).result.get("vehicles", [])
+            }
+        )
+        result = import_plan(Path(plan), vehicles=list(vehicles), fleet=known)
+        for note in result.notes:
+            click.echo(f"mtrr: note: {note}", err=True)
+        text = result.graph.serialize(format="turtle")
+    elif vehicles:
+        raise click.UsageError("--vehicle goes with a QGroundControl (.plan) or Neptus (.nmisz, .nmis) plan")
+    else:
+        text = _read(plan)
+    args: dict[str, Any] = {"plan": text, "mode": mode}
     if fleet:
         args["fleet"] = _read(fleet)
     reply = _send(broker, username, timeout, "start", None, **args)

@@ -12,8 +12,8 @@ receives the steps):
 - a survey is a ``SURVEY`` leg over its polygon, its steps ``GOTO_WAYPOINT`` (to a row's start) and
   ``FOLLOW_ROW`` (along the row, to its end).
 
-Sensors the source switches on become ``mtrr:needsCapability`` on the leg and its steps, so the
-shapes check that the assignee carries them.
+Sensors the source switches on become ``mtrr:needsCapability`` on the leg (its steps are parts of
+it), so the shapes check that the assignee carries them whichever level it receives.
 """
 
 from __future__ import annotations
@@ -245,7 +245,5 @@ def build_plan_graph(plan: ImportedPlan, vehicles: Mapping[str, URIRef]) -> Grap
                 g.add((low, V.parentAction, high))
                 _geometry(g, low, V.target, step.at.wkt())
                 _parameters(g, low, step.speed, step.depth, step.altitude, step.duration)
-                for cap in sorted(leg.needs):
-                    g.add((low, V.needsCapability, V.MTRR[cap]))
     add_provenance(g, plan_node, plan.provenance)
     return g

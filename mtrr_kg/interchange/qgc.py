@@ -372,6 +372,25 @@ def _pair(p: Any, where: str) -> tuple[Any, Any]:
     return p[0], p[1]
 
 
+def _check_structure(items: list[Any], label: str) -> None:
+    """Malformed items first, so that a broken file is named as such whatever its vehicle type."""
+    for n, item in enumerate(items, start=1):
+        where = f"{label}: item {n}"
+        if not isinstance(item, dict):
+            raise InputError(f"{where} is not an object")
+        if item.get("type") == "ComplexItem" and item.get("complexItemType") == "survey":
+            transect = item.get("TransectStyleComplexItem")
+            inner = transect.get("Items") if isinstance(transect, dict) else None
+            if not isinstance(inner, list) or not inner:
+                raise InputError(
+                    f"{where}: the survey has no TransectStyleComplexItem.Items (the mission items "
+                    "QGroundControl generates for it): the file is incomplete; save it again in "
+                    "QGroundControl"
+                )
+        elif item.get("type") not in ("SimpleItem", "ComplexItem"):
+            raise InputError(f"{where}: type {item.get('type')!r}, expected SimpleItem or ComplexItem")
+
+
 def read_qgc(
     data: bytes,
     label: str,
@@ -389,6 +408,7 @@ def read_qgc(
     """
     doc = _load(data, label)
     mission = doc["mission"]
+    _check_structure(mission["items"], label)
     submarine = _vehicle_kind(mission, label)
     home_raw = mission.get("plannedHomePosition")
     home: list[float] | None = None
