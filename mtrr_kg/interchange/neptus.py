@@ -467,6 +467,11 @@ def _rows_of(leg: Leg) -> dict[str, float | bool] | None:
         cross = (bearing_deg(steps[1].at, steps[2].at) - bearing) % 360.0
         right = cross < 180.0
     width = (rows - 1) * hstep
+    if leg.area is not None and len(leg.area) == 4:
+        # Neptus' width need not be a multiple of hstep: keep the area's when it lays out the same rows.
+        area_width = distance_m(leg.area[0], leg.area[3])
+        if math.floor(area_width / hstep + 1e-9) + 1 == rows:
+            width = area_width
     rebuilt, _ = rows_steps(first.at, width, length, hstep, bearing, first_curve_right=right)
     if len(rebuilt) != len(steps) or any(
         r.task != s.task or distance_m(r.at, s.at) > 0.5 for r, s in zip(rebuilt, steps, strict=True)
