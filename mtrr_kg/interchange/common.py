@@ -35,6 +35,7 @@ __all__ = [
     "Leg",
     "Step",
     "build_plan_graph",
+    "labelled",
     "polygon_wkt",
     "resolve_vehicles",
 ]
@@ -112,6 +113,13 @@ class Findings:
                 hint="--skip-unsupported imports the rest and lists what it left out",
             )
         return [*self.notes, *(f"skipped {r}" for r in self.refused)]
+
+
+def labelled(label: str, exc: InputError) -> InputError:
+    """``exc`` with its message prefixed by ``label`` (the file), unless it already names it."""
+    if exc.message.startswith(label):
+        return exc
+    return InputError(f"{label}: {exc.message}", hint=exc.hint)
 
 
 def resolve_vehicles(

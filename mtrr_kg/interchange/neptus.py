@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from xml.etree import ElementTree as ET
 
 from mtrr_kg.errors import InputError
-from mtrr_kg.interchange.common import Findings, ImportedPlan, Leg, Step
+from mtrr_kg.interchange.common import Findings, ImportedPlan, Leg, Step, labelled
 from mtrr_kg.interchange.geodesy import Position, bearing_deg, displace, distance_m, format_dms, parse_angle
 from mtrr_kg.interchange.planread import VehiclePlan
 from mtrr_kg.interchange.provenance import provenance_of
@@ -391,6 +391,38 @@ def read_neptus(
     legs: dict[str, list[Leg]] = {codename: [] for codename in vehicles.values()}
     taken: dict[str, list[str]] = {neptus_id: [] for neptus_id in vehicles}
     ignored: set[str] = set()
+    try:
+        ignored = _read_plans(all_plans, vehicles, plans, opts, legs, taken, label)
+    except InputError as exc:
+        raise labelled(label, exc) from None
+    _check_taken(all_plans, taken, findings, label)
+    if ignored:
+        findings.note(
+            "switched-on entities with no capability in the ontology, not checked: "
+            + ", ".join(sorted(ignored))
+        )
+    return ImportedPlan(
+        mission_id=mission_id,
+        legs=legs,
+        provenance=provenance_of(data, label.rsplit("/", 1)[-1], tool),
+        reference=reference,
+        notes=findings.finish(),
+    )
+
+
+def _read_plans(
+    all_plans: list[ET.Element],
+    vehicles: Mapping[str, str],
+    plans: Sequence[str],
+    opts: _Options,
+    legs: dict[str, list[Leg]],
+    taken: dict[str, list[str]],
+    label: str,
+) -> set[str]:
+    """Read the selected plans into ``legs`` (codename → legs) and ``taken`` (Neptus id → plan ids);
+    returns the names of switched-on entities that map to no capability."""
+    findings = opts.findings
+    ignored: set[str] = set()
     for plan in all_plans:
         plan_id, neptus_id = plan.get("id") or "", plan.get("vehicle") or ""
         if plans and plan_id not in plans:
@@ -420,6 +452,12 @@ def read_neptus(
                 plan_legs.append(leg)
         legs[vehicles[neptus_id]].extend(plan_legs)
         taken[neptus_id].append(plan_id)
+    return ignored
+
+
+def _check_taken(
+    all_plans: list[ET.Element], taken: dict[str, list[str]], findings: Findings, label: str
+) -> None:
     for neptus_id, plan_ids in taken.items():
         if not plan_ids and not any(p.get("vehicle") == neptus_id for p in all_plans):
             known = sorted({p.get("vehicle") or "" for p in all_plans})
@@ -431,18 +469,6 @@ def read_neptus(
                 f"vehicle {neptus_id}: {len(plan_ids)} plans imported one after the other, in file order "
                 f"({', '.join(plan_ids)}); --plan ID takes only the named ones"
             )
-    if ignored:
-        findings.note(
-            "switched-on entities with no capability in the ontology, not checked: "
-            + ", ".join(sorted(ignored))
-        )
-    return ImportedPlan(
-        mission_id=mission_id,
-        legs=legs,
-        provenance=provenance_of(data, label.rsplit("/", 1)[-1], tool),
-        reference=reference,
-        notes=findings.finish(),
-    )
 
 
 # --- export ---------------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from typing import Any
 from shapely.geometry import MultiPoint, Polygon
 
 from mtrr_kg.errors import InputError
-from mtrr_kg.interchange.common import Findings, ImportedPlan, Leg, Step
+from mtrr_kg.interchange.common import Findings, ImportedPlan, Leg, Step, labelled
 from mtrr_kg.interchange.geodesy import Position, bearing_deg
 from mtrr_kg.interchange.planread import VehiclePlan
 from mtrr_kg.interchange.provenance import provenance_of
@@ -430,15 +430,16 @@ def read_qgc(
         if not isinstance(item, dict):
             raise InputError(f"{label}: {where} is not an object")
         kind = item.get("type")
-        if kind == "SimpleItem":
-            leg = reader.simple(item, where)
-        elif kind == "ComplexItem":
-            leg = reader.survey(item, where)
-        else:
-            raise InputError(f"{label}: {where}: type {kind!r}, expected SimpleItem or ComplexItem")
+        try:
+            leg = reader.simple(item, where) if kind == "SimpleItem" else reader.survey(item, where)
+        except InputError as exc:
+            raise labelled(label, exc) from None
         if leg is not None:
             legs.append(leg)
-    area = _fence(doc, label, findings)
+    try:
+        area = _fence(doc, label, findings)
+    except InputError as exc:
+        raise labelled(label, exc) from None
     tool = doc.get("groundStation") if isinstance(doc.get("groundStation"), str) else "QGroundControl"
     notes = findings.finish()
     if not submarine:

@@ -1,0 +1,206 @@
+"""QGroundControl import, one fixture per mapping rule and per malformed case (tests/data/interchange/qgc)."""
+
+from __future__ import annotations
+
+import pytest
+from shapely.geometry import Point, Polygon
+
+from mtrr_kg import vocab as V
+from mtrr_kg.errors import InputError
+from mtrr_kg.interchange import import_plan
+from mtrr_kg.plan import parse_mission
+from mtrr_kg.validation import validate_plan
+from tests.conftest import DATA
+from tests.interchange_helpers import actions, fleet, fleet_iris
+
+QGC = DATA / "interchange" / "qgc"
+
+
+def load(name: str, vehicle: str = "SUB", **kw: object) -> list[dict[str, object]]:
+    result = import_plan(QGC / name, vehicles=[vehicle], fleet=fleet_iris(), **kw)  # type: ignore[arg-type]
+    return actions(result.graph)
+
+
+def refused(name: str, **kw: object) -> str:
+    with pytest.raises(InputError) as info:
+        import_plan(QGC / name, vehicles=["SUB"], fleet=fleet_iris(), **kw)  # type: ignore[arg-type]
+    message = str(info.value)
+    assert name in message
+    return message
+
+
+def test_waypoint_of_a_submarine_is_a_transit_with_a_goto_and_negative_altitude_is_depth() -> None:
+    high, low = load("waypoint-submarine.plan")
+    assert (high["level"], high["type"], low["level"], low["type"]) == (
+        "high",
+        "TRANSIT",
+        "low",
+        "GOTO_WAYPOINT",
+    )
+    assert low["depth"] == 5.0 and high["depth"] == 5.0 and low["altitude"] is None
+    assert low["geom"].equals(Point(10.351, 63.441)) and low["parent"] is not None
+
+
+def test_altitude_above_mean_sea_level_is_a_depth_below_the_planned_home() -> None:
+    _, low = load("waypoint-amsl.plan")  # home at 10 m AMSL, item at 4 m AMSL
+    assert low["depth"] == 6.0
+
+
+def test_altitude_above_terrain_is_an_altitude_above_the_seabed() -> None:
+    _, low = load("waypoint-terrain.plan")
+    assert (low["depth"], low["altitude"]) == (None, 3.0)
+
+
+def test_surface_vessel_altitude_is_ignored_and_noted() -> None:
+    result = import_plan(QGC / "waypoint-boat.plan", vehicles=["BOAT"], fleet=fleet_iris())
+    (_, low) = actions(result.graph)
+    assert (low["depth"], low["altitude"]) == (None, None)
+    assert any("surface vessel" in n for n in result.notes)
+
+
+def test_loiter_time_is_a_hover_with_its_duration() -> None:
+    high, low = load("loiter-time.plan")
+    assert (high["type"], low["type"], high["duration"], low["duration"], low["depth"]) == (
+        "HOVER",
+        "HOVER",
+        45.0,
+        45.0,
+        8.0,
+    )
+
+
+def test_unlimited_loiter_is_a_hover_without_duration() -> None:
+    high, low = load("loiter-unlimited.plan")
+    assert (high["type"], high["duration"], low["duration"]) == ("HOVER", None, None)
+
+
+def test_change_speed_sets_the_speed_of_the_actions_after_it_until_reset() -> None:
+    lows = [a for a in load("change-speed.plan") if a["level"] == "low"]
+    assert [a["speed"] for a in lows] == [None, 1.5, 1.5, None]
+
+
+def test_return_to_launch_is_a_transit_to_the_planned_home() -> None:
+    rows = load("return-to-launch.plan")
+    home = [a for a in rows if a["level"] == "high"][-1]
+    assert home["type"] == "TRANSIT" and home["geom"].equals(Point(10.35, 63.44)) and home["depth"] == 0.0
+
+
+def test_survey_is_a_survey_over_its_polygon_with_rows_and_crossings() -> None:
+    rows = load("survey.plan")
+    (high,) = [a for a in rows if a["level"] == "high"]
+    assert high["type"] == "SURVEY" and isinstance(high["geom"], Polygon)
+    assert high["geom"].equals(
+        Polygon([(10.35, 63.441), (10.354, 63.441), (10.354, 63.443), (10.35, 63.443)])
+    )
+    steps = [a["type"] for a in rows if a["level"] == "low"]
+    assert steps == [
+        "GOTO_WAYPOINT",
+        "FOLLOW_ROW",
+        "GOTO_WAYPOINT",
+        "FOLLOW_ROW",
+        "GOTO_WAYPOINT",
+        "FOLLOW_ROW",
+    ]
+    assert {a["depth"] for a in rows} == {6.0}
+
+
+def test_survey_camera_commands_are_dropped_with_a_note() -> None:
+    result = import_plan(QGC / "survey.plan", vehicles=["SUB"], fleet=fleet_iris())
+    assert any("camera commands are dropped" in n for n in result.notes)
+
+
+def test_inclusion_geofence_is_the_operating_area() -> None:
+    result = import_plan(QGC / "geofence.plan", vehicles=["SUB"], fleet=fleet_iris())
+    mission = parse_mission(result.graph)
+    assert mission.area_wkt is not None and Polygon(
+        [(10.33, 63.43), (10.40, 63.43), (10.40, 63.46), (10.33, 63.46)]
+    ).equals(__import__("shapely").wkt.loads(mission.area_wkt))
+    assert mission.reference_wkt == "POINT(10.35 63.44)"
+
+
+def test_commands_without_marine_meaning_are_refused_by_item_number() -> None:
+    message = refused("takeoff.plan")
+    assert "item 1 (MAV_CMD_NAV_TAKEOFF)" in message and "take-off" in message
+    assert "item 3 (MAV_CMD_IMAGE_START_CAPTURE)" in message and "--skip-unsupported" in message
+
+
+def test_skip_unsupported_imports_the_rest_and_lists_the_skipped_items() -> None:
+    result = import_plan(QGC / "takeoff.plan", vehicles=["SUB"], fleet=fleet_iris(), skip_unsupported=True)
+    assert [a["type"] for a in actions(result.graph)] == ["TRANSIT", "GOTO_WAYPOINT"]
+    skipped = [n for n in result.notes if n.startswith("skipped")]
+    assert len(skipped) == 2 and "item 1" in skipped[0]
+
+
+@pytest.mark.parametrize(
+    ("name", "fragment"),
+    [
+        ("aerial.plan", "vehicleType 2 (MAV_TYPE_QUADROTOR) is an aerial vehicle"),
+        ("above-surface.plan", "item 1 (MAV_CMD_NAV_WAYPOINT): altitude +5 m is above the surface"),
+        ("waypoint-hold.plan", "item 1 (MAV_CMD_NAV_WAYPOINT): a hold of 10 s"),
+        ("jump.plan", "item 2 (MAV_CMD_DO_JUMP): a jump makes a loop"),
+        ("exclusion-fence.plan", "geoFence polygon 2: an exclusion zone"),
+    ],
+)
+def test_refusals_name_what_and_where(name: str, fragment: str) -> None:
+    assert fragment in refused(name)
+
+
+@pytest.mark.parametrize(
+    ("name", "fragment"),
+    [
+        ("not-json.plan", "JSON syntax error, line 1"),
+        ("wrong-filetype.plan", "fileType is 'GeoFence', expected \"Plan\""),
+        ("wrong-version.plan", "plan file version 2, expected 1"),
+        ("mission-version.plan", "mission version 1, expected 2"),
+        ("no-mission.plan", "the plan has no mission"),
+        ("no-items.plan", "the mission has no items"),
+        ("empty-items.plan", "mission items must be a non-empty list"),
+        ("survey-missing-items.plan", "item 1: the survey has no TransectStyleComplexItem.Items"),
+        ("bad-params.plan", "item 1 (MAV_CMD_NAV_WAYPOINT): params must be a list of 7 values"),
+        ("bad-latitude.plan", "outside ±90° latitude"),
+        ("bad-item-type.plan", "item 1: type 'FancyItem', expected SimpleItem or ComplexItem"),
+    ],
+)
+def test_malformed_files_are_input_errors_naming_what_is_wrong(name: str, fragment: str) -> None:
+    assert fragment in refused(name)
+
+
+def test_malformed_stays_malformed_with_skip_unsupported() -> None:
+    assert "no TransectStyleComplexItem.Items" in refused("survey-missing-items.plan", skip_unsupported=True)
+
+
+def test_import_records_provenance_with_prov() -> None:
+    result = import_plan(QGC / "waypoint-submarine.plan", vehicles=["SUB"], fleet=fleet_iris())
+    g = result.graph
+    plan = next(g.subjects(V.RDF.type, V.MissionPlan))
+    activity = g.value(plan, V.PROV.wasGeneratedBy)
+    source = g.value(plan, V.PROV.wasDerivedFrom)
+    assert (activity, V.RDF.type, V.PlanImport) in g and (activity, V.PROV.used, source) in g
+    assert g.value(activity, V.PROV.endedAtTime) is not None
+    import hashlib
+
+    assert (
+        str(g.value(source, V.sha256))
+        == hashlib.sha256((QGC / "waypoint-submarine.plan").read_bytes()).hexdigest()
+    )
+    assert str(g.value(source, V.fileName)) == "waypoint-submarine.plan"
+    tool = g.value(source, V.PROV.wasAttributedTo)
+    assert str(g.value(tool, V.RDFS.label)) == "QGroundControl"
+
+
+def test_imported_plans_conform_to_the_shapes() -> None:
+    for name in ("waypoint-submarine.plan", "survey.plan", "change-speed.plan", "geofence.plan"):
+        graph = import_plan(QGC / name, vehicles=["SUB"], fleet=fleet_iris()).graph
+        report = validate_plan(graph, fleet())
+        assert report.conforms, f"{name}: {report.text()}"
+
+
+def test_loiter_of_an_auv_is_explained_by_validation_hover_is_for_surface_vehicles() -> None:
+    graph = import_plan(QGC / "loiter-time.plan", vehicles=["SUB"], fleet=fleet_iris()).graph
+    report = validate_plan(graph, fleet())
+    assert not report.conforms and "HOVER needs a vehicle of class USV; SUB is not one" in report.text()
+
+
+def test_unknown_vehicle_codename_is_named() -> None:
+    with pytest.raises(InputError, match="vehicle 'NOPE' is not in the fleet"):
+        import_plan(QGC / "waypoint-submarine.plan", vehicles=["NOPE"], fleet=fleet_iris())
