@@ -203,7 +203,7 @@ def test_nmisz_archive_is_read_and_a_missing_member_is_named(tmp_path: Path) -> 
         InputError, match=r"upload.nmisz: the archive has no mission.nmis \(it holds other.xml\)"
     ):
         import_plan(empty.getvalue(), "upload.nmisz", vehicles={"auv-1": "SUB"})
-    with pytest.raises(InputError, match="not a readable .nmisz archive"):
+    with pytest.raises(InputError, match=r"not a readable \.nmisz archive"):
         import_plan(b"PK\x03\x04garbage", "bad.nmisz", vehicles={"auv-1": "SUB"})
 
 

@@ -19,6 +19,7 @@ __all__ = [
     "displace",
     "distance_m",
     "format_dms",
+    "offsets",
     "parse_angle",
 ]
 

@@ -19,7 +19,7 @@ from xml.etree import ElementTree as ET
 
 from mtrr_kg.errors import InputError
 from mtrr_kg.interchange.common import Findings, ImportedPlan, Leg, Step, labelled
-from mtrr_kg.interchange.geodesy import Position, bearing_deg, displace, distance_m, format_dms, parse_angle
+from mtrr_kg.interchange.geodesy import Position, displace, distance_m, format_dms, offsets, parse_angle
 from mtrr_kg.interchange.planread import VehiclePlan
 from mtrr_kg.interchange.provenance import provenance_of
 from mtrr_kg.interchange.safexml import parse_xml
@@ -475,27 +475,32 @@ def _check_taken(
 
 
 def _rows_of(leg: Leg) -> dict[str, float | bool] | None:
-    """The rows maneuver parameters that lay out exactly ``leg``'s steps, or None."""
+    """The rows maneuver parameters that lay out exactly ``leg``'s steps, or None.
+
+    Measured on the base point's tangent plane, the frame :func:`rows_steps` lays the rows out in,
+    so that writing the parameters and reading them back gives the same points."""
     steps = leg.steps
     if len(steps) < 2 or steps[1].task != "FOLLOW_ROW" or steps[0].task != "GOTO_WAYPOINT":
         return None
     first = steps[0]
-    length = distance_m(first.at, steps[1].at)
+    local = [offsets(first.at, s.at) for s in steps]
+    length = math.hypot(*local[1])
     if length <= 0:
         return None
-    bearing = bearing_deg(first.at, steps[1].at)
+    bearing = math.degrees(math.atan2(local[1][1], local[1][0])) % 360.0
     rows = sum(1 for s in steps if s.task == "FOLLOW_ROW")
     hstep, right = 1.0, True
     if rows > 1:
-        hstep = distance_m(steps[1].at, steps[2].at)
+        across = (local[2][0] - local[1][0], local[2][1] - local[1][1])
+        hstep = math.hypot(*across)
         if hstep <= 0:
             return None
-        cross = (bearing_deg(steps[1].at, steps[2].at) - bearing) % 360.0
+        cross = (math.degrees(math.atan2(across[1], across[0])) - bearing) % 360.0
         right = cross < 180.0
     width = (rows - 1) * hstep
     if leg.area is not None and len(leg.area) == 4:
         # Neptus' width need not be a multiple of hstep: keep the area's when it lays out the same rows.
-        area_width = distance_m(leg.area[0], leg.area[3])
+        area_width = math.hypot(*offsets(first.at, leg.area[3]))
         if math.floor(area_width / hstep + 1e-9) + 1 == rows:
             width = area_width
     rebuilt, _ = rows_steps(first.at, width, length, hstep, bearing, first_curve_right=right)
