@@ -177,6 +177,9 @@ def import_plan(
     else:
         raise InputError(f"unknown plan format {fmt!r} (known: {', '.join(FORMATS)})")
     codenames = [c for c, legs in imported.legs.items() if legs]
+    if not codenames:
+        skipped = "".join(f"\n  - {n}" for n in imported.notes)
+        raise InputError(f"{label}: nothing left to import: no action for any vehicle{skipped}")
     vehicle_iris, notes = resolve_vehicles(codenames, iris)
     graph = build_plan_graph(imported, vehicle_iris)
     return ImportResult(graph=graph, mission_id=mid, notes=(*imported.notes, *notes))
