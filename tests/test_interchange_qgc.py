@@ -116,6 +116,7 @@ def test_inclusion_geofence_is_the_operating_area() -> None:
         [(10.33, 63.43), (10.40, 63.43), (10.40, 63.46), (10.33, 63.46)]
     ).equals(__import__("shapely").wkt.loads(mission.area_wkt))
     assert mission.reference_wkt == "POINT(10.35 63.44)"
+    assert "1 rally point(s) not imported: a plan has no safe-return points" in result.notes
 
 
 def test_commands_without_marine_meaning_are_refused_by_item_number() -> None:

@@ -440,6 +440,10 @@ def read_qgc(
         area = _fence(doc, label, findings)
     except InputError as exc:
         raise labelled(label, exc) from None
+    rally = doc.get("rallyPoints")
+    points = rally.get("points") if isinstance(rally, dict) else None
+    if isinstance(points, list) and points:
+        findings.note(f"{len(points)} rally point(s) not imported: a plan has no safe-return points")
     tool = doc.get("groundStation") if isinstance(doc.get("groundStation"), str) else "QGroundControl"
     notes = findings.finish()
     if not submarine:
