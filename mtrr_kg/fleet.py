@@ -187,7 +187,7 @@ def build_virtual_vehicles(
         params: dict[str, object] = {}
         if "wkt" in row:
             params["target"] = str(row["wkt"])
-        for name in ("speed", "depth", "altitude"):
+        for name in ("speed", "depth", "altitude", "duration"):
             value = _float(row.get(name))
             if value is not None:
                 params[name] = value

@@ -178,6 +178,7 @@ _TASK: dict[str, Any] = {
                 "speed": _num(0, 100),
                 "depth": _num(-50, 11000),
                 "altitude": _num(-50, 100000),
+                "duration": _num(0, 10_000_000),
                 "parent": _id(),
             },
         },

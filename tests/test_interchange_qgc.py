@@ -205,3 +205,25 @@ def test_loiter_of_an_auv_is_explained_by_validation_hover_is_for_surface_vehicl
 def test_unknown_vehicle_codename_is_named() -> None:
     with pytest.raises(InputError, match="vehicle 'NOPE' is not in the fleet"):
         import_plan(QGC / "waypoint-submarine.plan", vehicles=["NOPE"], fleet=fleet_iris())
+
+
+def test_a_hover_duration_reaches_the_dispatched_task_params() -> None:
+    """The hold time of an imported loiter is sent to the vehicle (task params ``duration``)."""
+    from jsonschema import Draft202012Validator
+
+    from mtrr_kg.fleet import build_virtual_vehicles
+    from mtrr_kg.plan import parse_fleet
+    from mtrr_kg.protocol import SCHEMAS, task_message
+    from mtrr_kg.store.graph import open_graph_store
+
+    graph = import_plan(QGC / "loiter-time.plan", vehicles=["BOAT"], fleet=fleet_iris(), mission_id="m").graph
+    store = open_graph_store("memory:")
+    store.add((s, p, o, V.mission_graph("m")) for s, p, o in graph)
+    store.add((s, p, o, V.FLEET_GRAPH) for s, p, o in fleet())
+    boat = fleet_iris()["BOAT"]
+    (vv,) = build_virtual_vehicles(store, "m", {boat: parse_fleet(fleet())[boat]}).values()
+    (task,) = vv.tasks
+    assert (vv.level, task.type, task.params["duration"]) == ("high", "HOVER", 45.0)
+    message = task_message(task)
+    Draft202012Validator(SCHEMAS["task"]).validate(message)
+    assert message["params"]["duration"] == 45.0

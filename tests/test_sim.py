@@ -117,6 +117,18 @@ def test_hover_holds_its_position() -> None:
     assert statuses(bus, "NTNU")[-1] == ("m:h", "COMPLETED", 100.0)
 
 
+def test_hover_holds_for_its_planned_duration() -> None:
+    bus, fleet = make()
+    bus.publish(
+        protocol.tasks_topic("NTNU"),
+        protocol.task_message(task("h", type_="HOVER", target=None, duration=5.0)),
+    )
+    run(bus, fleet, 3)
+    assert statuses(bus, "NTNU") == [("m:h", "RUNNING", 0.0)]
+    run(bus, fleet, 4)  # well before the default 30 s
+    assert statuses(bus, "NTNU")[-1] == ("m:h", "COMPLETED", 100.0)
+
+
 def test_survey_mows_the_polygon() -> None:
     bus, fleet = make()
     poly = "POLYGON((10.3500 63.4400, 10.3560 63.4400, 10.3560 63.4420, 10.3500 63.4420, 10.3500 63.4400))"

@@ -10,8 +10,8 @@ speed), and changes depth at most ``VERTICAL_SPEED`` m/s toward the task depth (
 depth; a USV stays at 0). Waypoints come from the task target (WKT): a POINT is one waypoint; a
 polygon's centroid is one waypoint, except for SURVEY, which follows a lawn-mower pattern over the
 polygon's bounding box (lanes ``SURVEY_SPACING_M`` apart, kept inside the polygon). A HOVER holds its
-position for ``HOVER_SECONDS`` after reaching its target. A task without a target completes where the
-vehicle is (a HOVER still holds).
+position for its ``duration`` parameter, else ``HOVER_SECONDS``, after reaching its target. A task
+without a target completes where the vehicle is (a HOVER still holds).
 
 Reports: RUNNING with progress 0 when a task starts, RUNNING at each 25 % of progress, COMPLETED with
 progress 100 at the end. ABORT stops the vehicle and reports ABORTED for the current task; the queue is
@@ -219,7 +219,8 @@ class SimVehicle:
         for wp in waypoints:
             length += math.dist(here, wp)
             here = wp
-        hold = HOVER_SECONDS if task.type == "HOVER" else 0.0
+        # A HOVER holds for its planned duration (mtrr:duration), else for the simulator's default.
+        hold = float(task.params.get("duration", HOVER_SECONDS)) if task.type == "HOVER" else 0.0
         return _ActiveTask(task, waypoints, length, hold_left=hold)
 
     def _waypoints(self, task: Task) -> list[tuple[float, float]]:
