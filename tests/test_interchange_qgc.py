@@ -227,3 +227,34 @@ def test_a_hover_duration_reaches_the_dispatched_task_params() -> None:
     message = task_message(task)
     Draft202012Validator(SCHEMAS["task"]).validate(message)
     assert message["params"]["duration"] == 45.0
+
+
+def _doc_with(change: str) -> bytes:
+    import json
+
+    doc = json.loads((QGC / "geofence.plan").read_text())
+    if change == "vehicle-type-list":
+        doc["mission"]["vehicleType"] = [12]
+    elif change == "frame-list":
+        doc["mission"]["items"][0]["frame"] = [3]
+    elif change == "circles-number":
+        doc["geoFence"]["circles"] = 5
+    elif change == "polygons-object":
+        doc["geoFence"]["polygons"] = {"polygon": []}
+    return json.dumps(doc).encode()
+
+
+@pytest.mark.parametrize(
+    ("change", "fragment"),
+    [
+        ("vehicle-type-list", "vehicleType [12] is not a marine vehicle"),
+        ("frame-list", "frame [3] is not a global frame"),
+        ("circles-number", "geoFence: circles must be a list"),
+        ("polygons-object", "geoFence: polygons must be a list"),
+    ],
+)
+def test_values_of_the_wrong_json_type_are_input_errors(change: str, fragment: str) -> None:
+    """Regressions found by tests/test_interchange_fuzz.py (they raised TypeError)."""
+    with pytest.raises(InputError) as info:
+        import_plan(_doc_with(change), "odd.plan", vehicles=["SUB"])
+    assert fragment in str(info.value) and "odd.plan" in str(info.value)

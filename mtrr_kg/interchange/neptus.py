@@ -120,7 +120,12 @@ def _position(point: ET.Element, where: str) -> Position:
         east += horizontal * math.sin(azimuth)
     if _float(_text(coord, "offset-down"), where, "offset-down", 0.0):
         raise InputError(f"{where}: offset-down is not supported (give the depth in z)")
-    return displace(at, north, east) if north or east else at
+    if not north and not east:
+        return at
+    moved = displace(at, north, east)
+    if abs(moved.lat) > 90 or not math.isfinite(moved.lon):
+        raise InputError(f"{where}: offsets of {north:g} m north, {east:g} m east reach beyond the poles")
+    return Position(moved.lat, (moved.lon + 180.0) % 360.0 - 180.0)
 
 
 def _point(
@@ -291,6 +296,8 @@ def _maneuver_leg(
         altitude=altitude,
         speed=speed,
     )
+    if any(abs(p.lat) > 90 or not math.isfinite(p.lon) for p in (*[st.at for st in steps], *area)):
+        raise InputError(f"{where}: the rows reach beyond the poles ({width:g} m by {length:g} m)")
     return Leg("SURVEY", tuple(steps), origin, key, area=area, needs=needs)
 
 

@@ -152,6 +152,11 @@ def _number(value: Any, where: str, what: str) -> float:
     return float(value)
 
 
+def _code(value: Any) -> int | None:
+    """An integer code (command, frame, vehicle type) as JSON gives it, else None (never a bool)."""
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
 def _position(lat: Any, lon: Any, where: str) -> Position:
     la, lo = _number(lat, where, "latitude"), _number(lon, where, "longitude")
     if abs(la) > 90 or abs(lo) > 180:
@@ -177,7 +182,8 @@ class _Reader:
 
     def vertical(self, frame: Any, alt: Any, where: str) -> tuple[float | None, float | None] | None:
         """(depth, altitude above the seabed) of an item; None when refused (recorded)."""
-        if frame not in _RELATIVE | _AMSL | _TERRAIN:
+        frame = _code(frame) if _code(frame) is not None else frame
+        if not isinstance(frame, int) or frame not in _RELATIVE | _AMSL | _TERRAIN:
             self.findings.unsupported(
                 where, f"frame {frame!r} is not a global frame (3 relative, 0 AMSL, 10 terrain)"
             )
@@ -275,7 +281,11 @@ class _Reader:
             sub_where = f"{where}, survey item {n}"
             if not isinstance(sub, dict) or sub.get("type") != "SimpleItem":
                 raise InputError(f"{sub_where}: expected a SimpleItem")
-            command = sub.get("command")
+            command = _code(sub.get("command"))
+            if command is None:
+                raise InputError(
+                    f"{sub_where}: command is {json.dumps(sub.get('command'))}, expected a MAV_CMD number"
+                )
             params = self._params(sub, sub_where)
             if command == 16:
                 at = _position(params[4], params[5], sub_where)
@@ -288,8 +298,7 @@ class _Reader:
             elif command in _CAMERA:
                 camera = True
             else:
-                name = MAV_CMD.get(command, str(command)) if isinstance(command, int) else repr(command)
-                self.findings.unsupported(sub_where, f"{name} inside a survey")
+                self.findings.unsupported(sub_where, f"{MAV_CMD.get(command, str(command))} inside a survey")
                 return None
         if not points:
             raise InputError(f"{where}: the survey's items hold no waypoint")
@@ -316,8 +325,9 @@ def _along(a: Position, b: Position, angle: float) -> bool:
 
 def _vehicle_kind(mission: dict[str, Any], label: str) -> bool:
     """True for a submarine, False for a surface vessel; InputError for anything else."""
-    vtype = mission.get("vehicleType")
-    name = _MAV_TYPE.get(vtype, f"MAV_TYPE {vtype}") if isinstance(vtype, int) else repr(vtype)
+    vtype = _code(mission.get("vehicleType"))
+    raw = mission.get("vehicleType")
+    name = _MAV_TYPE.get(vtype, f"MAV_TYPE {vtype}") if vtype is not None else json.dumps(raw)
     if vtype == _SUBMARINE:
         return True
     if vtype in (_SURFACE_BOAT, _GROUND_ROVER):
@@ -343,7 +353,9 @@ def _fence(doc: dict[str, Any], label: str, findings: Findings) -> tuple[Positio
     if fence.get("version") == 1:  # the old format: one inclusion polygon
         polygons = [{"polygon": fence.get("polygon", []), "inclusion": True}] if fence.get("polygon") else []
     inclusion = []
-    for n, poly in enumerate(polygons if isinstance(polygons, list) else [], start=1):
+    if not isinstance(polygons, list):
+        raise InputError(f"{where}: polygons must be a list")
+    for n, poly in enumerate(polygons, start=1):
         if (
             not isinstance(poly, dict)
             or not isinstance(poly.get("polygon"), list)
@@ -358,7 +370,10 @@ def _fence(doc: dict[str, Any], label: str, findings: Findings) -> tuple[Positio
             findings.unsupported(
                 f"{where} polygon {n}", "an exclusion zone (a plan has only an operating area)"
             )
-    for n, _circle in enumerate(fence.get("circles", []) or [], start=1):
+    circles = fence.get("circles") or []
+    if not isinstance(circles, list):
+        raise InputError(f"{where}: circles must be a list")
+    for n, _circle in enumerate(circles, start=1):
         findings.unsupported(f"{where} circle {n}", "a circular fence (the operating area is a polygon)")
     if len(inclusion) > 1:
         findings.unsupported(where, f"{len(inclusion)} inclusion polygons; a mission has one operating area")
