@@ -188,6 +188,13 @@ def test_malformed_files_are_input_errors_naming_what_is_wrong(name: str, fragme
     assert fragment in refused(name)
 
 
+def test_an_unknown_xml_encoding_is_an_input_error() -> None:
+    """Found by tests/test_interchange_fuzz.py: expat raised LookupError."""
+    data = b'<?xml version="1.0" encoding="TF-8"?>\n<mission-def/>\n'
+    with pytest.raises(InputError, match=r"odd\.nmis: the XML declaration names an unknown encoding"):
+        import_plan(data, "odd.nmis", vehicles={"auv-1": "SUB"})
+
+
 def test_nmisz_archive_is_read_and_a_missing_member_is_named(tmp_path: Path) -> None:
     archive = tmp_path / "goto.nmisz"
     with zipfile.ZipFile(archive, "w") as z:

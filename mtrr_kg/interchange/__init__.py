@@ -23,9 +23,11 @@ from rdflib import Graph
 
 from mtrr_kg.errors import InputError
 from mtrr_kg.interchange.common import build_plan_graph, resolve_vehicles
-from mtrr_kg.interchange.neptus import export_neptus, read_neptus
+from mtrr_kg.interchange.neptus import read_neptus
+from mtrr_kg.interchange.neptus_export import export_neptus
 from mtrr_kg.interchange.planread import vehicle_codenames, vehicle_plan
-from mtrr_kg.interchange.qgc import export_qgc, read_qgc
+from mtrr_kg.interchange.qgc import read_qgc
+from mtrr_kg.interchange.qgc_export import export_qgc
 from mtrr_kg.plan import parse_fleet
 
 __all__ = [

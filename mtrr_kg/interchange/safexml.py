@@ -50,6 +50,8 @@ def parse_xml(data: bytes, label: str) -> tuple[ET.Element, list[str]]:
             f"{label}: the XML declares a document type or entities, which are refused "
             "(a mission file needs neither)"
         ) from None
+    except LookupError as exc:  # an XML declaration naming an unknown encoding
+        raise InputError(f"{label}: the XML declaration names an unknown encoding ({exc})") from None
     except expat.ExpatError as exc:
         raise InputError(
             f"{label}: not well-formed XML, line {exc.lineno}, column {exc.offset}: "
