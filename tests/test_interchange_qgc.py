@@ -258,3 +258,19 @@ def test_values_of_the_wrong_json_type_are_input_errors(change: str, fragment: s
     with pytest.raises(InputError) as info:
         import_plan(_doc_with(change), "odd.plan", vehicles=["SUB"])
     assert fragment in str(info.value) and "odd.plan" in str(info.value)
+
+
+def test_load_plan_detects_the_format_from_name_or_content() -> None:
+    """The console's entry point: bytes and a file name, or bytes alone."""
+    from mtrr_kg.interchange import detect_format, load_plan
+
+    qgc = (QGC / "waypoint-submarine.plan").read_bytes()
+    neptus = (DATA / "interchange" / "neptus" / "goto.nmis").read_bytes()
+    assert detect_format(qgc) == "qgc" and detect_format(neptus) == "neptus"
+    assert detect_format(b"PK\x03\x04") == "neptus" and detect_format(b"", "x.nmisz") == "neptus"
+    graph = load_plan(qgc, "upload", vehicles=["SUB"], fleet=fleet_iris())
+    assert [a["type"] for a in actions(graph)] == ["TRANSIT", "GOTO_WAYPOINT"]
+    graph = load_plan(neptus, None, vehicles=["auv-1=SUB"], fleet=fleet(), mission_id="m")
+    assert parse_mission(graph).mission_id == "m"
+    with pytest.raises(InputError, match="neither a QGroundControl plan"):
+        load_plan(b"hello", "notes.txt", vehicles=["SUB"])

@@ -15,7 +15,7 @@ from pathlib import Path
 import click
 from rdflib import Graph
 
-from mtrr_kg import config, vocab
+from mtrr_kg import config
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.errors import InputError
 from mtrr_kg.interchange import (
@@ -25,6 +25,7 @@ from mtrr_kg.interchange import (
     import_plan,
     parse_vehicle_map,
 )
+from mtrr_kg.interchange.planread import stored_mission
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 
@@ -172,14 +173,7 @@ def _mission_graph(
     else:
         store = open_graph_store(config.graph_url(graph_url, data=config.data_dir(data)))
         try:
-            stored = store.export("nt", graph=vocab.mission_graph(mission_id))
-            if not stored.strip():
-                raise InputError(
-                    f"no mission {mission_id!r} in the graph store",
-                    hint="give the plan file with --plan, or the store with --graph / --data",
-                )
-            graph.parse(data=stored.decode("utf-8"), format="nt")
-            graph.parse(data=store.export("nt", graph=vocab.FLEET_GRAPH).decode("utf-8"), format="nt")
+            graph += stored_mission(store, mission_id)
         finally:
             store.close()
     if fleet_path is not None:

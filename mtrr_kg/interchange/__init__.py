@@ -193,11 +193,23 @@ def load_plan(
     *,
     vehicles: Sequence[str] | Mapping[str, str],
     fleet: Mapping[str, str] | Graph | None = None,
-    **options: object,
+    mission_id: str | None = None,
+    plans: Sequence[str] = (),
+    rpm_per_mps: float | None = None,
+    skip_unsupported: bool = False,
 ) -> Graph:
-    """The plan graph of a QGroundControl or Neptus file (see :func:`import_plan`, same arguments);
-    for callers that only need the graph, e.g. the console's upload."""
-    return import_plan(source, filename, vehicles=vehicles, fleet=fleet, **options).graph  # type: ignore[arg-type]
+    """The plan graph of a QGroundControl or Neptus file (see :func:`import_plan`, same arguments),
+    for callers that only need the graph, e.g. the console's upload; raises InputError."""
+    return import_plan(
+        source,
+        filename,
+        vehicles=vehicles,
+        fleet=fleet,
+        mission_id=mission_id,
+        plans=plans,
+        rpm_per_mps=rpm_per_mps,
+        skip_unsupported=skip_unsupported,
+    ).graph
 
 
 def _one_mission(graph: Graph, mission_id: str) -> None:

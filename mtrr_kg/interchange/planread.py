@@ -22,8 +22,9 @@ from mtrr_kg.interchange.common import LEG_TASKS, STEP_TASKS, Leg, Step
 from mtrr_kg.interchange.geodesy import Position
 from mtrr_kg.model import Action
 from mtrr_kg.plan import local_name, parse_mission
+from mtrr_kg.store.base import GraphStore
 
-__all__ = ["VehiclePlan", "vehicle_codenames", "vehicle_plan"]
+__all__ = ["VehiclePlan", "stored_mission", "vehicle_codenames", "vehicle_plan"]
 
 
 @dataclass(frozen=True)
@@ -169,3 +170,22 @@ def vehicle_plan(graph: Graph, codename: str) -> VehiclePlan:
         reference=Position(lat=ref.y, lon=ref.x) if isinstance(ref, Point) else None,
         area=_ring(area) if isinstance(area, Polygon) else None,
     )
+
+
+def stored_mission(store: GraphStore, mission_id: str) -> Graph:
+    """Mission ``mission_id`` as the manager stored it (its named graph: plan, statuses, …) together
+    with the fleet graph (the vehicles' codenames and classes).
+
+    Raises:
+        InputError: the store holds no such mission.
+    """
+    graph = Graph()
+    stored = store.export("nt", graph=V.mission_graph(mission_id))
+    if not stored.strip():
+        raise InputError(
+            f"no mission {mission_id!r} in the graph store",
+            hint="give the plan file with --plan, or the store with --graph / --data",
+        )
+    graph.parse(data=stored.decode("utf-8"), format="nt")
+    graph.parse(data=store.export("nt", graph=V.FLEET_GRAPH).decode("utf-8"), format="nt")
+    return graph
