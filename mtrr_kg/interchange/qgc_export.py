@@ -100,7 +100,6 @@ def export_qgc(plan: VehiclePlan) -> tuple[str, list[str]]:
         area = _survey_area(leg) if leg.task == "SURVEY" else None
         if leg.task == "SURVEY" and area is not None:
             items.extend(writer.speed_items(leg.steps[0].speed))
-            jump = writer.jump = writer.jump + 1
             inner: list[dict[str, Any]] = []
             for step in leg.steps:
                 inner.extend(writer.step(step))
@@ -127,7 +126,6 @@ def export_qgc(plan: VehiclePlan) -> tuple[str, list[str]]:
                     },
                     "angle": _survey_angle(leg.steps),
                     "complexItemType": "survey",
-                    "doJumpId": jump,
                     "entryLocation": 0,
                     "flyAlternateTransects": False,
                     "polygon": [[p.lat, p.lon] for p in area],
