@@ -31,6 +31,24 @@ def test_mission_start_converts_validates_and_starts_foreign_plans(serve: Serve)
     assert neptus.returncode == 0, neptus.stderr + neptus.stdout
     assert "mission 'rows' started; first tasks: PORTO1:" in neptus.stdout
 
+    # The same Neptus file again, under another id, with RPM speeds converted.
+    again = serve.mtrr(
+        "mission",
+        "start",
+        str(NEPTUS / "rpm.nmis"),
+        "--vehicle",
+        "auv-1=PORTO2",
+        "--mission",
+        "rpm-2",
+        "--rpm-per-mps",
+        "800",
+    )
+    assert again.returncode == 0 and "mission 'rpm-2' started" in again.stdout, again.stderr + again.stdout
+    turtle_with_vehicle = serve.mtrr(
+        "mission", "start", str(EXAMPLES / "plan-relay.ttl"), "--vehicle", "MAROB"
+    )
+    assert turtle_with_vehicle.returncode == 2 and "go with a QGroundControl" in turtle_with_vehicle.stderr
+
     unknown = serve.mtrr("mission", "start", str(NEPTUS / "goto.nmis"), "--vehicle", "auv-1=NOBODY")
     assert unknown.returncode == 2 and "vehicle 'NOBODY' is not in the fleet" in unknown.stderr
 

@@ -89,6 +89,15 @@ def command() -> None:
     "NEPTUS_ID=CODENAME (repeatable). The file is converted (docs/interchange.md), then validated.",
 )
 @click.option(
+    "--mission", "mission_id", help="With --vehicle: the mission id (default: the file name's stem)."
+)
+@click.option(
+    "--rpm-per-mps", type=float, help="With --vehicle: converts Neptus speeds in RPM (RPM per m/s)."
+)
+@click.option(
+    "--skip-unsupported", is_flag=True, help="With --vehicle: leave out (and list) what cannot be converted."
+)
+@click.option(
     "--mode",
     type=click.Choice(["task", "full"]),
     default="task",
@@ -103,6 +112,9 @@ def start(
     plan: str,
     fleet: str | None,
     vehicles: tuple[str, ...],
+    mission_id: str | None,
+    rpm_per_mps: float | None,
+    skip_unsupported: bool,
     mode: str,
     broker: str,
     username: str | None,
@@ -123,12 +135,22 @@ def start(
                 for row in _send(broker, username, timeout, "fleet_list", None).result.get("vehicles", [])
             }
         )
-        result = import_plan(Path(plan), vehicles=list(vehicles), fleet=known)
+        result = import_plan(
+            Path(plan),
+            vehicles=list(vehicles),
+            fleet=known,
+            mission_id=mission_id,
+            rpm_per_mps=rpm_per_mps,
+            skip_unsupported=skip_unsupported,
+        )
         for note in result.notes:
             click.echo(f"mtrr: note: {note}", err=True)
         text = result.graph.serialize(format="turtle")
-    elif vehicles:
-        raise click.UsageError("--vehicle goes with a QGroundControl (.plan) or Neptus (.nmisz, .nmis) plan")
+    elif vehicles or mission_id or rpm_per_mps is not None or skip_unsupported:
+        raise click.UsageError(
+            "--vehicle, --mission, --rpm-per-mps and --skip-unsupported go with a QGroundControl (.plan) "
+            "or Neptus (.nmisz, .nmis) plan"
+        )
     else:
         text = _read(plan)
     args: dict[str, Any] = {"plan": text, "mode": mode}
