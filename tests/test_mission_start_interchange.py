@@ -4,16 +4,34 @@ Turtle plan; without --fleet the vehicles' IRIs come from the manager's registry
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
 from tests.conftest import DATA, EXAMPLES
-from tests.mosquitto import mosquitto  # noqa: F401  (fixture)
-from tests.test_serve import Serve, serve  # noqa: F401  (fixture)
+from tests.mosquitto import Broker, mosquitto  # noqa: F401  (fixture)
+from tests.test_serve import Serve
+
+pytestmark = pytest.mark.real
 
 QGC = DATA / "interchange" / "qgc"
 NEPTUS = DATA / "interchange" / "neptus"
 FLEET = str(EXAMPLES / "fleet.ttl")
 
 
-def test_mission_start_converts_validates_and_starts_foreign_plans(serve: Serve) -> None:  # noqa: F811
+@pytest.fixture
+def serve(mosquitto: Broker, tmp_path: Path) -> Iterator[Serve]:  # noqa: F811
+    # --no-http: Serve's environment drops MTRR_* (MTRR_HTTP too), so the default port 8080 could be
+    # taken by another server on the machine; this test needs no HTTP.
+    s = Serve(mosquitto, tmp_path / "data", "--no-check-availability", "--no-http")
+    yield s
+    if s.proc.poll() is None:
+        s.proc.kill()
+        s.proc.wait()
+
+
+def test_mission_start_converts_validates_and_starts_foreign_plans(serve: Serve) -> None:
     refused = serve.mtrr(
         "mission", "start", str(QGC / "loiter-time.plan"), "--vehicle", "NTNU", "--fleet", FLEET
     )
