@@ -178,12 +178,13 @@ class _Reader:
 
     def vertical(self, frame: Any, alt: Any, where: str) -> tuple[float | None, float | None] | None:
         """(depth, altitude above the seabed) of an item; None when refused (recorded)."""
-        frame = _code(frame) if _code(frame) is not None else frame
-        if not isinstance(frame, int) or frame not in _RELATIVE | _AMSL | _TERRAIN:
+        code = _code(frame)
+        if code is None or code not in _RELATIVE | _AMSL | _TERRAIN:
             self.findings.unsupported(
                 where, f"frame {frame!r} is not a global frame (3 relative, 0 AMSL, 10 terrain)"
             )
             return None
+        frame = code
         if not self.submarine:
             return None, None  # a surface vessel: altitude has no meaning, ignored
         value = _number(alt, where, "altitude (params[6])")
