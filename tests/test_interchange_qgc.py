@@ -274,3 +274,11 @@ def test_load_plan_detects_the_format_from_name_or_content() -> None:
     assert parse_mission(graph).mission_id == "m"
     with pytest.raises(InputError, match="neither a QGroundControl plan"):
         load_plan(b"hello", "notes.txt", vehicles=["SUB"])
+
+
+def test_deeply_nested_json_is_an_input_error() -> None:
+    """json raises RecursionError, not JSONDecodeError, for very deep nesting."""
+    with pytest.raises(
+        InputError, match=r"deep\.plan: not a QGroundControl plan: the JSON is nested too deeply"
+    ):
+        import_plan(b"[" * 200_000, "deep.plan", vehicles=["SUB"])

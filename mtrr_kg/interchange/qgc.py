@@ -113,6 +113,8 @@ def _load(data: bytes, label: str) -> dict[str, Any]:
         doc = json.loads(data.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise InputError(f"{label}: not a QGroundControl plan: invalid UTF-8 at byte {exc.start}") from None
+    except RecursionError:
+        raise InputError(f"{label}: not a QGroundControl plan: the JSON is nested too deeply") from None
     except json.JSONDecodeError as exc:
         raise InputError(
             f"{label}: not a QGroundControl plan: JSON syntax error, "
