@@ -139,7 +139,10 @@ def resolve_vehicles(
             iris[codename] = URIRef(fleet[codename])
         else:
             known = ", ".join(sorted(fleet)) or "none"
-            raise InputError(f"vehicle {codename!r} is not in the fleet (known: {known})")
+            raise InputError(
+                f"vehicle {codename!r} is not in the fleet (known: {known})",
+                hint="give the fleet description that names it with --fleet FLEET.ttl",
+            )
     if fleet is None and codenames:
         notes.append(
             "no fleet given: vehicles named "
