@@ -15,6 +15,7 @@ from mtrr_kg.cli.options import broker_options
 from mtrr_kg.cli.status_view import mission_lines
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
+from mtrr_kg.interchange import fleet_codenames, import_plan, is_foreign_plan
 from mtrr_kg.operator import OperatorClient
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import Reply
@@ -80,6 +81,22 @@ def command() -> None:
     "--fleet", type=click.Path(dir_okay=False), help="Fleet description (Turtle) of the plan's vehicles."
 )
 @click.option(
+    "--vehicle",
+    "vehicles",
+    multiple=True,
+    help="For a QGroundControl .plan: the vehicle's codename; for a Neptus .nmisz/.nmis: "
+    "NEPTUS_ID=CODENAME (repeatable). The file is converted (docs/interchange.md), then validated.",
+)
+@click.option(
+    "--mission", "mission_id", help="With --vehicle: the mission id (default: the file name's stem)."
+)
+@click.option(
+    "--rpm-per-mps", type=float, help="With --vehicle: converts Neptus speeds in RPM (RPM per m/s)."
+)
+@click.option(
+    "--skip-unsupported", is_flag=True, help="With --vehicle: leave out (and list) what cannot be converted."
+)
+@click.option(
     "--mode",
     type=click.Choice(["task", "full"]),
     default="task",
@@ -91,10 +108,51 @@ def command() -> None:
 @_json
 @handle_errors
 def start(
-    plan: str, fleet: str | None, mode: str, broker: str, username: str | None, timeout: float, as_json: bool
+    plan: str,
+    fleet: str | None,
+    vehicles: tuple[str, ...],
+    mission_id: str | None,
+    rpm_per_mps: float | None,
+    skip_unsupported: bool,
+    mode: str,
+    broker: str,
+    username: str | None,
+    timeout: float,
+    as_json: bool,
 ) -> None:
-    """Validate PLAN and start it. Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
-    args: dict[str, Any] = {"plan": _read(plan), "mode": mode}
+    """Validate PLAN (Turtle, or a QGroundControl .plan / Neptus .nmisz with --vehicle) and start it.
+    Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
+    if is_foreign_plan(plan):
+        if not vehicles:
+            raise click.UsageError("a QGroundControl or Neptus plan needs --vehicle (docs/interchange.md)")
+        # Vehicle IRIs come from --fleet, else from the running manager's registry.
+        known = (
+            fleet_codenames(read_rdf(Path(fleet)))
+            if fleet
+            else {
+                str(row["codename"]): str(row["iri"])
+                for row in _send(broker, username, timeout, "fleet_list", None).result.get("vehicles", [])
+            }
+        )
+        result = import_plan(
+            Path(plan),
+            vehicles=list(vehicles),
+            fleet=known,
+            mission_id=mission_id,
+            rpm_per_mps=rpm_per_mps,
+            skip_unsupported=skip_unsupported,
+        )
+        for note in result.notes:
+            click.echo(f"mtrr: note: {note}", err=True)
+        text = result.graph.serialize(format="turtle")
+    elif vehicles or mission_id or rpm_per_mps is not None or skip_unsupported:
+        raise click.UsageError(
+            "--vehicle, --mission, --rpm-per-mps and --skip-unsupported go with a QGroundControl (.plan) "
+            "or Neptus (.nmisz, .nmis) plan"
+        )
+    else:
+        text = _read(plan)
+    args: dict[str, Any] = {"plan": text, "mode": mode}
     if fleet:
         args["fleet"] = _read(fleet)
     reply = _send(broker, username, timeout, "start", None, **args)
