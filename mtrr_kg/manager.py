@@ -312,9 +312,10 @@ class MissionManager:
             self.transport.subscribe(protocol.ALL_EVENTS, self.on_event, qos=1),
         ]
 
-    def detach(self) -> None:
+    def detach(self, *, keep_session: bool = False) -> None:
+        """Stop taking reports; ``keep_session`` leaves the broker subscriptions in place (shutdown)."""
         for sub in self._subs:
-            self.transport.unsubscribe(sub)
+            self.transport.unsubscribe(sub, keep_session=keep_session)
         self._subs = []
 
     def observe(self, callback: Callable[[Notification], None]) -> None:

@@ -68,9 +68,10 @@ class CommandChannel:
         if self._sub is None:
             self._sub = self.transport.subscribe(protocol.COMMANDS, self.on_command, qos=1)
 
-    def detach(self) -> None:
+    def detach(self, *, keep_session: bool = False) -> None:
+        """Stop serving commands; ``keep_session`` leaves the broker subscription in place (shutdown)."""
         if self._sub is not None:
-            self.transport.unsubscribe(self._sub)
+            self.transport.unsubscribe(self._sub, keep_session=keep_session)
             self._sub = None
 
     def on_command(self, topic: str, payload: bytes) -> None:

@@ -10,7 +10,7 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-from mtrr_kg import config
+from mtrr_kg import config, redaction
 from mtrr_kg.manager import Adaptation, MissionManager, Mode
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.registry import AvailabilityPolicy
@@ -87,13 +87,20 @@ class Station:
         channel.attach()
         if threaded_writer:
             writer.start()
-        log.info("station open: graph %s, history %s, restored %s", g_url, h_url, restored or "nothing")
+        log.info(
+            "station open: graph %s, history %s, restored %s",
+            redaction.url(g_url),
+            redaction.url(h_url),
+            restored or "nothing",
+        )
         return cls(graph, history, writer, manager, channel, transport, restored)
 
     def close(self) -> None:
-        """Stop intake, flush timings and the graph writer, close the stores."""
-        self.channel.detach()
-        self.manager.detach()
+        """Stop intake, flush timings and the graph writer, close the stores. The broker keeps the
+        subscriptions of a persistent session, so reports sent while the station is down queue there
+        (QoS 1) as they do after a crash."""
+        self.channel.detach(keep_session=True)
+        self.manager.detach(keep_session=True)
         self.writer.stop()
         self.manager.close()
         self.history.close()

@@ -9,6 +9,7 @@ from typing import Any, TypeVar
 
 import click
 
+from mtrr_kg import redaction
 from mtrr_kg.errors import InputError, MtrrError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -20,8 +21,8 @@ EXIT_INPUT = 2  # the input could not be read
 
 
 def fail(message: str, code: int = EXIT_FAILED) -> None:
-    """Print ``message`` on stderr as ``mtrr: error: …`` and exit with ``code``."""
-    click.echo(f"mtrr: error: {message}", err=True)
+    """Print ``message`` on stderr as ``mtrr: error: …`` (URL passwords masked) and exit with ``code``."""
+    click.echo(f"mtrr: error: {redaction.text(message)}", err=True)
     sys.exit(code)
 
 

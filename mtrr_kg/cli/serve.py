@@ -12,7 +12,7 @@ from types import FrameType
 
 import click
 
-from mtrr_kg import limits
+from mtrr_kg import limits, redaction
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
 from mtrr_kg.config import BrokerSettings
@@ -30,12 +30,13 @@ class JsonFormatter(logging.Formatter):
             "message": record.getMessage(),
         }
         if record.exc_info:
-            out["exception"] = self.formatException(record.exc_info)
+            out["exception"] = record.exc_text or self.formatException(record.exc_info)
         return json.dumps(out)
 
 
 def setup_logging(fmt: str, level: str) -> None:
     handler = logging.StreamHandler(sys.stderr)
+    handler.addFilter(redaction.RedactingFilter())  # no password of a URL in any line (docs/operations.md)
     handler.setFormatter(
         JsonFormatter()
         if fmt == "json"
@@ -227,6 +228,9 @@ def command(
         BrokerSettings.from_env(broker, username),
         client_id=client_id,
         clean_start=False,
+        # --state-qos 1: vectors are subscribed at QoS 1, so the broker queues them for the session
+        # while the manager is down (publish and subscribe apply it to every .../state topic).
+        state_qos=int(state_qos),
         ack_after_handler=True,
     )
     transport.connect()
@@ -268,8 +272,9 @@ def command(
         web.start(config.data_dir(data) / URL_FILE)
         log.info("HTTP server on %s", web.url)
         click.echo(f"mtrr serve: HTTP on {web.url}", err=True)
-    log.info("serving on %s (restored: %s)", broker, ", ".join(station.restored) or "none")
-    click.echo(f"mtrr serve: ready on {broker}", err=True)
+    shown = redaction.url(broker)
+    log.info("serving on %s (restored: %s)", shown, ", ".join(station.restored) or "none")
+    click.echo(f"mtrr serve: ready on {shown}", err=True)
     try:
         ticks = 0
         while not stop.wait(0.05):

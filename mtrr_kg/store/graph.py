@@ -21,6 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit, urlunsplit
 
+from mtrr_kg import redaction
 from mtrr_kg.errors import ConfigError
 from mtrr_kg.store.base import GraphStore
 
@@ -69,7 +70,7 @@ class Endpoints:
 
 
 def _bad(url: str, why: str) -> ConfigError:
-    return ConfigError(f"bad graph store URL {url!r}: {why}", hint=_HINT)
+    return ConfigError(f"bad graph store URL {redaction.url(url)!r}: {why}", hint=_HINT)
 
 
 def parse_graph_url(url: str) -> Endpoints | Path | None:

@@ -40,6 +40,7 @@ from rdflib import BNode, Graph, Literal, URIRef
 from rdflib.namespace import XSD
 from rdflib.term import Node
 
+from mtrr_kg import redaction
 from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, StoreUnavailable
 from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
 from mtrr_kg.store.graph import Endpoints
@@ -143,7 +144,8 @@ class RemoteStore(GraphStore):
     embedded: ClassVar[bool] = False
 
     def __init__(self, url: str, endpoints: Endpoints, transport: httpx.BaseTransport | None = None) -> None:
-        self.url = url
+        #: The URL as shown in messages (its password, if any, masked).
+        self.url = redaction.url(url)
         self.endpoints = endpoints
         self.virtuoso = endpoints.flavor == "virtuoso"
         #: False on Virtuoso: an xsd:double is stored, and read back, as the xsd:decimal of its value.

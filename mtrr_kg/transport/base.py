@@ -72,8 +72,12 @@ class Transport(ABC):
         """Call ``handler(topic, payload)`` for each message on topics matching ``pattern``."""
 
     @abstractmethod
-    def unsubscribe(self, subscription: Subscription) -> None:
-        """Stop one subscription; unknown subscriptions are ignored."""
+    def unsubscribe(self, subscription: Subscription, *, keep_session: bool = False) -> None:
+        """Stop one subscription; unknown subscriptions are ignored.
+
+        With ``keep_session``, only the handler stops: a transport with a persistent broker session
+        keeps the subscription there, so the broker goes on queueing QoS 1 messages for the next run
+        (a clean shutdown of ``mtrr serve`` must lose no more than a crash)."""
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Disconnect; pending QoS 1 messages stay in the broker session where the transport has one."""

@@ -47,7 +47,7 @@ class InProcessBus(Transport):
             self._subs.append(sub)
         return sub
 
-    def unsubscribe(self, subscription: Subscription) -> None:
+    def unsubscribe(self, subscription: Subscription, *, keep_session: bool = False) -> None:
         with self._lock:
             self._subs = [s for s in self._subs if s.id != subscription.id]
 

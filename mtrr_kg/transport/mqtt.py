@@ -48,6 +48,7 @@ from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 from paho.mqtt.reasoncodes import ReasonCode
 
+from mtrr_kg import redaction
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import ConfigError, MessageError, TransportError
 from mtrr_kg.transport.base import Handler, Subscription, Transport, encode, topic_matches
@@ -71,6 +72,7 @@ class BrokerAddress:
 def parse_broker_url(url: str) -> BrokerAddress:
     """``mqtt://host[:port]`` or ``mqtts://host[:port]`` (TLS); ConfigError for anything else."""
     parts = urlsplit(url)
+    url = redaction.url(url)  # every message below repeats the URL: never its password
     if parts.scheme not in DEFAULT_PORTS:
         raise ConfigError(f"broker URL {url!r}: scheme must be mqtt:// or mqtts://")
     if parts.username or parts.password:
@@ -293,12 +295,16 @@ class MqttTransport(Transport):
             self._send_subscribe(pattern, qos, wait=not (in_handler or on_network), timeout=timeout)
         return sub
 
-    def unsubscribe(self, subscription: Subscription) -> None:
+    def unsubscribe(self, subscription: Subscription, *, keep_session: bool = False) -> None:
+        """Remove the handler; the last one for its pattern also unsubscribes at the broker, unless
+        ``keep_session``: then the session keeps the subscription and the broker queues QoS 1 messages
+        for the next connection with this client id (messages that arrive before :meth:`close` find no
+        handler, stay unacknowledged and are delivered again then)."""
         with self._lock:
             before = len(self._subs)
             self._subs = [s for s in self._subs if s.id != subscription.id]
             last = before != len(self._subs) and all(s.pattern != subscription.pattern for s in self._subs)
-        if last:
+        if last and not keep_session:
             self._client.unsubscribe(subscription.pattern)
 
     # --- internals -----------------------------------------------------------------------------------

@@ -35,6 +35,7 @@ from sqlalchemy import exc as sa_exc
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import StaticPool
 
+from mtrr_kg import redaction
 from mtrr_kg.errors import ConfigError, HistoryError, StoreUnavailable
 from mtrr_kg.model import (
     Action,
@@ -88,7 +89,7 @@ def _redacted(url: str) -> str:
     try:
         return make_url(url).render_as_string(hide_password=True)
     except sa_exc.ArgumentError:
-        return url
+        return redaction.url(url)
 
 
 def _utc(value: datetime, what: str) -> datetime:
@@ -531,7 +532,7 @@ def _make_engine(url: str) -> Engine:
         u = make_url(url)
     except sa_exc.ArgumentError as e:
         raise ConfigError(
-            f"history URL {url!r} is not a database URL",
+            f"history URL {redaction.url(url)!r} is not a database URL",
             hint="use e.g. sqlite:///mtrr-data/history.sqlite or postgresql+psycopg://user@host/db",
         ) from e
     backend = u.get_backend_name()

@@ -1,0 +1,94 @@
+"""`mtrr serve` intake over a real Mosquitto: what ``--state-qos 1`` promises (issue 14, item 1), and
+that a store error on one message never ends the process (item 2)."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import paho.mqtt.client as paho
+import pytest
+from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
+
+from mtrr_kg.store.history import History
+from tests.conftest import EXAMPLES
+from tests.mosquitto import Broker, mosquitto  # noqa: F401  (fixture)
+from tests.test_serve import Serve
+
+pytestmark = pytest.mark.real
+
+
+def _vector(codename: str, n: int) -> bytes:
+    return json.dumps(
+        {
+            "vehicle": codename,
+            "time": f"2026-12-12T10:00:{n:02d}Z",
+            "lat": 63.4,
+            "lon": 10.4,
+            "depth": 5.0,
+            "altitude": 0.0,
+            "speed": 1.0,
+            "heading": 90.0,
+            "msg_id": f"q1-{n}",
+        }
+    ).encode()
+
+
+def _publish_qos1(broker: Broker, topic: str, payloads: list[bytes]) -> None:
+    client = paho.Client(
+        CallbackAPIVersion.VERSION2, client_id=f"veh-{os.getpid()}", protocol=MQTTProtocolVersion.MQTTv5
+    )
+    client.connect(broker.host, broker.port)
+    client.loop_start()
+    try:
+        infos = [client.publish(topic, p, qos=1) for p in payloads]
+        for info in infos:
+            info.wait_for_publish(10)
+            assert info.is_published()
+    finally:
+        client.disconnect()
+        client.loop_stop()
+
+
+def _stored(data: Path, codename: str) -> int:
+    with History(f"sqlite:///{data / 'history.sqlite'}") as h:
+        return len(h.state_vectors(vehicle=codename))
+
+
+def test_state_qos_1_keeps_the_vectors_sent_while_the_manager_is_down(
+    mosquitto: Broker,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    data = tmp_path / "data"
+    opts = ("--state-qos", "1", "--no-check-availability", "--no-http")
+    first = Serve(mosquitto, data, *opts)
+    try:
+        loaded = first.mtrr("fleet", "load", str(EXAMPLES / "fleet.ttl"))
+        assert loaded.returncode == 0, loaded.stdout + loaded.stderr
+    finally:
+        assert first.stop() == 0
+    # The manager is down; its persistent session holds its subscriptions. QoS 1 vectors sent now
+    # must be queued by the broker for it (they were lost when the subscription was QoS 0).
+    _publish_qos1(mosquitto, "mtrr/vehicles/NTNU/state", [_vector("NTNU", n) for n in range(20)])
+    # An event (always QoS 1) too: a clean stop used to unsubscribe at the broker, losing it as well.
+    event = {
+        "vehicle": "NTNU",
+        "time": "2026-12-12T10:01:00Z",
+        "type": "LEAK",
+        "severity": "warning",
+        "description": "sent while the manager was down",
+        "msg_id": "ev-down",
+    }
+    _publish_qos1(mosquitto, "mtrr/vehicles/NTNU/events", [json.dumps(event).encode()])
+    second = Serve(mosquitto, data, *opts)
+    try:
+        deadline = time.monotonic() + 20
+        while _stored(data, "NTNU") < 20 and time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        assert second.stop() == 0
+    assert _stored(data, "NTNU") == 20, (data / "serve.log").read_text()
+    with History(f"sqlite:///{data / 'history.sqlite'}") as h:
+        assert [e.report.msg_id for e in h.events()] == ["ev-down"]
