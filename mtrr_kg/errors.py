@@ -62,6 +62,11 @@ class HistoryError(StoreError):
     """The relational history failed (schema, connection, constraint)."""
 
 
+class HistoryRefused(HistoryError):
+    """The history refuses this input (over a column's length, not an IRI, a broken constraint):
+    trying it again would fail again, so a report refused so is refused for good (not retried)."""
+
+
 # --- Mission logic ---
 class MissionError(MtrrError):
     """A mission activity that was refused (explained in the message)."""

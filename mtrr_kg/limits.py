@@ -71,8 +71,15 @@ class Limits:
         return cls(**values)  # type: ignore[arg-type]
 
 
+#: Buckets a RateLimiter keeps before it forgets the full ones (a full bucket is no bucket at all).
+MAX_BUCKETS = 10_000
+
+
 class RateLimiter:
-    """A token bucket per vehicle: ``rate`` tokens per second, at most ``burst`` saved. Thread-safe."""
+    """A token bucket per vehicle: ``rate`` tokens per second, at most ``burst`` saved. Thread-safe.
+
+    Memory is bounded: past :data:`MAX_BUCKETS` vehicles, the buckets that have refilled are dropped
+    (a vehicle seen again starts full, which it would be anyway)."""
 
     def __init__(self, rate: float, burst: int, clock: Callable[[], float] = time.monotonic) -> None:
         self.rate = rate
@@ -87,6 +94,8 @@ class RateLimiter:
             return True
         now = self.clock()
         with self._lock:
+            if vehicle not in self._buckets and len(self._buckets) >= MAX_BUCKETS:
+                self._forget_full(now)
             tokens, at = self._buckets.get(vehicle, (float(self.burst), now))
             tokens = min(float(self.burst), tokens + (now - at) * self.rate)
             if tokens < 1.0:
@@ -94,3 +103,12 @@ class RateLimiter:
                 return False
             self._buckets[vehicle] = (tokens - 1.0, now)
             return True
+
+    def _forget_full(self, now: float) -> None:
+        buckets = self._buckets
+        full = [v for v, (tokens, at) in buckets.items() if tokens + (now - at) * self.rate >= self.burst]
+        for v in full:
+            del self._buckets[v]
+        if len(self._buckets) >= MAX_BUCKETS:  # every one busy: forget the oldest half
+            for v in sorted(self._buckets, key=lambda v: self._buckets[v][1])[: MAX_BUCKETS // 2]:
+                del self._buckets[v]

@@ -36,6 +36,7 @@ from mtrr_kg import protocol, vocab
 from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples, sequence_key
 from mtrr_kg.errors import (
     ConfigError,
+    HistoryRefused,
     InputError,
     MessageError,
     MissionError,
@@ -45,8 +46,9 @@ from mtrr_kg.errors import (
     UnknownMission,
 )
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
+from mtrr_kg.gate import ReportGate
 from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine, MissionScope
-from mtrr_kg.limits import Limits, RateLimiter
+from mtrr_kg.limits import Limits
 from mtrr_kg.model import (
     EventReport,
     Mission,
@@ -239,6 +241,8 @@ class MissionManager:
             (an inferred mtrr:LostContact) or is aborted: ``notify`` (default) proposes a capable
             free vehicle, which the operator accepts with :meth:`reassign`; ``auto`` reassigns at
             once and notifies; ``off`` leaves it undone (docs/adaptation.md).
+        accept_unregistered: accept reports of vehicles the registry does not know, each announced
+            once (``vehicle_announced``); by default they are refused (mtrr_kg/gate.py).
     """
 
     def __init__(
@@ -253,6 +257,7 @@ class MissionManager:
         availability: AvailabilityPolicy | None = None,
         inference: InferenceConfig | None = None,
         adaptation: Adaptation = "notify",
+        accept_unregistered: bool = False,
     ) -> None:
         if adaptation not in ADAPTATION_POLICIES:
             raise ConfigError(
@@ -283,6 +288,8 @@ class MissionManager:
         #: State vectors group-committed together (1 = each committed as it arrives).
         self.intake_batch = 1
         self._intake: list[tuple[StateVector, str | None]] = []
+        #: Reports of codenames not in the registry: refused (default) or announced (mtrr_kg/gate.py).
+        self.accept_unregistered = accept_unregistered
         #: Message size, plan size and per-vehicle report rate (mtrr_kg/limits.py); see set_limits.
         #: No rate limit by default: in-process runs (demo, tests) step faster than real time;
         #: ``mtrr serve``, where real vehicles connect, sets its own (500 reports/s by default).
@@ -1065,7 +1072,12 @@ class MissionManager:
             return 0
         batch, self._intake = self._intake, []
         watch = Stopwatch()
-        stored = self.history.append_state_vectors(batch)
+        try:
+            stored = self.history.append_state_vectors(batch)
+        except HistoryRefused:
+            # One vector the history refuses (a value it cannot hold) must not take the batch with it:
+            # each is stored on its own, and only the refused ones are lost, each notified.
+            stored = self._store_each(batch)
         watch.lap("history")
         self.writer.notify()
         watch.lap("graph")
@@ -1080,6 +1092,24 @@ class MissionManager:
             share = n / len(batch)
             self.ledger.add(mission_id, "env_report", {k: v * share for k, v in laps.items()}, count=n)
         return stored
+
+    def _store_each(self, batch: list[tuple[StateVector, str | None]]) -> int:
+        stored = 0
+        for item in batch:
+            try:
+                stored += self.history.append_state_vectors([item])
+            except HistoryRefused as exc:
+                self._not_stored(item[0], exc)
+        return stored
+
+    def _not_stored(self, report: object, exc: HistoryRefused) -> None:
+        """A report the history refuses for good: logged and notified (one per burst), not retried."""
+        vehicle = getattr(report, "vehicle", None)
+        msg_id = getattr(report, "msg_id", None)
+        log.error("report %r of %s not stored: %s", msg_id, vehicle, exc)
+        if self.gate.throttle.refused(("not_stored", str(vehicle))) is not None:
+            detail = {"msg_id": msg_id, "reason": str(exc)[:1000]}
+            self._guard(self.notify, "report_not_stored", None, vehicle, detail)
 
     # ------------------------------------------------------------------ activity 4: events
     def on_event(self, topic: str, payload: bytes) -> None:
@@ -2123,35 +2153,41 @@ class MissionManager:
                 b.set_task_state(rt.mission_id, action.iri, outcome, now)
 
     def set_limits(self, limits: Limits) -> None:
-        """Use ``limits`` from now on (the report-rate buckets start full)."""
+        """Use ``limits`` from now on (the report-rate buckets start full); see mtrr_kg/gate.py."""
         self.limits = limits
-        self._rates = RateLimiter(limits.max_report_rate, limits.report_burst)
-        self._rate_limited: set[str] = set()
+        self.gate = ReportGate(limits, self._knows, accept_unregistered=self.accept_unregistered)
+
+    def _knows(self, codename: str) -> bool:
+        """A vehicle the manager knows: registered, of a mission, or awaited by a pending start (a
+        fleet given with a start registers its vehicles only once they answered)."""
+        return codename in self.codename_iris or any(codename in w.vehicles for w in list(self._waits))
 
     def _within_limits(self, topic: str, payload: bytes) -> bool:
-        # Checked before parsing: a too frequent or oversized report costs no parse and no write but
-        # one notification (one per burst of refusals for the rate, so a flood cannot fill history).
-        try:
-            vehicle: str | None = protocol.vehicle_of(topic)[0]
-        except MessageError:
-            vehicle = None
-        limits = self.limits
-        if vehicle is not None and not self._rates.allow(vehicle):
-            if vehicle in self._rate_limited:
-                return False
-            self._rate_limited.add(vehicle)
-            limit = "max_report_rate"
-            reason = f"more than {limits.max_report_rate:g} reports/s (burst {limits.report_burst})"
-        elif len(payload) > limits.max_message_bytes:
-            limit = "max_message_bytes"
-            reason = f"{len(payload)} bytes, over the limit of {limits.max_message_bytes}"
-        else:
-            self._rate_limited.discard(vehicle or "")
+        # Checked before parsing (mtrr_kg/gate.py): a report from an unregistered vehicle, too
+        # frequent or oversized costs no parse and no write, and one notification per burst at most.
+        refusal = self.gate.check(topic, payload)
+        if refusal is None:
+            if self.accept_unregistered:
+                self._announce(topic)
             return True
-        log.warning("refused message on %s: %s", topic, reason)
-        detail = {"topic": topic, "limit": limit, "reason": reason}
-        self._guard(self.notify, "limit_exceeded", None, vehicle, detail)
+        if refusal.notify:
+            log.warning("refused message on %s: %s", topic[:300], refusal.reason)
+            self._guard(self.notify, refusal.kind, None, refusal.vehicle, refusal.detail)
         return False
+
+    def _announce(self, topic: str) -> None:
+        """Under ``accept_unregistered``: the first report of an unknown codename makes it known under
+        its minted IRI (the one the graph writer would mint), until a fleet description registers it."""
+        try:
+            codename = protocol.vehicle_of(topic)[0]
+        except MessageError:
+            return
+        if codename in self.codename_iris:
+            return
+        with self._lock:
+            if codename not in self.codename_iris:
+                self.codename_iris[codename] = str(vocab.data_iri("vehicle", codename))
+                self._guard(self.notify, "vehicle_announced", None, codename, {"topic": topic})
 
     def _refuse_message(self, topic: str, exc: MessageError) -> None:
         log.warning("refused message on %s: %s", topic, exc)
@@ -2166,6 +2202,12 @@ class MissionManager:
         # notified, and the manager goes on with the next message.
         try:
             func(*args)
+        except HistoryRefused as exc:
+            # Refused for good (it would fail again): not left for redelivery, the operator is told.
+            if args and func != self.notify:
+                self._not_stored(args[0], exc)
+            else:
+                log.error("%s failed: %s", getattr(func, "__name__", func), exc)
         except StoreError as exc:
             log.error("%s failed: %s", getattr(func, "__name__", func), exc)
             if self.propagate_store_errors:

@@ -7,10 +7,12 @@ the active missions found in the stores (a restart continues where the last run 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from mtrr_kg import config, redaction
+from mtrr_kg.errors import MtrrError
 from mtrr_kg.manager import Adaptation, MissionManager, Mode
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.registry import AvailabilityPolicy
@@ -51,6 +53,7 @@ class Station:
         adaptation: Adaptation = "notify",
         intake_batch: int = 1,
         propagate_store_errors: bool = False,
+        accept_unregistered: bool = False,
     ) -> Station:
         """Open the stores (creating the data folder for the default ones), replay the graph past its
         watermark, reload the fleet registry, restore active missions, and subscribe to vehicles and
@@ -60,7 +63,9 @@ class Station:
 
         ``intake_batch`` and ``propagate_store_errors`` are set on the manager before it subscribes: a
         resumed session delivers its backlog during the open, and it must be taken as it will be later
-        (one commit per vector instead of a group commit made a restart under load take tens of s)."""
+        (one commit per vector instead of a group commit made a restart under load take tens of s).
+        ``accept_unregistered`` accepts (and announces) reports of vehicles the registry does not know;
+        by default they are refused (mtrr_kg/gate.py)."""
         folder = config.data_dir(data)
         g_url = config.graph_url(graph_url, folder)
         h_url = config.history_url(history_url, folder)
@@ -74,7 +79,13 @@ class Station:
             raise
         # The manager's writer replays what the graph lacks past its watermark as it is built.
         manager = MissionManager(
-            graph, history, transport, mode=mode, availability=availability, adaptation=adaptation
+            graph,
+            history,
+            transport,
+            mode=mode,
+            availability=availability,
+            adaptation=adaptation,
+            accept_unregistered=accept_unregistered,
         )
         manager.intake_batch = max(1, intake_batch)
         manager.propagate_store_errors = propagate_store_errors
@@ -94,6 +105,31 @@ class Station:
             restored or "nothing",
         )
         return cls(graph, history, writer, manager, channel, transport, restored)
+
+    def step(self, ticks: int) -> None:
+        """One turn of the serve loop (``mtrr serve`` calls it every 50 ms, ``ticks`` counting them):
+        commit the held state vectors, let time pass (availability, pending starts), and every 20th
+        turn persist timings and run the event rules over the graph as the writer left it.
+
+        Never raises a store error: a history or graph that fails is logged and tried again on a
+        later turn — one message the store refuses, or an outage, must not end the manager."""
+        manager = self.manager
+        steps: list[tuple[str, Callable[[], object]]] = [
+            ("committing held state vectors", manager.flush_intake),
+            ("tick", manager.tick),
+        ]
+        if ticks % 20 == 0:
+            steps += [
+                ("persisting timings", manager.persist_timings),
+                ("event rules", lambda: manager.infer(flush=False)),
+            ]
+        for what, run in steps:
+            try:
+                run()
+            except MtrrError as exc:
+                log.error("%s failed (tried again later): %s", what, exc)
+            except Exception:  # a bug met by one input must not end the manager either
+                log.exception("%s failed unexpectedly (tried again later)", what)
 
     def close(self) -> None:
         """Stop intake, flush timings and the graph writer, close the stores. The broker keeps the

@@ -16,6 +16,7 @@ from mtrr_kg.errors import ConfigError
 from mtrr_kg.limits import Limits, RateLimiter
 from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import Notification
+from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.transport import InProcessBus
@@ -30,6 +31,8 @@ class Rig:
         self.bus = InProcessBus()
         self.manager = MissionManager(self.graph, self.history, self.bus, clock=FakeClock())
         self.notes: list[Notification] = []
+        # Reports of unregistered vehicles are refused before any limit is looked at (mtrr_kg/gate.py).
+        self.manager.load_fleet(read_rdf(FLEET))
         self.manager.observe(self.notes.append)
         self.manager.attach()
 

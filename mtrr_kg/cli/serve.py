@@ -16,7 +16,6 @@ from mtrr_kg import limits, redaction
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
 from mtrr_kg.config import BrokerSettings
-from mtrr_kg.errors import MtrrError
 
 
 class JsonFormatter(logging.Formatter):
@@ -162,6 +161,15 @@ def setup_logging(fmt: str, level: str) -> None:
     default=None,
     help="File of NAME:TOKEN lines: the operators allowed to command over HTTP (else MTRR_OPERATOR_TOKENS).",
 )
+@click.option(
+    "--accept-unregistered/--refuse-unregistered",
+    default=False,
+    show_default=True,
+    envvar="MTRR_ACCEPT_UNREGISTERED",
+    help="Reports from codenames not in the fleet registry: accept them (the first report announces the "
+    "vehicle, known until restart) or refuse them, counted, one notification per burst "
+    "[MTRR_ACCEPT_UNREGISTERED].",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -190,6 +198,7 @@ def command(
     http: str,
     no_http: bool,
     operator_token_file: str | None,
+    accept_unregistered: bool,
     log_level: str,
 ) -> None:
     """Run the mission manager: vehicles and operator talk to it over the broker.
@@ -249,6 +258,7 @@ def command(
             # Both are in force from the first message (a resumed session delivers during the open).
             intake_batch=1 if state_qos == "1" else max(1, intake_batch),
             propagate_store_errors=True,
+            accept_unregistered=accept_unregistered,
         )
     except Exception:
         transport.close()
@@ -278,17 +288,10 @@ def command(
     try:
         ticks = 0
         while not stop.wait(0.05):
-            station.manager.flush_intake()
-            station.manager.tick()  # availability changes, pending starts past their timeout
             ticks += 1
-            if ticks % 20 == 0:
-                station.manager.persist_timings()
-                # Event rules once a second over the graph as the writer thread left it (at most
-                # --flush-interval behind); a graph outage is logged and retried next second.
-                try:
-                    station.manager.infer(flush=False)
-                except MtrrError as exc:
-                    log.error("event rules failed: %s", exc)
+            # Held vectors, availability, pending starts; once a second timings and event rules over
+            # the graph as the writer left it. A store error is logged and retried, never fatal.
+            station.step(ticks)
     finally:
         t0 = time.perf_counter()
         if web is not None:

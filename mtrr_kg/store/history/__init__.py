@@ -36,7 +36,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.pool import StaticPool
 
 from mtrr_kg import redaction
-from mtrr_kg.errors import ConfigError, HistoryError, StoreUnavailable
+from mtrr_kg.errors import ConfigError, HistoryError, HistoryRefused, StoreUnavailable
 from mtrr_kg.model import (
     Action,
     EventReport,
@@ -94,22 +94,22 @@ def _redacted(url: str) -> str:
 
 def _utc(value: datetime, what: str) -> datetime:
     if not isinstance(value, datetime) or value.tzinfo is None:
-        raise HistoryError(f"{what}: {value!r} is not a timezone-aware datetime")
+        raise HistoryRefused(f"{what}: {value!r} is not a timezone-aware datetime")
     return value.astimezone(UTC)
 
 
 def _bounded(value: str, limit: int, what: str) -> str:
     if not isinstance(value, str) or not value:
-        raise HistoryError(f"{what} must be a non-empty string, got {value!r}")
+        raise HistoryRefused(f"{what} must be a non-empty string, got {value!r}")
     if len(value) > limit:
-        raise HistoryError(f"{what} is {len(value)} characters long; the history keeps at most {limit}")
+        raise HistoryRefused(f"{what} is {len(value)} characters long; the history keeps at most {limit}")
     return value
 
 
 def _iri(value: str, what: str) -> str:
     _bounded(value, t.IRI_LEN, what)
     if not rdfmap.is_iri(value):
-        raise HistoryError(f"{what} {value!r} is not an absolute IRI")
+        raise HistoryRefused(f"{what} {value!r} is not an absolute IRI")
     return value
 
 
@@ -117,7 +117,7 @@ def _json(value: Mapping[str, Any], what: str) -> str:
     try:
         return json.dumps(dict(value), sort_keys=True, ensure_ascii=False)
     except (TypeError, ValueError) as e:
-        raise HistoryError(f"{what} cannot be stored as JSON: {e}") from e
+        raise HistoryRefused(f"{what} cannot be stored as JSON: {e}") from e
 
 
 class HistoryBatch:
@@ -427,7 +427,8 @@ class HistoryBatch:
             _utc(v.time, f"state vector {v.msg_id!r}: time")
             fresh[key] = (v, mission_id)
         for key in self._known(t.state_vectors, fresh):
-            del fresh[key]
+            # pop: a back end that does not compare bytes hands back its own spelling of the key.
+            fresh.pop(key, None)
         if not fresh:
             return 0
         rows = []
@@ -468,7 +469,7 @@ class HistoryBatch:
         _bounded(report.type, t.NAME_LEN, "event type")
         time = _utc(report.time, f"event {report.msg_id!r}: time")
         if report.severity not in ("info", "warning", "critical"):
-            raise HistoryError(f"event {report.msg_id!r}: unknown severity {report.severity!r}")
+            raise HistoryRefused(f"event {report.msg_id!r}: unknown severity {report.severity!r}")
         if self._known(t.events, [(report.vehicle, report.msg_id)]):
             return False
         self._c.execute(
@@ -654,6 +655,9 @@ class History:
                     f"history database {self._shown} cannot be reached while {what}: {reason}",
                     hint="check that the database server runs and the URL is right; retry later",
                 ) from e
+            if isinstance(e, sa_exc.IntegrityError | sa_exc.DataError):
+                # A unique key, a length, a value the column cannot hold: the same input fails again.
+                raise HistoryRefused(f"history database {self._shown} refused {what}: {reason}") from e
             raise HistoryError(f"history database {self._shown} refused {what}: {reason}") from e
         except sa_exc.SQLAlchemyError as e:
             raise HistoryError(f"history database {self._shown} failed {what}: {e}") from e
