@@ -159,8 +159,9 @@ class CommandChannel:
         return {"removed": vehicle.codename, "iri": vehicle.iri}
 
     def _abort(self, c: OperatorCommand) -> Mapping[str, Any]:
-        vehicle = c.args.get("vehicle")
-        return self.manager.abort(_need_mission(c), vehicle if isinstance(vehicle, str) else None)
+        # The schema refuses a malformed vehicle; checked again here so that no caller of execute()
+        # can widen a one-vehicle abort to the whole mission.
+        return self.manager.abort(_need_mission(c), _optional_text(c, "vehicle"))
 
     def _reassign(self, c: OperatorCommand) -> Mapping[str, Any]:
         to = _optional_text(c, "to")

@@ -43,8 +43,15 @@ from mtrr_kg.model import (
 MAX_MESSAGE_BYTES = 64 * 1024
 #: Largest payload accepted on :data:`COMMANDS` (a start carries a whole plan as Turtle text).
 MAX_COMMAND_BYTES = 16 * 1024 * 1024
-#: Longest identifier-like string (codename, mission id, task IRI, msg_id, request_id…).
+#: Longest identifier-like string (task IRI, the missions of control messages, …).
 MAX_ID_LENGTH = 1024
+#: Longest ``msg_id`` of a vehicle report: what the history keeps (``MSG_ID_LEN``), so that a report
+#: the protocol accepts can always be stored (tests/test_protocol.py keeps them equal).
+MAX_MSG_ID_LENGTH = 255
+#: Longest vehicle codename (the history's ``NAME_LEN``; a codename is also an MQTT topic level).
+MAX_CODENAME_LENGTH = 128
+#: Longest mission id in a vehicle report (the history's ``ID_LEN``).
+MAX_MISSION_ID_LENGTH = 200
 #: Longest free-text string (event descriptions, reply errors, WKT targets).
 MAX_TEXT_LENGTH = 16 * 1024
 #: Longest Turtle text in a command (``plan``, ``fleet``).
@@ -82,7 +89,7 @@ QOS = {
 
 
 def _check_codename(v: str) -> str:
-    if not v or any(c in v for c in "/+#") or len(v) > MAX_ID_LENGTH:
+    if not v or any(c in v for c in "/+#") or len(v) > MAX_CODENAME_LENGTH:
         raise MessageError(f"vehicle codename {v[:80]!r} cannot be an MQTT topic level")
     return v
 
@@ -146,8 +153,13 @@ _TIME_PATTERN = (
 )
 
 
-def _id() -> dict[str, Any]:
-    return {"type": "string", "minLength": 1, "maxLength": MAX_ID_LENGTH}
+def _id(max_length: int = MAX_ID_LENGTH) -> dict[str, Any]:
+    return {"type": "string", "minLength": 1, "maxLength": max_length}
+
+
+def _codename() -> dict[str, Any]:
+    """A vehicle codename: one MQTT topic level (no ``/``, ``+``, ``#``), as long as the history keeps."""
+    return {"type": "string", "minLength": 1, "maxLength": MAX_CODENAME_LENGTH, "pattern": "^[^/+#]+$"}
 
 
 def _text() -> dict[str, Any]:
@@ -213,13 +225,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "type": "object",
         "required": ["vehicle", "mission", "task", "status", "time", "msg_id"],
         "properties": {
-            "vehicle": _id(),
-            "mission": _id(),
+            "vehicle": _id(MAX_CODENAME_LENGTH),
+            "mission": _id(MAX_MISSION_ID_LENGTH),
             "task": _id(),
             "status": {"enum": [s.value for s in TaskStatus]},
             "progress": _num(0, 100),
             "time": _time(),
-            "msg_id": _id(),
+            "msg_id": _id(MAX_MSG_ID_LENGTH),
         },
     },
     "state": {
@@ -228,7 +240,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "type": "object",
         "required": ["vehicle", "time", "lat", "lon", "depth", "altitude", "speed", "heading", "msg_id"],
         "properties": {
-            "vehicle": _id(),
+            "vehicle": _id(MAX_CODENAME_LENGTH),
             "time": _time(),
             "lat": _num(-90, 90),
             "lon": _num(-180, 180),
@@ -239,7 +251,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "battery": _num(0, 100),
             "salinity": _num(0, 50),
             "temperature": _num(-5, 50),
-            "msg_id": _id(),
+            "msg_id": _id(MAX_MSG_ID_LENGTH),
         },
     },
     "event": {
@@ -248,12 +260,12 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "type": "object",
         "required": ["vehicle", "time", "type", "severity", "description", "msg_id"],
         "properties": {
-            "vehicle": _id(),
+            "vehicle": _id(MAX_CODENAME_LENGTH),
             "time": _time(),
             "type": {"type": "string", "minLength": 1, "maxLength": 64},
             "severity": {"enum": ["info", "warning", "critical"]},
             "description": _text(),
-            "msg_id": _id(),
+            "msg_id": _id(MAX_MSG_ID_LENGTH),
         },
     },
     "notification": {
@@ -286,7 +298,17 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "plan": {"type": "string", "minLength": 1, "maxLength": MAX_TURTLE_LENGTH},
             "fleet": {"type": "string", "minLength": 1, "maxLength": MAX_TURTLE_LENGTH},
             "actions": {"type": "string", "minLength": 1, "maxLength": MAX_TURTLE_LENGTH},
-            "mode": {"type": "string", "pattern": "^[a-z][a-z_-]{0,31}$"},
+            "mode": {"enum": ["task", "full"]},
+            # Every field a command may carry is typed here, whichever command carries it: a
+            # malformed one is refused before anything acts, never read as absent (an abort whose
+            # vehicle was a list aborted the whole mission).
+            "vehicle": _codename(),
+            "to": _codename(),
+            "decline": {"type": "boolean"},
+            "edit": {"enum": ["insert", "replace", "skip"]},
+            "action": _id(),
+            "after": _id(),
+            "refresh": {"type": "boolean"},
         },
         "allOf": [
             {"if": {"properties": {"command": {"const": "start"}}}, "then": {"required": ["plan"]}},
@@ -294,6 +316,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "if": {"properties": {"command": {"enum": ["abort", "pause", "resume", "reassign", "edit"]}}},
                 "then": {"required": ["mission"]},
             },
+            {
+                "if": {
+                    "properties": {"command": {"enum": ["reassign", "edit", "fleet_show", "fleet_remove"]}}
+                },
+                "then": {"required": ["vehicle"]},
+            },
+            {"if": {"properties": {"command": {"const": "edit"}}}, "then": {"required": ["edit"]}},
+            {"if": {"properties": {"command": {"const": "fleet_load"}}}, "then": {"required": ["fleet"]}},
         ],
     },
     "reply": {

@@ -173,10 +173,10 @@ def test_notification_and_reply_round_trip() -> None:
 
 def test_command_round_trip_and_args() -> None:
     plan = "@prefix mtrr: <https://w3id.org/mtrr#> .\n" + "# padding\n" * 20000  # > 64 KiB is fine here
-    msg = protocol.command_message("r1", "start", plan=plan, fleet="# fleet", mode="full_plan")
+    msg = protocol.command_message("r1", "start", plan=plan, fleet="# fleet", mode="full")
     cmd = protocol.parse_command(raw(msg))
     assert cmd == protocol.OperatorCommand(
-        "r1", "start", None, {"plan": plan, "fleet": "# fleet", "mode": "full_plan"}
+        "r1", "start", None, {"plan": plan, "fleet": "# fleet", "mode": "full"}
     )
     assert cmd.known
     abort = protocol.parse_command(raw(protocol.command_message("r2", "abort", "m1")))
