@@ -32,7 +32,7 @@ from typing import Any, Literal
 from rdflib import BNode, Graph, URIRef
 from rdflib.term import Node
 
-from mtrr_kg import protocol, vocab
+from mtrr_kg import protocol, recovery, vocab
 from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples, sequence_key
 from mtrr_kg.errors import (
     ConfigError,
@@ -698,40 +698,46 @@ class MissionManager:
             return self._refused(mission.mission_id, [f"the history refused the mission: {exc}"], report)
         watch.lap("store_plan")
 
-        # --- parse vehicles: one virtual vehicle each, by the dispatch query
-        if dropped:
-            self._drop_vehicles(mission, vehicles, dropped, avail)
-        vvs = build_virtual_vehicles(
-            self.graph,
-            mission.mission_id,
-            {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
-        )
-        rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs, stored_plan)
-        watch.lap("parse_vehicles")
+        # From here the history holds the mission ACTIVE: whatever fails now (a first task that
+        # cannot be encoded, a bug) must not leave it so, or every restart would meet it again.
+        try:
+            # --- parse vehicles: one virtual vehicle each, by the dispatch query
+            if dropped:
+                self._drop_vehicles(mission, vehicles, dropped, avail)
+            vvs = build_virtual_vehicles(
+                self.graph,
+                mission.mission_id,
+                {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
+            )
+            rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs, stored_plan)
+            watch.lap("parse_vehicles")
 
-        # --- subscribe: route the vehicles' reports to this mission
-        self.missions[mission.mission_id] = rt
-        for vv in vvs.values():
-            if not vv.finished:
-                self._vehicle_mission[vv.codename] = mission.mission_id
-        watch.lap("subscribe")
+            # --- subscribe: route the vehicles' reports to this mission
+            self.missions[mission.mission_id] = rt
+            for vv in vvs.values():
+                if not vv.finished:
+                    self._vehicle_mission[vv.codename] = mission.mission_id
+            watch.lap("subscribe")
 
-        # --- publish the first actions
-        first = self._dispatch(rt, list(vvs.values()))
-        watch.lap("publish_first")
-        laps = watch.finish()
-        self._persist_start_timings(mission.mission_id, laps)
-        self.notify(
-            "mission_started",
-            mission.mission_id,
-            None,
-            {"mode": mode, "vehicles": sorted(vv.codename for vv in vvs.values())},
-        )
-        self.writer.notify()
-        self._check_mission_end(rt)
-        return StartResult(
-            mission.mission_id, True, (), report, laps, first, dropped=dropped, availability=avail
-        )
+            # --- publish the first actions
+            first = self._dispatch(rt, list(vvs.values()))
+            watch.lap("publish_first")
+            laps = watch.finish()
+            self._persist_start_timings(mission.mission_id, laps)
+            self.notify(
+                "mission_started",
+                mission.mission_id,
+                None,
+                {"mode": mode, "vehicles": sorted(vv.codename for vv in vvs.values())},
+            )
+            self.writer.notify()
+            self._check_mission_end(rt)
+            return StartResult(
+                mission.mission_id, True, (), report, laps, first, dropped=dropped, availability=avail
+            )
+        except Exception as exc:
+            reason = recovery.fail_recorded_start(self, mission.mission_id, exc)
+            return self._refused(mission.mission_id, [reason], report)
 
     def _check_availability(
         self,
@@ -1905,7 +1911,8 @@ class MissionManager:
     def restore(self) -> list[str]:
         """Reload the fleet registry from the fleet graph and every active (or paused) mission from
         history and the graph, and continue: a current task without a dispatch record is sent now.
-        Returns the restored mission ids."""
+        A mission that cannot be restored is skipped with a ``mission_restore_failed`` notification
+        (mtrr_kg/recovery.py). Returns the restored mission ids."""
         with self._lock:
             self.load_registry()
             # Availability survives the restart: a vehicle heard from just before it is available
@@ -1914,12 +1921,12 @@ class MissionManager:
             codenames = [v.codename for v in self.fleet.values()]
             for codename, last in self.history.last_vector_times(codenames).items():
                 self.registry.remember(codename, min(last, now), now)
-            restored: list[str] = []
-            for rec in self.history.missions([MissionState.ACTIVE, MissionState.PAUSED]):
-                if rec.id in self.missions:
-                    continue
-                self._restore_one(rec.id, rec.plan_text, rec.mode, rec.state)
-                restored.append(rec.id)
+            # One mission that cannot be restored is skipped and notified, never the manager's end.
+            restored = recovery.restore_each(
+                self,
+                self.history.missions([MissionState.ACTIVE, MissionState.PAUSED]),
+                lambda rec: self._restore_one(rec.id, rec.plan_text, rec.mode, rec.state),
+            )
             self.writer.notify()
             return restored
 
