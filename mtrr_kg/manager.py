@@ -269,8 +269,12 @@ class MissionManager:
         self.transport = transport
         #: codename → vehicle IRI of every known vehicle (the writer names vectors' vehicles with it).
         self.codename_iris: dict[str, str] = {}
+        # No replay yet: restore() replays once the registry is loaded, so that entries journaled
+        # without a vehicle IRI (older ones) name registered vehicles by their fleet IRI.
         self.writer = (
-            writer if writer is not None else GraphWriter(history, graph, vehicle_iris=self.codename_iris)
+            writer
+            if writer is not None
+            else GraphWriter(history, graph, vehicle_iris=self.codename_iris, replay=False)
         )
         self.mode: Mode = mode
         self.clock = clock
@@ -960,7 +964,9 @@ class MissionManager:
         now = self.clock()
         try:
             with self.history.batch() as b:
-                if not b.append_status(r, accepted=decision.accepted, note=decision.note):
+                # The vehicle's IRI is journaled with the report (the graph names it so, live or replayed).
+                iri = self.codename_iris.get(r.vehicle, vv.vehicle.iri)
+                if not b.append_status(r, accepted=decision.accepted, note=decision.note, vehicle_iri=iri):
                     raise _Rollback
                 if decision.task_state is not None:
                     b.set_task_state(rt.mission_id, task.task, decision.task_state, now)
@@ -1079,7 +1085,7 @@ class MissionManager:
         batch, self._intake = self._intake, []
         watch = Stopwatch()
         try:
-            stored = self.history.append_state_vectors(batch)
+            stored = self.history.append_state_vectors(batch, self.codename_iris)
         except HistoryRefused:
             # One vector the history refuses (a value it cannot hold) must not take the batch with it:
             # each is stored on its own, and only the refused ones are lost, each notified.
@@ -1103,7 +1109,7 @@ class MissionManager:
         stored = 0
         for item in batch:
             try:
-                stored += self.history.append_state_vectors([item])
+                stored += self.history.append_state_vectors([item], self.codename_iris)
             except HistoryRefused as exc:
                 self._not_stored(item[0], exc)
         return stored
@@ -1135,7 +1141,7 @@ class MissionManager:
             self._heard(event.vehicle)
             watch = Stopwatch()
             mission_id = self._vehicle_mission.get(event.vehicle)
-            if not self.history.append_event(event, mission_id):
+            if not self.history.append_event(event, mission_id, self.codename_iris.get(event.vehicle)):
                 return False
             watch.lap("store_event")
             self.writer.notify()
@@ -1915,6 +1921,10 @@ class MissionManager:
         (mtrr_kg/recovery.py). Returns the restored mission ids."""
         with self._lock:
             self.load_registry()
+            try:  # what the graph lacks past its watermark (a crash), now that vehicles are known
+                self.writer.flush()
+            except StoreError as exc:
+                log.warning("graph replay deferred, the graph refused it: %s", exc)
             # Availability survives the restart: a vehicle heard from just before it is available
             # now (until its freshness window passes), not "never seen" until it reports again.
             now = self.clock()

@@ -55,8 +55,8 @@ class Station:
         propagate_store_errors: bool = False,
         accept_unregistered: bool = False,
     ) -> Station:
-        """Open the stores (creating the data folder for the default ones), replay the graph past its
-        watermark, reload the fleet registry, restore active missions, and subscribe to vehicles and
+        """Open the stores (creating the data folder for the default ones), reload the fleet registry,
+        replay the graph past its watermark, restore active missions, and subscribe to vehicles and
         operator commands. ``adaptation`` is the reassignment policy (docs/adaptation.md). With
         ``availability``, starts check their vehicles first (docs/fleet.md);
         the caller then calls ``manager.tick()`` regularly (``mtrr serve`` does every 50 ms).
@@ -77,7 +77,7 @@ class Station:
         except Exception:
             graph.close()
             raise
-        # The manager's writer replays what the graph lacks past its watermark as it is built.
+        # restore() replays what the graph lacks past its watermark, once the registry is loaded.
         manager = MissionManager(
             graph,
             history,

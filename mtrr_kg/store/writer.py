@@ -100,8 +100,9 @@ class GraphWriter:
             deep backlog): the engine's bulk loader costs much less per quad in large calls
             (default ``10 * batch_size``).
         max_delay: longest a journaled entry waits before the background thread writes it (s).
-        vehicle_iris: codename → vehicle IRI (a mapping or a callable returning None when unknown);
-            otherwise the IRIs recorded with the vector's mission, else ``data_iri("vehicle", codename)``.
+        vehicle_iris: for entries journaled without a vehicle IRI (older ones, library callers):
+            codename → vehicle IRI (a mapping or a callable returning None when unknown); otherwise
+            the IRIs recorded with the vector's mission, else ``data_iri("vehicle", codename)``.
         name: the watermark's name in the history (one per graph fed from the same history).
         replay: write everything past the persisted watermark now (a StoreError is logged and left to
             :meth:`start`/:meth:`flush` to retry).
@@ -263,7 +264,11 @@ class GraphWriter:
             self._missions[mission_id] = found
         return found
 
-    def _vehicle(self, codename: str, mission_id: str | None) -> str:
+    def _vehicle(self, codename: str, mission_id: str | None, recorded: str | None = None) -> str:
+        # The IRI journaled with the report wins: the graph is then the same whether this entry is
+        # written live or replayed after a crash, before or after the registry is loaded.
+        if recorded is not None:
+            return recorded
         resolver = self._vehicle_iris
         found: str | None = None
         if callable(resolver):
@@ -311,7 +316,7 @@ class GraphWriter:
         mission_iri = self._mission(mid)[0] if mid is not None else None
         if e.kind == journal.SV:
             v = journal.sv_record(p)
-            vehicle = self._vehicle(v.vehicle, mid)
+            vehicle = self._vehicle(v.vehicle, mid, journal.vehicle_iri_of(e.kind, p))
             chunks.append(rdfmap.state_vector_nquads(v, vehicle, mission_iri, graph))
             latest = pointer.get(vehicle)
             if latest is None or v.time >= latest[0]:
@@ -319,10 +324,12 @@ class GraphWriter:
                 pointer[vehicle] = (v.time, node, rdfmap.date_time(v.time))
         elif e.kind == journal.STATUS and mid is not None and mission_iri is not None:
             r = journal.status_record(mid, p)
-            chunks.append(rdfmap.status_nquads(r, self._vehicle(r.vehicle, mid), mission_iri, graph))
+            vehicle = self._vehicle(r.vehicle, mid, journal.vehicle_iri_of(e.kind, p))
+            chunks.append(rdfmap.status_nquads(r, vehicle, mission_iri, graph))
         elif e.kind == journal.EVENT:
             ev = journal.event_record(p)
-            chunks.append(rdfmap.event_nquads(ev, self._vehicle(ev.vehicle, mid), mission_iri, graph))
+            vehicle = self._vehicle(ev.vehicle, mid, journal.vehicle_iri_of(e.kind, p))
+            chunks.append(rdfmap.event_nquads(ev, vehicle, mission_iri, graph))
         elif e.kind == journal.DISPATCH and mid is not None and mission_iri is not None:
             vehicle_iri, task_iri, task_type, level, seq, when = p
             task = Task(mid, task_iri, task_type, level, seq)

@@ -113,6 +113,11 @@ def _iri(value: str, what: str) -> str:
     return value
 
 
+def _vehicle_iri(value: str | None) -> str | None:
+    """A vehicle IRI to journal with a report (None when not known); HistoryRefused for a non-IRI."""
+    return None if value is None else _iri(value, "reporting vehicle IRI")
+
+
 def _json(value: Mapping[str, Any], what: str) -> str:
     try:
         return json.dumps(dict(value), sort_keys=True, ensure_ascii=False)
@@ -378,10 +383,18 @@ class HistoryBatch:
             run()
         return found
 
-    def append_status(self, report: TaskStatusReport, *, accepted: bool, note: str | None = None) -> bool:
+    def append_status(
+        self,
+        report: TaskStatusReport,
+        *,
+        accepted: bool,
+        note: str | None = None,
+        vehicle_iri: str | None = None,
+    ) -> bool:
         """Store a task status report; False (nothing written) when its msg_id is a repeat.
 
         Only accepted reports are journaled for the graph; refused ones are kept for audit.
+        ``vehicle_iri`` (the IRI the manager knows the vehicle by) is journaled with it, for the graph.
         """
         _bounded(report.vehicle, t.NAME_LEN, "report vehicle")
         _bounded(report.msg_id, t.MSG_ID_LEN, "report msg_id")
@@ -406,14 +419,20 @@ class HistoryBatch:
             )
         )
         if accepted:
-            self._journal(journal.STATUS, report.mission, [journal.status_payload(report)])
+            payload = journal.status_payload(report, _vehicle_iri(vehicle_iri))
+            self._journal(journal.STATUS, report.mission, [payload])
         return True
 
-    def append_state_vectors(self, items: Sequence[tuple[StateVector, str | None]]) -> int:
+    def append_state_vectors(
+        self,
+        items: Sequence[tuple[StateVector, str | None]],
+        vehicle_iris: Mapping[str, str] | None = None,
+    ) -> int:
         """Store state vectors (each with its mission id or None) with one executemany.
 
         Returns how many were newly stored: repeats of a stored (vehicle, msg_id), and repeats within
-        ``items`` after the first, are skipped.
+        ``items`` after the first, are skipped. ``vehicle_iris`` (codename → IRI, as the manager knows
+        them) are journaled with the vectors, for the graph.
         """
         fresh: dict[tuple[str, str], tuple[StateVector, str | None]] = {}
         for v, mission_id in items:
@@ -455,15 +474,20 @@ class HistoryBatch:
                 {
                     "kind": journal.SV,
                     "mission_id": mission_id,
-                    "payload": journal.dumps(journal.sv_payload(v)),
+                    "payload": journal.dumps(
+                        journal.sv_payload(v, _vehicle_iri((vehicle_iris or {}).get(v.vehicle)))
+                    ),
                 }
             )
         self._c.execute(t.state_vectors.insert(), rows)
         self._journal_rows(entries)
         return len(rows)
 
-    def append_event(self, report: EventReport, mission_id: str | None) -> bool:
-        """Store a vehicle event report; False (nothing written) when its msg_id is a repeat."""
+    def append_event(
+        self, report: EventReport, mission_id: str | None, vehicle_iri: str | None = None
+    ) -> bool:
+        """Store a vehicle event report; False (nothing written) when its msg_id is a repeat.
+        ``vehicle_iri`` is journaled with it, for the graph."""
         _bounded(report.vehicle, t.NAME_LEN, "event vehicle")
         _bounded(report.msg_id, t.MSG_ID_LEN, "event msg_id")
         _bounded(report.type, t.NAME_LEN, "event type")
@@ -483,7 +507,7 @@ class HistoryBatch:
                 description=report.description,
             )
         )
-        self._journal(journal.EVENT, mission_id, [journal.event_payload(report)])
+        self._journal(journal.EVENT, mission_id, [journal.event_payload(report, _vehicle_iri(vehicle_iri))])
         return True
 
     def append_notification(self, n: Notification) -> None:
@@ -745,17 +769,32 @@ class History:
         """See :meth:`HistoryBatch.record_dispatch`."""
         self._write(lambda b: b.record_dispatch(mission_id, vehicle_iri, task, time))
 
-    def append_status(self, report: TaskStatusReport, *, accepted: bool, note: str | None = None) -> bool:
+    def append_status(
+        self,
+        report: TaskStatusReport,
+        *,
+        accepted: bool,
+        note: str | None = None,
+        vehicle_iri: str | None = None,
+    ) -> bool:
         """See :meth:`HistoryBatch.append_status`."""
-        return self._write(lambda b: b.append_status(report, accepted=accepted, note=note))
+        return self._write(
+            lambda b: b.append_status(report, accepted=accepted, note=note, vehicle_iri=vehicle_iri)
+        )
 
-    def append_state_vectors(self, items: Sequence[tuple[StateVector, str | None]]) -> int:
+    def append_state_vectors(
+        self,
+        items: Sequence[tuple[StateVector, str | None]],
+        vehicle_iris: Mapping[str, str] | None = None,
+    ) -> int:
         """See :meth:`HistoryBatch.append_state_vectors`."""
-        return self._write(lambda b: b.append_state_vectors(items))
+        return self._write(lambda b: b.append_state_vectors(items, vehicle_iris))
 
-    def append_event(self, report: EventReport, mission_id: str | None) -> bool:
+    def append_event(
+        self, report: EventReport, mission_id: str | None, vehicle_iri: str | None = None
+    ) -> bool:
         """See :meth:`HistoryBatch.append_event`."""
-        return self._write(lambda b: b.append_event(report, mission_id))
+        return self._write(lambda b: b.append_event(report, mission_id, vehicle_iri))
 
     def append_notification(self, n: Notification) -> None:
         """See :meth:`HistoryBatch.append_notification`."""

@@ -8,9 +8,16 @@ JSON arrays (small, fast); floats are written by ``repr`` so that they round-tri
 Kinds and payloads:
 
 - ``sv``: a state vector, ``[vehicle, msg_id, time, lat, lon, depth, altitude, speed, heading,
-  battery, salinity, temperature]``
-- ``status``: an accepted task status report, ``[vehicle, msg_id, task, status, time, progress]``
-- ``event``: a vehicle event report, ``[vehicle, msg_id, time, type, severity, description]``
+  battery, salinity, temperature, vehicle_iri]``
+- ``status``: an accepted task status report, ``[vehicle, msg_id, task, status, time, progress,
+  vehicle_iri]``
+- ``event``: a vehicle event report, ``[vehicle, msg_id, time, type, severity, description,
+  vehicle_iri]``
+
+``vehicle_iri`` is the IRI the manager knew the vehicle by when it took the report (None when it knew
+none; entries written before it existed lack it): the graph writer uses it as it is, so that the graph
+names the vehicle the same way whether an entry is written live or replayed after a crash, whatever is
+loaded by then (:func:`vehicle_iri_of`).
 - ``dispatch``: a task sent, ``[vehicle_iri, task, type, level, seq, time]``
 - ``mission``: a mission's state set, ``[mission_iri, state, time, reason]``
 - ``task``: a task's state set, ``[action_iri, state, time]``
@@ -39,7 +46,14 @@ def loads(text: str) -> list[Any]:
     return value
 
 
-def sv_payload(v: StateVector) -> list[Any]:
+def vehicle_iri_of(kind: str, p: list[Any]) -> str | None:
+    """The vehicle IRI recorded in a report entry's payload, or None (not recorded, or older entry)."""
+    at = {SV: 12, STATUS: 6, EVENT: 6}.get(kind)
+    value = p[at] if at is not None and len(p) > at else None
+    return value if isinstance(value, str) and value else None
+
+
+def sv_payload(v: StateVector, vehicle_iri: str | None = None) -> list[Any]:
     return [
         v.vehicle,
         v.msg_id,
@@ -53,6 +67,7 @@ def sv_payload(v: StateVector) -> list[Any]:
         v.battery,
         v.salinity,
         v.temperature,
+        vehicle_iri,
     ]
 
 
@@ -73,8 +88,8 @@ def sv_record(p: list[Any]) -> StateVector:
     )
 
 
-def status_payload(r: TaskStatusReport) -> list[Any]:
-    return [r.vehicle, r.msg_id, r.task, r.status.value, r.time.isoformat(), r.progress]
+def status_payload(r: TaskStatusReport, vehicle_iri: str | None = None) -> list[Any]:
+    return [r.vehicle, r.msg_id, r.task, r.status.value, r.time.isoformat(), r.progress, vehicle_iri]
 
 
 def status_record(mission_id: str, p: list[Any]) -> TaskStatusReport:
@@ -89,8 +104,8 @@ def status_record(mission_id: str, p: list[Any]) -> TaskStatusReport:
     )
 
 
-def event_payload(e: EventReport) -> list[Any]:
-    return [e.vehicle, e.msg_id, e.time.isoformat(), e.type, e.severity, e.description]
+def event_payload(e: EventReport, vehicle_iri: str | None = None) -> list[Any]:
+    return [e.vehicle, e.msg_id, e.time.isoformat(), e.type, e.severity, e.description, vehicle_iri]
 
 
 def event_record(p: list[Any]) -> EventReport:
