@@ -213,6 +213,7 @@ class _Decision:
     note: str | None = None
     task_state: TaskState | None = None
     plan_end: str | None = None  # PlanState when the vehicle plan ends
+    notify: bool = False  # a refusal the operator is told about (not a mere late duplicate)
 
 
 class _Rollback(Exception):
@@ -979,6 +980,9 @@ class MissionManager:
         watch.lap("store_status")
         self.writer.notify()
         if not decision.accepted:
+            if decision.notify and self.gate.throttle.refused(("not_accepted", r.vehicle)) is not None:
+                detail = {"task": r.task, "status": r.status.value, "reason": decision.note}
+                self.notify("report_not_accepted", rt.mission_id, r.vehicle, detail)
             self.ledger.add(rt.mission_id, "task_report", watch.finish())
             return "stale"
         # Apply the decision to the in-memory plan controller (history already has it).
@@ -2245,6 +2249,10 @@ def _decide(rt: MissionRuntime, vv: VirtualVehicle, task: Task, status: TaskStat
     state = vv.states[task.task]
     if state.is_final:
         return _Decision(False, f"task is already {state.value}")
+    if state is TaskState.PENDING:
+        # Never sent (a paused mission, a task held by mtrr:dependsOn, or simply ahead in the plan):
+        # a vehicle cannot be working on it, so its status is not believed.
+        return _Decision(False, "task was never dispatched to the vehicle", notify=True)
     cur = vv.current()
     if rt.mode == "task" and (cur is None or cur.task != task.task):
         return _Decision(False, "task is not the vehicle's current task")
