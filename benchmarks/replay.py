@@ -145,7 +145,7 @@ def bulk_trickle(folder: Path, n: int) -> dict[str, float]:
         graph = open_graph_store(f"oxigraph:{sub / 'graph'}")
         history = History(f"sqlite:///{sub / 'history.sqlite'}")
         bus = InProcessBus()
-        manager = MissionManager(graph, history, bus)
+        manager = MissionManager(graph, history, bus, accept_unregistered=True)  # no fleet loaded
         manager.writer.bulk = bulk
         if bulk and hasattr(manager.writer, "bulk_min"):
             manager.writer.bulk_min = 1  # force the bulk loader on every batch (the old default)

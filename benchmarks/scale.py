@@ -76,7 +76,8 @@ def intake(n_vehicles: int, span_s: float, folder: Path) -> IntakeRun:
     history = History(f"sqlite:///{folder / 'history.sqlite'}")
     bus = InProcessBus()
     bus.keep_log = False
-    manager = MissionManager(graph, history, bus)
+    # Invented codenames, no fleet: accepted as announced vehicles (mtrr_kg/gate.py refuses them by default).
+    manager = MissionManager(graph, history, bus, accept_unregistered=True)
     manager.intake_batch = 1_000_000  # group commit on the tick only
     manager.attach()
     writer = manager.writer
@@ -147,7 +148,7 @@ def capacity(n: int, folder: Path, top: int = 16) -> tuple[float, float, str]:
     history = History(f"sqlite:///{folder / 'history.sqlite'}")
     bus = InProcessBus()
     bus.keep_log = False
-    manager = MissionManager(graph, history, bus)
+    manager = MissionManager(graph, history, bus, accept_unregistered=True)  # invented codenames
     manager.intake_batch = 1_000_000
     manager.attach()
     prof = cProfile.Profile()
