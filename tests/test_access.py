@@ -17,11 +17,12 @@ from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import MessageError, TransportError
 from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import Notification
+from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.transport.mqtt import MqttTransport
-from tests.conftest import unavailable
+from tests.conftest import EXAMPLES, unavailable
 from tests.mosquitto import (
     Broker,
     TlsFiles,
@@ -57,6 +58,7 @@ def test_a_report_claiming_another_vehicle_is_refused(tmp_path: Path) -> None:
     with History(f"sqlite:///{tmp_path / 'h.sqlite'}") as history:
         bus = InProcessBus()
         manager = MissionManager(graph, history, bus, clock=FakeClock())
+        manager.load_fleet(read_rdf(EXAMPLES / "fleet.ttl"))  # NTNU is registered: only spoofing is refused
         notes: list[Notification] = []
         manager.observe(notes.append)
         manager.attach()
@@ -71,8 +73,8 @@ def test_a_report_claiming_another_vehicle_is_refused(tmp_path: Path) -> None:
         assert (
             history.count("state_vectors") == history.count("status_reports") == history.count("events") == 0
         )
-        assert [n.kind for n in notes] == ["message_refused"] * 3
-        assert all(n.vehicle == "NTNU" for n in notes)
+        assert [n.kind for n in notes if n.kind != "fleet_loaded"] == ["message_refused"] * 3
+        assert all(n.vehicle == "NTNU" for n in notes if n.kind == "message_refused")
 
 
 @pytest.fixture
@@ -121,7 +123,8 @@ def test_serve_and_sim_work_with_credentials_over_tls_and_spoofing_is_refused(
     serve = ServeProcess(
         broker.url,
         tmp_path,
-        extra=("--username", USER),
+        # The simulated fleet is not registered here (no fleet loaded): its vehicles announce themselves.
+        extra=("--username", USER, "--accept-unregistered"),
         env={"MTRR_BROKER_PASSWORD": SECRET, "MTRR_BROKER_CA": str(tls.ca)},
     )
     serve.start()
