@@ -12,7 +12,8 @@ Every message on ``mtrr/vehicles/{v}/task_status|state|events`` meets the gate f
 3. **Size.** The payload's bytes against ``max_message_bytes``.
 
 Refusals are told to the operator through :class:`NoticeThrottle`: **one notification per burst** of
-refusals of the same kind from the same source (a burst ends after :data:`QUIET_S` seconds without one),
+refusals of the same kind from the same source — a vehicle for the rate, a vehicle's topic for the
+size, any codename for registration — (a burst ends after :data:`QUIET_S` seconds without one),
 and, across every vehicle and kind, at most :data:`NOTICE_BURST` notifications at once and
 :data:`NOTICES_PER_MINUTE` a minute after that; what is held back is counted and reported in the
 ``suppressed`` field of the next notification that passes. So a flood from one vehicle, or from 500
@@ -151,8 +152,10 @@ class ReportGate:
             reason = f"{len(payload)} bytes, over the limit of {limits.max_message_bytes}"
         else:
             return None
-        kind = topic.rsplit("/", 1)[-1]
-        held = self.throttle.refused((limit, vehicle or "", kind))
+        # One burst per vehicle for the rate (its bucket is shared by every topic); per vehicle and
+        # topic for the size (an oversized event says nothing about its state vectors).
+        key = (limit, vehicle or "") if limit == "max_report_rate" else (limit, vehicle or "", topic[-16:])
+        held = self.throttle.refused(key)
         detail: dict[str, Any] = {"topic": topic, "limit": limit, "reason": reason}
         if held:
             detail["suppressed"] = held

@@ -115,3 +115,12 @@ def test_the_station_open_line_masks_the_history_password(
     opened = [r.getMessage() for r in caplog.records if "station open" in r.getMessage()]
     assert opened and "postgres:***@" in opened[0]
     assert SECRET not in caplog.text
+
+
+def test_kg_stats_prints_the_history_url_without_its_password(postgres_with_password: str) -> None:
+    result = CliRunner().invoke(
+        main, ["kg", "stats", "--graph", "memory:", "--history", postgres_with_password]
+    )
+    assert result.exit_code == 0, result.output
+    shown = "".join(result.output.split())  # the table title may wrap
+    assert "postgres:***@" in shown and SECRET not in shown

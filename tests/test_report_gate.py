@@ -205,3 +205,12 @@ def test_the_throttle_keeps_its_memory_bounded() -> None:
     tick.now += 10
     limiter.allow("last")
     assert len(limiter._buckets) <= 10_001
+
+
+def test_a_vehicle_over_its_rate_on_every_topic_is_one_burst(rig: Rig) -> None:
+    rig.manager.load_fleet(read_rdf(FLEET))
+    rig.limits(Limits(max_report_rate=1, report_burst=1))
+    for n in range(30):
+        rig.send(protocol.state_topic("NTNU"), vector("NTNU", n))
+        rig.send(protocol.events_topic("NTNU"), event("NTNU", n, "info"))
+    assert len(rig.kinds("limit_exceeded")) == 1

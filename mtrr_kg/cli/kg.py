@@ -19,6 +19,7 @@ from rdflib import URIRef
 from rich.console import Console
 from rich.table import Table
 
+from mtrr_kg import redaction
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.query import graph_options, open_store, short
 from mtrr_kg.errors import ConfigError, HistoryError, InputError
@@ -192,7 +193,7 @@ def stats(history_url: str | None, output: str, graph_url: str | None, data: Pat
     table.add_row("total", f"{total:,}", style="bold")
     console.print(table)
     if history is not None:
-        rows_table = Table(title=f"history {history_url}", header_style="bold")
+        rows_table = Table(title=f"history {redaction.url(history_url or '')}", header_style="bold")
         rows_table.add_column("table")
         rows_table.add_column("rows", justify="right")
         for name, count in history.items():
