@@ -445,6 +445,9 @@ class HistoryBatch:
                 _bounded(mission_id, t.ID_LEN, "state vector mission id")
             _utc(v.time, f"state vector {v.msg_id!r}: time")
             fresh[key] = (v, mission_id)
+        # Each vehicle's IRI checked once per call, not once per vector.
+        known_iris = vehicle_iris or {}
+        iris = {c: _vehicle_iri(known_iris.get(c)) for c in {v.vehicle for v, _ in fresh.values()}}
         for key in self._known(t.state_vectors, fresh):
             # pop: a back end that does not compare bytes hands back its own spelling of the key.
             fresh.pop(key, None)
@@ -474,9 +477,7 @@ class HistoryBatch:
                 {
                     "kind": journal.SV,
                     "mission_id": mission_id,
-                    "payload": journal.dumps(
-                        journal.sv_payload(v, _vehicle_iri((vehicle_iris or {}).get(v.vehicle)))
-                    ),
+                    "payload": journal.dumps(journal.sv_payload(v, iris.get(v.vehicle))),
                 }
             )
         self._c.execute(t.state_vectors.insert(), rows)
