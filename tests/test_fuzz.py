@@ -202,12 +202,18 @@ def test_malformed_reports_are_refused_cleanly_and_write_nothing(
     topic, payload = case
     running.cases += 1
     before = running.counts()
-    refused_before = sum(1 for n in running.notes if n.kind in ("message_refused", "limit_exceeded"))
+    kinds = ("message_refused", "limit_exceeded", "report_unregistered")
+    refused_before = sum(1 for n in running.notes if n.kind in kinds)
     running.bus.publish(topic, payload, qos=1)
     running.bus.pump()  # a handler that raised would propagate here
-    if not parses(topic, payload):
+    refused = sum(1 for n in running.notes if n.kind in kinds)
+    if protocol.vehicle_of(topic)[0] not in running.manager.codename_iris:
+        # An unregistered vehicle ("B") is refused before parsing, valid or not (mtrr_kg/gate.py):
+        # nothing written, one notification per burst of such refusals.
+        assert running.counts() == before, "a report of an unregistered vehicle wrote something"
+        assert refused in (refused_before, refused_before + 1)
+    elif not parses(topic, payload):
         assert running.counts() == before, "a refused report wrote something"
-        refused = sum(1 for n in running.notes if n.kind in ("message_refused", "limit_exceeded"))
         assert refused == refused_before + 1
     if running.cases % 50 == 0:
         running.serving()
