@@ -726,23 +726,24 @@ class MissionManager:
 
             # --- publish the first actions
             first = self._dispatch(rt, list(vvs.values()))
-            watch.lap("publish_first")
-            laps = watch.finish()
-            self._persist_start_timings(mission.mission_id, laps)
-            self.notify(
-                "mission_started",
-                mission.mission_id,
-                None,
-                {"mode": mode, "vehicles": sorted(vv.codename for vv in vvs.values())},
-            )
-            self.writer.notify()
-            self._check_mission_end(rt)
-            return StartResult(
-                mission.mission_id, True, (), report, laps, first, dropped=dropped, availability=avail
-            )
         except Exception as exc:
             reason = recovery.fail_recorded_start(self, mission.mission_id, exc)
             return self._refused(mission.mission_id, [reason], report)
+        # Started: what follows is bookkeeping, whose failure does not undo the start.
+        watch.lap("publish_first")
+        laps = watch.finish()
+        self._persist_start_timings(mission.mission_id, laps)
+        self.notify(
+            "mission_started",
+            mission.mission_id,
+            None,
+            {"mode": mode, "vehicles": sorted(vv.codename for vv in vvs.values())},
+        )
+        self.writer.notify()
+        self._check_mission_end(rt)
+        return StartResult(
+            mission.mission_id, True, (), report, laps, first, dropped=dropped, availability=avail
+        )
 
     def _check_availability(
         self,
