@@ -32,11 +32,12 @@ from typing import Any, Literal
 from rdflib import BNode, Graph, URIRef
 from rdflib.term import Node
 
-from mtrr_kg import protocol, vocab
+from mtrr_kg import protocol, recovery, vocab
 from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples, sequence_key
 from mtrr_kg.clock import Clock, FutureStamps, utcnow
 from mtrr_kg.errors import (
     ConfigError,
+    HistoryRefused,
     InputError,
     MessageError,
     MissionError,
@@ -46,8 +47,9 @@ from mtrr_kg.errors import (
     UnknownMission,
 )
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
+from mtrr_kg.gate import ReportGate
 from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine, MissionScope
-from mtrr_kg.limits import Limits, RateLimiter
+from mtrr_kg.limits import Limits
 from mtrr_kg.model import (
     EventReport,
     Mission,
@@ -215,6 +217,7 @@ class _Decision:
     note: str | None = None
     task_state: TaskState | None = None
     plan_end: str | None = None  # PlanState when the vehicle plan ends
+    notify: bool = False  # a refusal the operator is told about (not a mere late duplicate)
 
 
 class _Rollback(Exception):
@@ -243,6 +246,8 @@ class MissionManager:
             (an inferred mtrr:LostContact) or is aborted: ``notify`` (default) proposes a capable
             free vehicle, which the operator accepts with :meth:`reassign`; ``auto`` reassigns at
             once and notifies; ``off`` leaves it undone (docs/adaptation.md).
+        accept_unregistered: accept reports of vehicles the registry does not know, each announced
+            once (``vehicle_announced``); by default they are refused (mtrr_kg/gate.py).
     """
 
     def __init__(
@@ -257,6 +262,7 @@ class MissionManager:
         availability: AvailabilityPolicy | None = None,
         inference: InferenceConfig | None = None,
         adaptation: Adaptation = "notify",
+        accept_unregistered: bool = False,
     ) -> None:
         if adaptation not in ADAPTATION_POLICIES:
             raise ConfigError(
@@ -268,8 +274,12 @@ class MissionManager:
         self.transport = transport
         #: codename → vehicle IRI of every known vehicle (the writer names vectors' vehicles with it).
         self.codename_iris: dict[str, str] = {}
+        # No replay yet: restore() replays once the registry is loaded, so that entries journaled
+        # without a vehicle IRI (older ones) name registered vehicles by their fleet IRI.
         self.writer = (
-            writer if writer is not None else GraphWriter(history, graph, vehicle_iris=self.codename_iris)
+            writer
+            if writer is not None
+            else GraphWriter(history, graph, vehicle_iris=self.codename_iris, replay=False)
         )
         self.mode: Mode = mode
         self.clock = clock
@@ -287,6 +297,8 @@ class MissionManager:
         #: State vectors group-committed together (1 = each committed as it arrives).
         self.intake_batch = 1
         self._intake: list[tuple[StateVector, str | None]] = []
+        #: Reports of codenames not in the registry: refused (default) or announced (mtrr_kg/gate.py).
+        self.accept_unregistered = accept_unregistered
         #: Message size, plan size and per-vehicle report rate (mtrr_kg/limits.py); see set_limits.
         #: No rate limit by default: in-process runs (demo, tests) step faster than real time;
         #: ``mtrr serve``, where real vehicles connect, sets its own (500 reports/s by default).
@@ -318,9 +330,10 @@ class MissionManager:
             self.transport.subscribe(protocol.ALL_EVENTS, self.on_event, qos=1),
         ]
 
-    def detach(self) -> None:
+    def detach(self, *, keep_session: bool = False) -> None:
+        """Stop taking reports; ``keep_session`` leaves the broker subscriptions in place (shutdown)."""
         for sub in self._subs:
-            self.transport.unsubscribe(sub)
+            self.transport.unsubscribe(sub, keep_session=keep_session)
         self._subs = []
 
     def observe(self, callback: Callable[[Notification], None]) -> None:
@@ -699,26 +712,33 @@ class MissionManager:
             return self._refused(mission.mission_id, [f"the history refused the mission: {exc}"], report)
         watch.lap("store_plan")
 
-        # --- parse vehicles: one virtual vehicle each, by the dispatch query
-        if dropped:
-            self._drop_vehicles(mission, vehicles, dropped, avail)
-        vvs = build_virtual_vehicles(
-            self.graph,
-            mission.mission_id,
-            {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
-        )
-        rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs, stored_plan)
-        watch.lap("parse_vehicles")
+        # From here the history holds the mission ACTIVE: whatever fails now (a first task that
+        # cannot be encoded, a bug) must not leave it so, or every restart would meet it again.
+        try:
+            # --- parse vehicles: one virtual vehicle each, by the dispatch query
+            if dropped:
+                self._drop_vehicles(mission, vehicles, dropped, avail)
+            vvs = build_virtual_vehicles(
+                self.graph,
+                mission.mission_id,
+                {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
+            )
+            rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs, stored_plan)
+            watch.lap("parse_vehicles")
 
-        # --- subscribe: route the vehicles' reports to this mission
-        self.missions[mission.mission_id] = rt
-        for vv in vvs.values():
-            if not vv.finished:
-                self._vehicle_mission[vv.codename] = mission.mission_id
-        watch.lap("subscribe")
+            # --- subscribe: route the vehicles' reports to this mission
+            self.missions[mission.mission_id] = rt
+            for vv in vvs.values():
+                if not vv.finished:
+                    self._vehicle_mission[vv.codename] = mission.mission_id
+            watch.lap("subscribe")
 
-        # --- publish the first actions
-        first = self._dispatch(rt, list(vvs.values()))
+            # --- publish the first actions
+            first = self._dispatch(rt, list(vvs.values()))
+        except Exception as exc:
+            reason = recovery.fail_recorded_start(self, mission.mission_id, exc)
+            return self._refused(mission.mission_id, [reason], report)
+        # Started: what follows is bookkeeping, whose failure does not undo the start.
         watch.lap("publish_first")
         laps = watch.finish()
         self._persist_start_timings(mission.mission_id, laps)
@@ -956,7 +976,9 @@ class MissionManager:
         now = self.clock()
         try:
             with self.history.batch() as b:
-                if not b.append_status(r, accepted=decision.accepted, note=decision.note):
+                # The vehicle's IRI is journaled with the report (the graph names it so, live or replayed).
+                iri = self.codename_iris.get(r.vehicle, vv.vehicle.iri)
+                if not b.append_status(r, accepted=decision.accepted, note=decision.note, vehicle_iri=iri):
                     raise _Rollback
                 if decision.task_state is not None:
                     b.set_task_state(rt.mission_id, task.task, decision.task_state, now)
@@ -969,6 +991,9 @@ class MissionManager:
         watch.lap("store_status")
         self.writer.notify()
         if not decision.accepted:
+            if decision.notify and self.gate.throttle.refused(("not_accepted", r.vehicle)) is not None:
+                detail = {"task": r.task, "status": r.status.value, "reason": decision.note}
+                self.notify("report_not_accepted", rt.mission_id, r.vehicle, detail)
             self.ledger.add(rt.mission_id, "task_report", watch.finish())
             return "stale"
         # Apply the decision to the in-memory plan controller (history already has it).
@@ -1077,7 +1102,12 @@ class MissionManager:
             return 0
         batch, self._intake = self._intake, []
         watch = Stopwatch()
-        stored = self.history.append_state_vectors(batch)
+        try:
+            stored = self.history.append_state_vectors(batch, self.codename_iris)
+        except HistoryRefused:
+            # One vector the history refuses (a value it cannot hold) must not take the batch with it:
+            # each is stored on its own, and only the refused ones are lost, each notified.
+            stored = self._store_each(batch)
         watch.lap("history")
         self.writer.notify()
         watch.lap("graph")
@@ -1092,6 +1122,24 @@ class MissionManager:
             share = n / len(batch)
             self.ledger.add(mission_id, "env_report", {k: v * share for k, v in laps.items()}, count=n)
         return stored
+
+    def _store_each(self, batch: list[tuple[StateVector, str | None]]) -> int:
+        stored = 0
+        for item in batch:
+            try:
+                stored += self.history.append_state_vectors([item], self.codename_iris)
+            except HistoryRefused as exc:
+                self._not_stored(item[0], exc)
+        return stored
+
+    def _not_stored(self, report: object, exc: HistoryRefused) -> None:
+        """A report the history refuses for good: logged and notified (one per burst), not retried."""
+        vehicle = getattr(report, "vehicle", None)
+        msg_id = getattr(report, "msg_id", None)
+        log.error("report %r of %s not stored: %s", msg_id, vehicle, exc)
+        if self.gate.throttle.refused(("not_stored", str(vehicle))) is not None:
+            detail = {"msg_id": msg_id, "reason": str(exc)[:1000]}
+            self._guard(self.notify, "report_not_stored", None, vehicle, detail)
 
     # ------------------------------------------------------------------ activity 4: events
     def on_event(self, topic: str, payload: bytes) -> None:
@@ -1112,7 +1160,7 @@ class MissionManager:
             self._stamped_ahead("event", event.vehicle, event.msg_id, event.time, refuse=False)
             watch = Stopwatch()
             mission_id = self._vehicle_mission.get(event.vehicle)
-            if not self.history.append_event(event, mission_id):
+            if not self.history.append_event(event, mission_id, self.codename_iris.get(event.vehicle)):
                 return False
             watch.lap("store_event")
             self.writer.notify()
@@ -1893,21 +1941,26 @@ class MissionManager:
     def restore(self) -> list[str]:
         """Reload the fleet registry from the fleet graph and every active (or paused) mission from
         history and the graph, and continue: a current task without a dispatch record is sent now.
-        Returns the restored mission ids."""
+        A mission that cannot be restored is skipped with a ``mission_restore_failed`` notification
+        (mtrr_kg/recovery.py). Returns the restored mission ids."""
         with self._lock:
             self.load_registry()
+            try:  # what the graph lacks past its watermark (a crash), now that vehicles are known
+                self.writer.flush()
+            except StoreError as exc:
+                log.warning("graph replay deferred, the graph refused it: %s", exc)
             # Availability survives the restart: a vehicle heard from just before it is available
             # now (until its freshness window passes), not "never seen" until it reports again.
             now = self.clock()
             codenames = [v.codename for v in self.fleet.values()]
             for codename, last in self.history.last_vector_times(codenames).items():
                 self.registry.remember(codename, min(last, now), now)
-            restored: list[str] = []
-            for rec in self.history.missions([MissionState.ACTIVE, MissionState.PAUSED]):
-                if rec.id in self.missions:
-                    continue
-                self._restore_one(rec.id, rec.plan_text, rec.mode, rec.state)
-                restored.append(rec.id)
+            # One mission that cannot be restored is skipped and notified, never the manager's end.
+            restored = recovery.restore_each(
+                self,
+                self.history.missions([MissionState.ACTIVE, MissionState.PAUSED]),
+                lambda rec: self._restore_one(rec.id, rec.plan_text, rec.mode, rec.state),
+            )
             self.writer.notify()
             return restored
 
@@ -2167,34 +2220,26 @@ class MissionManager:
                 b.set_task_state(rt.mission_id, action.iri, outcome, now)
 
     def set_limits(self, limits: Limits) -> None:
-        """Use ``limits`` from now on (the report-rate buckets start full)."""
+        """Use ``limits`` from now on (the report-rate buckets start full); see mtrr_kg/gate.py."""
         self.limits = limits
-        self._rates = RateLimiter(limits.max_report_rate, limits.report_burst)
-        self._rate_limited: set[str] = set()
+        self.gate = ReportGate(limits, self._knows, accept_unregistered=self.accept_unregistered)
+
+    def _knows(self, codename: str) -> bool:
+        """A vehicle the manager knows: registered, of a mission, or awaited by a pending start (a
+        fleet given with a start registers its vehicles only once they answered)."""
+        return codename in self.codename_iris or any(codename in w.vehicles for w in list(self._waits))
 
     def _within_limits(self, topic: str, payload: bytes) -> bool:
-        # Checked before parsing: a too frequent or oversized report costs no parse and no write but
-        # one notification (one per burst of refusals for the rate, so a flood cannot fill history).
-        try:
-            vehicle: str | None = protocol.vehicle_of(topic)[0]
-        except MessageError:
-            vehicle = None
-        limits = self.limits
-        if vehicle is not None and not self._rates.allow(vehicle):
-            if vehicle in self._rate_limited:
-                return False
-            self._rate_limited.add(vehicle)
-            limit = "max_report_rate"
-            reason = f"more than {limits.max_report_rate:g} reports/s (burst {limits.report_burst})"
-        elif len(payload) > limits.max_message_bytes:
-            limit = "max_message_bytes"
-            reason = f"{len(payload)} bytes, over the limit of {limits.max_message_bytes}"
-        else:
-            self._rate_limited.discard(vehicle or "")
+        # Checked before parsing (mtrr_kg/gate.py): a report from an unregistered vehicle, too
+        # frequent or oversized costs no parse and no write, and one notification per burst at most.
+        refusal = self.gate.check(topic, payload)
+        if refusal is None:
+            if self.accept_unregistered:
+                self._announce(topic)
             return True
-        log.warning("refused message on %s: %s", topic, reason)
-        detail = {"topic": topic, "limit": limit, "reason": reason}
-        self._guard(self.notify, "limit_exceeded", None, vehicle, detail)
+        if refusal.notify:
+            log.warning("refused message on %s: %s", topic[:300], refusal.reason)
+            self._guard(self.notify, refusal.kind, None, refusal.vehicle, refusal.detail)
         return False
 
     def _stamped_ahead(
@@ -2211,6 +2256,20 @@ class MissionManager:
             self.notify("clock_skew", self._vehicle_mission.get(vehicle), vehicle, detail)
         return True
 
+    def _announce(self, topic: str) -> None:
+        """Under ``accept_unregistered``: the first report of an unknown codename makes it known under
+        its minted IRI (the one the graph writer would mint), until a fleet description registers it."""
+        try:
+            codename = protocol.vehicle_of(topic)[0]
+        except MessageError:
+            return
+        if codename in self.codename_iris:
+            return
+        with self._lock:
+            if codename not in self.codename_iris:
+                self.codename_iris[codename] = str(vocab.data_iri("vehicle", codename))
+                self._guard(self.notify, "vehicle_announced", None, codename, {"topic": topic})
+
     def _refuse_message(self, topic: str, exc: MessageError) -> None:
         log.warning("refused message on %s: %s", topic, exc)
         try:
@@ -2224,6 +2283,12 @@ class MissionManager:
         # notified, and the manager goes on with the next message.
         try:
             func(*args)
+        except HistoryRefused as exc:
+            # Refused for good (it would fail again): not left for redelivery, the operator is told.
+            if args and func != self.notify:
+                self._not_stored(args[0], exc)
+            else:
+                log.error("%s failed: %s", getattr(func, "__name__", func), exc)
         except StoreError as exc:
             log.error("%s failed: %s", getattr(func, "__name__", func), exc)
             if self.propagate_store_errors:
@@ -2244,6 +2309,10 @@ def _decide(rt: MissionRuntime, vv: VirtualVehicle, task: Task, status: TaskStat
     state = vv.states[task.task]
     if state.is_final:
         return _Decision(False, f"task is already {state.value}")
+    if state is TaskState.PENDING:
+        # Never sent (a paused mission, a task held by mtrr:dependsOn, or simply ahead in the plan):
+        # a vehicle cannot be working on it, so its status is not believed.
+        return _Decision(False, "task was never dispatched to the vehicle", notify=True)
     cur = vv.current()
     if rt.mode == "task" and (cur is None or cur.task != task.task):
         return _Decision(False, "task is not the vehicle's current task")

@@ -68,9 +68,10 @@ class CommandChannel:
         if self._sub is None:
             self._sub = self.transport.subscribe(protocol.COMMANDS, self.on_command, qos=1)
 
-    def detach(self) -> None:
+    def detach(self, *, keep_session: bool = False) -> None:
+        """Stop serving commands; ``keep_session`` leaves the broker subscription in place (shutdown)."""
         if self._sub is not None:
-            self.transport.unsubscribe(self._sub)
+            self.transport.unsubscribe(self._sub, keep_session=keep_session)
             self._sub = None
 
     def on_command(self, topic: str, payload: bytes) -> None:
@@ -158,8 +159,9 @@ class CommandChannel:
         return {"removed": vehicle.codename, "iri": vehicle.iri}
 
     def _abort(self, c: OperatorCommand) -> Mapping[str, Any]:
-        vehicle = c.args.get("vehicle")
-        return self.manager.abort(_need_mission(c), vehicle if isinstance(vehicle, str) else None)
+        # The schema refuses a malformed vehicle; checked again here so that no caller of execute()
+        # can widen a one-vehicle abort to the whole mission.
+        return self.manager.abort(_need_mission(c), _optional_text(c, "vehicle"))
 
     def _reassign(self, c: OperatorCommand) -> Mapping[str, Any]:
         to = _optional_text(c, "to")

@@ -35,7 +35,8 @@ from sqlalchemy import exc as sa_exc
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import StaticPool
 
-from mtrr_kg.errors import ConfigError, HistoryError, StoreUnavailable
+from mtrr_kg import redaction
+from mtrr_kg.errors import ConfigError, HistoryError, HistoryRefused, StoreUnavailable
 from mtrr_kg.model import (
     Action,
     EventReport,
@@ -88,35 +89,40 @@ def _redacted(url: str) -> str:
     try:
         return make_url(url).render_as_string(hide_password=True)
     except sa_exc.ArgumentError:
-        return url
+        return redaction.url(url)
 
 
 def _utc(value: datetime, what: str) -> datetime:
     if not isinstance(value, datetime) or value.tzinfo is None:
-        raise HistoryError(f"{what}: {value!r} is not a timezone-aware datetime")
+        raise HistoryRefused(f"{what}: {value!r} is not a timezone-aware datetime")
     return value.astimezone(UTC)
 
 
 def _bounded(value: str, limit: int, what: str) -> str:
     if not isinstance(value, str) or not value:
-        raise HistoryError(f"{what} must be a non-empty string, got {value!r}")
+        raise HistoryRefused(f"{what} must be a non-empty string, got {value!r}")
     if len(value) > limit:
-        raise HistoryError(f"{what} is {len(value)} characters long; the history keeps at most {limit}")
+        raise HistoryRefused(f"{what} is {len(value)} characters long; the history keeps at most {limit}")
     return value
 
 
 def _iri(value: str, what: str) -> str:
     _bounded(value, t.IRI_LEN, what)
     if not rdfmap.is_iri(value):
-        raise HistoryError(f"{what} {value!r} is not an absolute IRI")
+        raise HistoryRefused(f"{what} {value!r} is not an absolute IRI")
     return value
+
+
+def _vehicle_iri(value: str | None) -> str | None:
+    """A vehicle IRI to journal with a report (None when not known); HistoryRefused for a non-IRI."""
+    return None if value is None else _iri(value, "reporting vehicle IRI")
 
 
 def _json(value: Mapping[str, Any], what: str) -> str:
     try:
         return json.dumps(dict(value), sort_keys=True, ensure_ascii=False)
     except (TypeError, ValueError) as e:
-        raise HistoryError(f"{what} cannot be stored as JSON: {e}") from e
+        raise HistoryRefused(f"{what} cannot be stored as JSON: {e}") from e
 
 
 class HistoryBatch:
@@ -377,10 +383,18 @@ class HistoryBatch:
             run()
         return found
 
-    def append_status(self, report: TaskStatusReport, *, accepted: bool, note: str | None = None) -> bool:
+    def append_status(
+        self,
+        report: TaskStatusReport,
+        *,
+        accepted: bool,
+        note: str | None = None,
+        vehicle_iri: str | None = None,
+    ) -> bool:
         """Store a task status report; False (nothing written) when its msg_id is a repeat.
 
         Only accepted reports are journaled for the graph; refused ones are kept for audit.
+        ``vehicle_iri`` (the IRI the manager knows the vehicle by) is journaled with it, for the graph.
         """
         _bounded(report.vehicle, t.NAME_LEN, "report vehicle")
         _bounded(report.msg_id, t.MSG_ID_LEN, "report msg_id")
@@ -405,14 +419,20 @@ class HistoryBatch:
             )
         )
         if accepted:
-            self._journal(journal.STATUS, report.mission, [journal.status_payload(report)])
+            payload = journal.status_payload(report, _vehicle_iri(vehicle_iri))
+            self._journal(journal.STATUS, report.mission, [payload])
         return True
 
-    def append_state_vectors(self, items: Sequence[tuple[StateVector, str | None]]) -> int:
+    def append_state_vectors(
+        self,
+        items: Sequence[tuple[StateVector, str | None]],
+        vehicle_iris: Mapping[str, str] | None = None,
+    ) -> int:
         """Store state vectors (each with its mission id or None) with one executemany.
 
         Returns how many were newly stored: repeats of a stored (vehicle, msg_id), and repeats within
-        ``items`` after the first, are skipped.
+        ``items`` after the first, are skipped. ``vehicle_iris`` (codename → IRI, as the manager knows
+        them) are journaled with the vectors, for the graph.
         """
         fresh: dict[tuple[str, str], tuple[StateVector, str | None]] = {}
         for v, mission_id in items:
@@ -425,8 +445,12 @@ class HistoryBatch:
                 _bounded(mission_id, t.ID_LEN, "state vector mission id")
             _utc(v.time, f"state vector {v.msg_id!r}: time")
             fresh[key] = (v, mission_id)
+        # Each vehicle's IRI checked once per call, not once per vector.
+        known_iris = vehicle_iris or {}
+        iris = {c: _vehicle_iri(known_iris.get(c)) for c in {v.vehicle for v, _ in fresh.values()}}
         for key in self._known(t.state_vectors, fresh):
-            del fresh[key]
+            # pop: a back end that does not compare bytes hands back its own spelling of the key.
+            fresh.pop(key, None)
         if not fresh:
             return 0
         rows = []
@@ -453,21 +477,24 @@ class HistoryBatch:
                 {
                     "kind": journal.SV,
                     "mission_id": mission_id,
-                    "payload": journal.dumps(journal.sv_payload(v)),
+                    "payload": journal.dumps(journal.sv_payload(v, iris.get(v.vehicle))),
                 }
             )
         self._c.execute(t.state_vectors.insert(), rows)
         self._journal_rows(entries)
         return len(rows)
 
-    def append_event(self, report: EventReport, mission_id: str | None) -> bool:
-        """Store a vehicle event report; False (nothing written) when its msg_id is a repeat."""
+    def append_event(
+        self, report: EventReport, mission_id: str | None, vehicle_iri: str | None = None
+    ) -> bool:
+        """Store a vehicle event report; False (nothing written) when its msg_id is a repeat.
+        ``vehicle_iri`` is journaled with it, for the graph."""
         _bounded(report.vehicle, t.NAME_LEN, "event vehicle")
         _bounded(report.msg_id, t.MSG_ID_LEN, "event msg_id")
         _bounded(report.type, t.NAME_LEN, "event type")
         time = _utc(report.time, f"event {report.msg_id!r}: time")
         if report.severity not in ("info", "warning", "critical"):
-            raise HistoryError(f"event {report.msg_id!r}: unknown severity {report.severity!r}")
+            raise HistoryRefused(f"event {report.msg_id!r}: unknown severity {report.severity!r}")
         if self._known(t.events, [(report.vehicle, report.msg_id)]):
             return False
         self._c.execute(
@@ -481,7 +508,7 @@ class HistoryBatch:
                 description=report.description,
             )
         )
-        self._journal(journal.EVENT, mission_id, [journal.event_payload(report)])
+        self._journal(journal.EVENT, mission_id, [journal.event_payload(report, _vehicle_iri(vehicle_iri))])
         return True
 
     def append_notification(self, n: Notification) -> None:
@@ -531,7 +558,7 @@ def _make_engine(url: str) -> Engine:
         u = make_url(url)
     except sa_exc.ArgumentError as e:
         raise ConfigError(
-            f"history URL {url!r} is not a database URL",
+            f"history URL {redaction.url(url)!r} is not a database URL",
             hint="use e.g. sqlite:///mtrr-data/history.sqlite or postgresql+psycopg://user@host/db",
         ) from e
     backend = u.get_backend_name()
@@ -653,6 +680,9 @@ class History:
                     f"history database {self._shown} cannot be reached while {what}: {reason}",
                     hint="check that the database server runs and the URL is right; retry later",
                 ) from e
+            if isinstance(e, sa_exc.IntegrityError | sa_exc.DataError):
+                # A unique key, a length, a value the column cannot hold: the same input fails again.
+                raise HistoryRefused(f"history database {self._shown} refused {what}: {reason}") from e
             raise HistoryError(f"history database {self._shown} refused {what}: {reason}") from e
         except sa_exc.SQLAlchemyError as e:
             raise HistoryError(f"history database {self._shown} failed {what}: {e}") from e
@@ -740,17 +770,32 @@ class History:
         """See :meth:`HistoryBatch.record_dispatch`."""
         self._write(lambda b: b.record_dispatch(mission_id, vehicle_iri, task, time))
 
-    def append_status(self, report: TaskStatusReport, *, accepted: bool, note: str | None = None) -> bool:
+    def append_status(
+        self,
+        report: TaskStatusReport,
+        *,
+        accepted: bool,
+        note: str | None = None,
+        vehicle_iri: str | None = None,
+    ) -> bool:
         """See :meth:`HistoryBatch.append_status`."""
-        return self._write(lambda b: b.append_status(report, accepted=accepted, note=note))
+        return self._write(
+            lambda b: b.append_status(report, accepted=accepted, note=note, vehicle_iri=vehicle_iri)
+        )
 
-    def append_state_vectors(self, items: Sequence[tuple[StateVector, str | None]]) -> int:
+    def append_state_vectors(
+        self,
+        items: Sequence[tuple[StateVector, str | None]],
+        vehicle_iris: Mapping[str, str] | None = None,
+    ) -> int:
         """See :meth:`HistoryBatch.append_state_vectors`."""
-        return self._write(lambda b: b.append_state_vectors(items))
+        return self._write(lambda b: b.append_state_vectors(items, vehicle_iris))
 
-    def append_event(self, report: EventReport, mission_id: str | None) -> bool:
+    def append_event(
+        self, report: EventReport, mission_id: str | None, vehicle_iri: str | None = None
+    ) -> bool:
         """See :meth:`HistoryBatch.append_event`."""
-        return self._write(lambda b: b.append_event(report, mission_id))
+        return self._write(lambda b: b.append_event(report, mission_id, vehicle_iri))
 
     def append_notification(self, n: Notification) -> None:
         """See :meth:`HistoryBatch.append_notification`."""
