@@ -221,6 +221,7 @@ trackBucket = MTRR.trackBucket
 # --- Added with inference (issue 6). Append-only block. ---
 batteryThreshold = MTRR.batteryThreshold
 contactTimeout = MTRR.contactTimeout
+mavlinkSystemId = MTRR.mavlinkSystemId
 #: The inferred-event classes the rules raise (queries/rules/), by local name.
 INFERRED_EVENT_CLASSES = {
     "LowBattery": LowBattery,

@@ -32,6 +32,7 @@ _COMMAND_MODULES = (
     "report",
     "serve",
     "sim",
+    "bridge",
     "demo",
 )
 

@@ -14,6 +14,7 @@ from mtrr_kg.cli.options import broker_options
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import ConfigError
 from mtrr_kg.sim import Faults, SimFleet
+from mtrr_kg.sim import mavlink_vehicle as mavlink_vehicles
 
 
 def parse_silence(values: tuple[str, ...]) -> dict[str, float]:
@@ -120,6 +121,33 @@ def _echo_new(fleet: SimFleet, start: int) -> int:
     help="MQTT client id [MTRR_SIM_CLIENT_ID].",
 )
 @click.option("--quiet", is_flag=True, help="Do not print the task traffic.")
+@click.option(
+    "--mavlink",
+    "mavlink_specs",
+    multiple=True,
+    metavar="CODENAME=URL",
+    help="Simulate vehicle CODENAME as a MAVLink vehicle on the pymavlink URL (e.g. "
+    "BOAT=udpout:127.0.0.1:14550, towards `mtrr bridge mavlink --connect udpin:…`) instead of on the "
+    "broker (repeatable).",
+)
+@click.option(
+    "--mavlink-lose-item",
+    "lose_items",
+    multiple=True,
+    type=click.IntRange(min=0),
+    metavar="SEQ",
+    help="MAVLink vehicles drop the first MISSION_ITEM_INT with this seq of every upload (repeatable).",
+)
+@click.option(
+    "--mavlink-reject-upload",
+    "reject_uploads",
+    multiple=True,
+    metavar="N[:RESULT]",
+    help="MAVLink vehicles answer their Nth upload with MISSION_ACK RESULT (default MAV_MISSION_ERROR).",
+)
+@click.option(
+    "--mavlink-refuse-start", is_flag=True, help="MAVLink vehicles refuse MAV_CMD_MISSION_START (DENIED)."
+)
 @handle_errors
 def command(
     fleet_file: Path,
@@ -136,6 +164,10 @@ def command(
     duration: float | None,
     client_id: str,
     quiet: bool,
+    mavlink_specs: tuple[str, ...],
+    lose_items: tuple[int, ...],
+    reject_uploads: tuple[str, ...],
+    mavlink_refuse_start: bool,
 ) -> None:
     """Simulate the vehicles of FLEET on a broker: they take tasks on mtrr/vehicles/{v}/tasks, obey
     mtrr/vehicles/{v}/control, and report task status, state vectors (with plume salinity) and
@@ -143,9 +175,14 @@ def command(
     from mtrr_kg.plan import parse_fleet, read_rdf
     from mtrr_kg.transport.mqtt import MqttTransport
 
-    vehicles = list(parse_fleet(read_rdf(fleet_file)).values())
+    graph = read_rdf(fleet_file)
+    vehicles = list(parse_fleet(graph).values())
     if not vehicles:
         raise ConfigError(f"{fleet_file}: no vehicles (nodes typed mtrr:Vehicle, mtrr:AUV or mtrr:USV)")
+    specs = mavlink_vehicles.parse_specs(mavlink_specs, vehicles, fleet_file)
+    mavlink_faults = mavlink_vehicles.MavlinkFaults(
+        frozenset(lose_items), mavlink_vehicles.parse_rejects(reject_uploads), mavlink_refuse_start
+    )
     faults = Faults(
         fail_prob=fail_prob,
         fail_tasks=frozenset(fail_tasks),
@@ -161,10 +198,12 @@ def command(
         BrokerSettings.from_env(broker, username), client_id=client_id, clean_start=True
     )
     transport.connect()
-    fleet = SimFleet(
-        transport, vehicles, state_rate_hz=rate, seed=seed, faults=faults, log_state_vectors=False
+    native = [v for v in vehicles if v.codename not in specs]
+    fleet = SimFleet(transport, native, state_rate_hz=rate, seed=seed, faults=faults, log_state_vectors=False)
+    mav = mavlink_vehicles.start_for_fleet(specs, vehicles, graph, mavlink_faults, speedup=speedup)
+    names = ", ".join(
+        f"{v.codename} ({v.kind}{', MAVLink' if v.codename in specs else ''})" for v in vehicles
     )
-    names = ", ".join(f"{v.codename} ({v.kind})" for v in vehicles)
     click.echo(f"simulating {names} on {broker}, x{speedup:g}", err=True)
 
     def stop(signum: int, frame: FrameType | None) -> None:
@@ -183,6 +222,9 @@ def command(
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        for runner, thread in mav:
+            runner.stop()
+            thread.join(5)
         fleet.close()
         transport.close()
     sent = len(fleet.sent())

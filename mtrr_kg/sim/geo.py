@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from shapely.geometry import LineString, Polygon
+
 EARTH_RADIUS_M = 6_371_000.0
 
 
@@ -33,3 +35,27 @@ class LocalFrame:
 def heading_deg(de: float, dn: float) -> float:
     """Compass heading (0 = north, clockwise, in [0, 360)) of a displacement (east, north)."""
     return math.degrees(math.atan2(de, dn)) % 360.0
+
+
+def lawn_mower(frame: LocalFrame, polygon: Polygon, spacing: float) -> list[tuple[float, float]]:
+    """Lanes ``spacing`` metres apart across ``polygon`` (lon/lat), as local (east, north) waypoints.
+
+    East-west lanes over the polygon's bounding box, clipped to the polygon, alternating direction;
+    a polygon too small for one lane gives its centroid.
+    """
+    local = Polygon([frame.to_local(lat, lon) for lon, lat in polygon.exterior.coords])
+    minx, miny, maxx, maxy = local.bounds
+    lanes: list[tuple[float, float]] = []
+    y, flip = miny + spacing / 2, False
+    while y < maxy:
+        cut = local.intersection(LineString([(minx - 1, y), (maxx + 1, y)]))
+        if not cut.is_empty:
+            lo, _, hi, _ = cut.bounds
+            a, b = (hi, lo) if flip else (lo, hi)
+            lanes += [(a, y), (b, y)]
+            flip = not flip
+        y += spacing
+    if not lanes:
+        c = local.centroid
+        lanes = [(c.x, c.y)]
+    return lanes

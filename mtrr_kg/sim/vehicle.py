@@ -28,11 +28,11 @@ from datetime import datetime
 
 from shapely import wkt as shapely_wkt
 from shapely.errors import ShapelyError
-from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from mtrr_kg.model import StateVector, Task, TaskStatus, TaskStatusReport, Vehicle
-from mtrr_kg.sim.geo import LocalFrame, heading_deg
+from mtrr_kg.sim.geo import LocalFrame, heading_deg, lawn_mower
 from mtrr_kg.sim.plume import GaussianPlume
 
 VERTICAL_SPEED = 0.5  # m/s
@@ -240,22 +240,7 @@ class SimVehicle:
         return [self.frame.to_local(c.y, c.x)]
 
     def _lawn_mower(self, polygon: Polygon) -> list[tuple[float, float]]:
-        local = Polygon([self.frame.to_local(lat, lon) for lon, lat in polygon.exterior.coords])
-        minx, miny, maxx, maxy = local.bounds
-        lanes: list[tuple[float, float]] = []
-        y, flip = miny + SURVEY_SPACING_M / 2, False
-        while y < maxy:
-            cut = local.intersection(LineString([(minx - 1, y), (maxx + 1, y)]))
-            if not cut.is_empty:
-                lo, _, hi, _ = cut.bounds
-                a, b = (hi, lo) if flip else (lo, hi)
-                lanes += [(a, y), (b, y)]
-                flip = not flip
-            y += SURVEY_SPACING_M
-        if not lanes:
-            c = local.centroid
-            lanes = [(c.x, c.y)]
-        return lanes
+        return lawn_mower(self.frame, polygon, SURVEY_SPACING_M)
 
     def _target_depth(self, task: Task) -> float:
         if self.is_surface:
