@@ -92,6 +92,7 @@ class MavlinkVehicle:
         self.paused = False
         self.returning = False
         self.hold_left: float | None = None
+        #: Upload transactions begun (a repeated MISSION_COUNT of the same transaction is not one).
         self.uploads = 0
         self.boot = time.monotonic()
         self._rx: _Receiving | None = None
@@ -126,6 +127,9 @@ class MavlinkVehicle:
         if count == 0:
             self.mission, self.state = [], mavlink2.MISSION_STATE_NO_MISSION
             return [self.mav.mission_ack_encode(*gcs, mavlink2.MAV_MISSION_ACCEPTED, 0)]
+        rx = self._rx
+        if rx is not None and rx.count == count and rx.gcs == gcs and rx.expected == 0:
+            return [self._request(now)]  # a repeated MISSION_COUNT: our request was lost
         self.uploads += 1
         self._rx = _Receiving(count, gcs, [None] * count)
         return [self._request(now)]
