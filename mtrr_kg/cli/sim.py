@@ -229,3 +229,10 @@ def command(
         transport.close()
     sent = len(fleet.sent())
     click.echo(f"stopped at t={fleet.t:.1f}s (simulated); {sent} messages sent", err=True)
+    for runner, _ in mav:
+        v = runner.vehicle
+        click.echo(
+            f"{v.codename} (MAVLink system {v.system_id}): {v.uploads} mission uploads, "
+            f"{runner.sent} MAVLink messages sent",
+            err=True,
+        )

@@ -75,7 +75,9 @@ class MavlinkVehicle:
         *,
         faults: MavlinkFaults | None = None,
         request_timeout: float = 0.5,
+        codename: str = "",
     ) -> None:
+        self.codename = codename or f"MAVLINK{system_id}"
         self.system_id = system_id
         self.kind = kind
         self.frame = LocalFrame(*home)
@@ -454,7 +456,7 @@ def start_for_fleet(
                 f"vehicle {v.codename}: mtrr:mavlinkSystemId {ids[0]!r} is not an integer"
             ) from None
         home = frame.to_geo(20.0 * i, 0.0)
-        vehicle = MavlinkVehicle(system_id, v.kind, home, faults=faults)
+        vehicle = MavlinkVehicle(system_id, v.kind, home, faults=faults, codename=v.codename)
         link = open_link(specs[v.codename], source_system=system_id, source_component=1)
         runner = MavlinkVehicleRunner(vehicle, link, speedup=speedup, rate_hz=rate_hz)
         thread = threading.Thread(target=runner.run, name=f"mavlink-sim-{v.codename}", daemon=True)
