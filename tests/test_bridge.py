@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -14,10 +15,13 @@ from pymavlink.dialects.v20 import common as m
 
 from mtrr_kg import protocol
 from mtrr_kg.bridge.commands import CommandExchange
+from mtrr_kg.bridge.config import BridgeConfig, describe_from_fleet, load_config
 from mtrr_kg.bridge.items import MissionItem, TaskRefused, items_for_task
 from mtrr_kg.bridge.mission_upload import MissionUpload
 from mtrr_kg.bridge.telemetry import Telemetry
+from mtrr_kg.errors import ConfigError
 from mtrr_kg.model import Task
+from mtrr_kg.sim.mavlink_vehicle import parse_rejects
 
 HOME = (63.4417, 10.3524)
 T0 = datetime(2026, 5, 4, 10, 0, tzinfo=UTC)
@@ -261,3 +265,89 @@ def test_survey_only_with_onboard_planning_and_refusals_name_the_reason() -> Non
         items_for_task(task(target="POINT(500 63)"), kind="USV", onboard_planning=False)
     with pytest.raises(TaskRefused, match="TRANSIT needs a target"):
         items_for_task(Task("m", "x", "TRANSIT", "high", 1, {}), kind="USV", onboard_planning=True)
+
+
+# --- configuration --------------------------------------------------------------------------------------
+
+FLEET_MIXED = Path(__file__).resolve().parent.parent / "examples" / "fleet-mixed.ttl"
+
+
+def test_the_fleet_description_gives_system_id_class_and_planning_level() -> None:
+    config = describe_from_fleet(BridgeConfig("BOAT", "udpin:127.0.0.1:14550"), FLEET_MIXED)
+    assert (config.system_id, config.kind, config.onboard_planning) == (1, "USV", False)
+    marob = describe_from_fleet(BridgeConfig("MAROB", "udpin:127.0.0.1:14551"), FLEET_MIXED)
+    assert (marob.system_id, marob.onboard_planning) == (None, True)
+    with pytest.raises(ConfigError, match="no vehicle with codename 'NOPE'"):
+        describe_from_fleet(BridgeConfig("NOPE", "udpin:127.0.0.1:1"), FLEET_MIXED)
+    with pytest.raises(ConfigError, match="has mtrr:mavlinkSystemId 1, but the bridge was told 7"):
+        describe_from_fleet(BridgeConfig("BOAT", "udpin:127.0.0.1:1", system_id=7), FLEET_MIXED)
+
+
+def test_a_toml_file_describes_several_bridged_vehicles(tmp_path: Path) -> None:
+    (tmp_path / "fleet.ttl").write_text(FLEET_MIXED.read_text())
+    path = tmp_path / "bridges.toml"
+    path.write_text(
+        'broker = "mqtt://127.0.0.1:1883"\nfleet = "fleet.ttl"\nstate_dir = "state"\n'
+        '[[vehicle]]\ncodename = "BOAT"\nconnect = "udpin:127.0.0.1:14550"\nstate_rate_hz = 2\n'
+        '[[vehicle]]\ncodename = "MAROB"\nconnect = "udpin:127.0.0.1:14551"\nsystem_id = 3\n'
+        'abort_action = "hold"\n'
+    )
+    top, configs = load_config(path)
+    assert top["broker"] == "mqtt://127.0.0.1:1883"
+    boat, marob = configs
+    assert (boat.system_id, boat.state_rate_hz, boat.state_file) == (1, 2.0, tmp_path / "state" / "BOAT.json")
+    assert (marob.system_id, marob.abort_action, marob.onboard_planning) == (3, "hold", True)
+
+
+V = '[[vehicle]]\ncodename = "B"\nconnect = "udpin:1:2"\n'
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        ('[[vehicle]]\ncodename = "B"\n', "vehicle B: connect: missing"),
+        (V + "rate = 2\n", "vehicle B: unknown key 'rate'"),
+        (V + 'system_id = "one"\n', "vehicle B: system_id: 'one'"),
+        (V + "system_id = 300\n", "system_id 300: a MAVLink system id is 1..255"),
+        (V + V, "B appear more than once"),
+        (V + 'abort_action = "sink"\n', "abort_action 'sink': expected rtl or hold"),
+        ("colour = 'red'\n", "unknown top-level key(s) colour"),
+        ('broker = "x"\n', "no [[vehicle]] table"),
+        ("[[vehicle]\n", "not valid TOML"),
+    ],
+)
+def test_a_bad_toml_file_is_refused_naming_file_vehicle_key(tmp_path: Path, body: str, message: str) -> None:
+    path = tmp_path / "bridges.toml"
+    path.write_text(body)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(info.value).startswith(str(path)) and message in str(info.value)
+
+
+def test_the_cli_refuses_bad_options_with_one_line_and_no_traceback(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from mtrr_kg.cli import main
+
+    runner = CliRunner()
+    out = runner.invoke(main, ["bridge", "mavlink", "--codename", "BOAT"])
+    assert out.exit_code == 1 and "mtrr: error: --codename and --connect are needed" in out.output
+    bad = tmp_path / "b.toml"
+    bad.write_text("[[vehicle]]\n")
+    out = runner.invoke(main, ["bridge", "mavlink", "--config", str(bad)])
+    assert out.exit_code == 1 and "vehicle #1: codename: missing" in out.output
+    assert "Traceback" not in out.output
+    out = runner.invoke(main, ["sim", "--fleet", str(FLEET_MIXED), "--mavlink", "NOPE=udpout:127.0.0.1:1"])
+    assert out.exit_code == 1 and "no vehicle with codename 'NOPE'" in out.output
+    out = runner.invoke(main, ["sim", "--fleet", str(FLEET_MIXED), "--mavlink-reject-upload", "x:NO_SPACE"])
+    assert out.exit_code == 1 and "expected N[:RESULT]" in out.output
+
+
+def test_reject_upload_options_name_mission_results() -> None:
+    assert parse_rejects(("2", "3:NO_SPACE", "4:MAV_MISSION_DENIED")) == {
+        2: m.MAV_MISSION_ERROR,
+        3: m.MAV_MISSION_NO_SPACE,
+        4: m.MAV_MISSION_DENIED,
+    }
+    with pytest.raises(ConfigError, match="'ACCEPTED' is not a MAV_MISSION_RESULT error"):
+        parse_rejects(("1:ACCEPTED",))

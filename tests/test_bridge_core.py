@@ -142,6 +142,7 @@ def test_a_task_is_uploaded_started_followed_and_completed() -> None:
     link = Link()
     link.run(1.5)
     assert link.bridge.link_up and link.bridge.kind == "USV"
+    assert link.vehicle.received["HEARTBEAT"] == 2  # the bridge's own, once a second (a GCS's)
     assert link.events()[0]["type"] == "MAVLINK_LINK"
     assert "MAV_TYPE_SURFACE_BOAT" in link.events()[0]["description"]
     link.send(task("a", target="LINESTRING(10.3530 63.4420, 10.3540 63.4420, 10.3540 63.4425)", speed=2.0))

@@ -85,6 +85,10 @@ def test_the_example_fleet_conforms(fleet: Graph) -> None:
     assert validate_fleet(fleet).conforms
 
 
+def test_the_mixed_example_fleet_with_a_mavlink_vehicle_conforms() -> None:
+    assert validate_fleet(read_rdf(EXAMPLES / "fleet-mixed.ttl")).conforms
+
+
 FLEET_HEAD = """@prefix mtrr: <https://w3id.org/mtrr#> .
 @prefix f: <https://example.org/f/> .
 @prefix xsd: <http://www.w3.org/2001/XMLSchema#> .
@@ -117,6 +121,21 @@ BAD_FLEETS = {
         'f:a a mtrr:AUV ; mtrr:codename "X" ; mtrr:maxDepth "deep" .',
         "VehicleMaxDepth",
         "an xsd:decimal",
+    ),
+    "mavlink-system-id-out-of-range": (
+        'f:a a mtrr:USV ; mtrr:codename "X" ; mtrr:maxDepth 0.0 ; mtrr:mavlinkSystemId 256 .',
+        "VehicleMavlinkSystemId",
+        "from 1 to 255",
+    ),
+    "mavlink-system-id-not-integer": (
+        'f:a a mtrr:USV ; mtrr:codename "X" ; mtrr:maxDepth 0.0 ; mtrr:mavlinkSystemId "one" .',
+        "VehicleMavlinkSystemId",
+        "xsd:integer from 1 to 255",
+    ),
+    "two-mavlink-system-ids": (
+        'f:a a mtrr:USV ; mtrr:codename "X" ; mtrr:maxDepth 0.0 ; mtrr:mavlinkSystemId 1, 2 .',
+        "VehicleMavlinkSystemId",
+        "at most one",
     ),
     "unknown-capability": (
         'f:a a mtrr:AUV ; mtrr:codename "X" ; mtrr:maxDepth 10.0 ; mtrr:hasCapability mtrr:Teleportation .',

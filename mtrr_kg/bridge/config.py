@@ -188,7 +188,10 @@ def load_config(path: Path) -> tuple[dict[str, Any], list[BridgeConfig]]:
         for required in ("codename", "connect"):
             if required not in kwargs:
                 raise ConfigError(f"{where}: {required}: missing")
-        config = BridgeConfig(**kwargs)
+        try:
+            config = BridgeConfig(**kwargs)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
         configs.append(describe_from_fleet(config, fleet) if fleet is not None else config)
     names = [c.codename for c in configs]
     dupes = sorted({n for n in names if names.count(n) > 1})

@@ -117,6 +117,7 @@ class MavlinkBridge:
         self._to_vehicle: list[Any] = []
         self._to_broker: list[Outgoing] = []
         self._next_state = 0.0
+        self._next_gcs_beat = 0.0
         self._n = 0
         self._replay = dict(self.state.unacked)
         self._restore()
@@ -243,7 +244,14 @@ class MavlinkBridge:
         self._advance(now)
 
     def tick(self, now: float) -> None:
-        """Time passes: heartbeat loss, protocol timeouts, and the next piece of work."""
+        """Time passes: our own HEARTBEAT, heartbeat loss, protocol timeouts, the next piece of work."""
+        if now >= self._next_gcs_beat:
+            # A ground station announces itself once a second; autopilots (ArduPilot's GCS failsafe)
+            # watch for it.
+            self._next_gcs_beat = now + 1.0
+            self._to_vehicle.append(
+                self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            )
         beat = self.last_heartbeat
         if self.link_up and beat is not None and now - beat > self.config.heartbeat_timeout:
             self._link_lost()
