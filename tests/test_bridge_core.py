@@ -417,3 +417,63 @@ def test_a_corrupt_state_file_is_refused_naming_it(tmp_path: Path) -> None:
     state.write_text("{not json")
     with pytest.raises(ConfigError, match=r"bridge\.json: not a bridge state file"):
         BridgeState.load(state)
+
+
+def test_an_autopilot_emergency_fails_the_running_task_and_a_failsafe_is_a_warning() -> None:
+    link = Link()
+    link.speed = 1.0
+    link.run(1.5)
+    link.send(task("a", target=FAR))
+    link.run(1)
+    critical = link.vehicle.mav.heartbeat_encode(
+        m.MAV_TYPE_SURFACE_BOAT, m.MAV_AUTOPILOT_GENERIC, 0, 0, m.MAV_STATE_CRITICAL
+    )
+    link.from_vehicle([critical])
+    link.pump()
+    assert link.statuses() == [("a", "RUNNING", 0.0)]
+    assert (
+        link.events()[-1]["severity"] == "warning"
+        and "MAV_STATE_CRITICAL" in link.events()[-1]["description"]
+    )
+    emergency = link.vehicle.mav.heartbeat_encode(
+        m.MAV_TYPE_SURFACE_BOAT, m.MAV_AUTOPILOT_GENERIC, 0, 0, m.MAV_STATE_EMERGENCY
+    )
+    link.from_vehicle([emergency])
+    link.pump()
+    assert link.statuses()[-1] == ("a", "FAILED", 0.0)
+    reason = [p["reason"] for t, p in link.reports if t.endswith("/task_status") and "reason" in p]
+    assert reason == ["the autopilot reports a failure: HEARTBEAT system_status MAV_STATE_EMERGENCY"]
+
+
+def test_the_vehicle_s_warnings_are_forwarded_once_and_its_chatter_is_not() -> None:
+    link = Link()
+    link.run(1.5)
+    v = link.vehicle.mav
+    link.from_vehicle(
+        [
+            v.statustext_encode(m.MAV_SEVERITY_INFO, b"EKF2 IMU0 in-flight yaw alignment complete"),
+            v.statustext_encode(m.MAV_SEVERITY_WARNING, b"Leak detected"),
+            v.statustext_encode(m.MAV_SEVERITY_WARNING, b"Leak detected"),
+            v.statustext_encode(m.MAV_SEVERITY_CRITICAL, b"Battery failsafe"),
+        ]
+    )
+    link.pump()
+    said = [(e["severity"], e["description"]) for e in link.events() if e["type"] == "MAVLINK_STATUSTEXT"]
+    assert said == [("warning", "Leak detected"), ("critical", "Battery failsafe")]
+    link.run(11)
+    link.from_vehicle([v.statustext_encode(m.MAV_SEVERITY_WARNING, b"Leak detected")])
+    link.pump()
+    assert sum(1 for e in link.events() if e["description"] == "Leak detected") == 2
+
+
+def test_a_mission_replaced_behind_the_bridge_fails_the_task() -> None:
+    link = Link()
+    link.speed = 1.0
+    link.run(1.5)
+    link.send(task("a", target=FAR))
+    link.run(1)
+    link.vehicle.mission = link.vehicle.mission * 3  # another ground station uploaded its own
+    link.run(1)
+    assert link.statuses()[-1] == ("a", "FAILED", 0.0)
+    reason = next(p["reason"] for t, p in link.reports if t.endswith("/task_status") and "reason" in p)
+    assert reason == "the vehicle no longer holds the task's mission (MISSION_CURRENT: 3 items, 1 uploaded)"

@@ -42,6 +42,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from mtrr_kg import protocol
 from mtrr_kg.bridge.commands import CommandExchange
 from mtrr_kg.bridge.config import BridgeConfig
+from mtrr_kg.bridge.health import StatusTexts, status_failure
 from mtrr_kg.bridge.items import TaskRefused, items_for_task, placeholder_home
 from mtrr_kg.bridge.mission_upload import MissionUpload
 from mtrr_kg.bridge.state import BridgeState, TaskRecord, task_key
@@ -106,6 +107,8 @@ class MavlinkBridge:
             surface_pressure_hpa=config.surface_pressure_hpa,
         )
         self.last_heartbeat: float | None = None
+        self.system_status: int | None = None
+        self.status_texts = StatusTexts()
         self.link_up = False
         self.upload: MissionUpload | None = None
         self.command: CommandExchange | None = None
@@ -237,7 +240,11 @@ class MavlinkBridge:
             self._to_vehicle += self.upload.handle(msg, now)
         if self.command is not None:
             self._to_vehicle += self.command.handle(msg, now)
-        if kind == "MISSION_CURRENT":
+        if kind == "STATUSTEXT":
+            said = self.status_texts.event(msg, now)
+            if said is not None:
+                self._event("MAVLINK_STATUSTEXT", said[0], said[1], None)
+        elif kind == "MISSION_CURRENT":
             self._mission_current(msg)
         elif kind == "MISSION_ITEM_REACHED":
             self._item_reached(int(msg.seq))
@@ -289,7 +296,22 @@ class MavlinkBridge:
                 f"{self.codename} through {self.config.connect}",
                 f"{self.codename}-{self.run_id}-link-{self.counters['link_up']}",
             )
+        if msg.system_status != self.system_status:
+            self.system_status = int(msg.system_status)
+            self._health(self.system_status)
         self._advance(now)
+
+    def _health(self, system_status: int) -> None:
+        """A change of the autopilot's own status: a failure ends the task on the vehicle."""
+        verdict = status_failure(system_status)
+        if verdict is None:
+            return
+        severity, text = verdict
+        cur = self._current()
+        if severity == "critical" and cur is not None and cur.phase in ("starting", "running"):
+            self._finish(cur, "failed", TaskStatus.FAILED, f"the autopilot reports a failure: {text}")
+        else:
+            self._event("MAVLINK_FAILURE", severity, text, None)
 
     def _link_lost(self) -> None:
         self.link_up = False
@@ -443,8 +465,18 @@ class MavlinkBridge:
         if cur is None or cur.phase != "running" or not cur.seqs:
             return
         seq = int(msg.seq)
+        # ``total`` excludes a home item kept in the mission (ArduPilot); 0 = not supported.
+        total, expected = int(getattr(msg, "total", 0)), cur.items - cur.first
+        if total not in (0, expected):
+            held = "no mission" if total == 65535 else f"{total} items"
+            reason = (
+                f"the vehicle no longer holds the task's mission (MISSION_CURRENT: {held}, "
+                f"{expected} uploaded)"
+            )
+            self._finish(cur, "failed", TaskStatus.FAILED, reason)
+            return
         complete = getattr(msg, "mission_state", 0) == mavlink2.MISSION_STATE_COMPLETE
-        if complete and seq >= cur.seqs[-1] and getattr(msg, "total", 0) in (0, cur.items):
+        if complete and seq >= cur.seqs[-1]:
             self._finish(cur, "completed", TaskStatus.COMPLETED, None)
             return
         passed = sum(1 for s in cur.seqs if s < seq)
