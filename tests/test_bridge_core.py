@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import random
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -477,3 +478,44 @@ def test_a_mission_replaced_behind_the_bridge_fails_the_task() -> None:
     assert link.statuses()[-1] == ("a", "FAILED", 0.0)
     reason = next(p["reason"] for t, p in link.reports if t.endswith("/task_status") and "reason" in p)
     assert reason == "the vehicle no longer holds the task's mission (MISSION_CURRENT: 3 items, 1 uploaded)"
+
+
+def test_heartbeats_of_other_components_of_the_system_are_not_the_vehicle_s() -> None:
+    link = Link(heartbeat_timeout=2.0)
+    link.run(1.5)
+    camera = m.MAVLink(None, srcSystem=1, srcComponent=100)
+    companion = m.MAVLink(None, srcSystem=1, srcComponent=191)
+    link.run(2.5, beats=False)  # the autopilot falls silent
+    assert not link.bridge.link_up
+    for mav, kind in ((camera, m.MAV_TYPE_CAMERA), (companion, m.MAV_TYPE_ONBOARD_CONTROLLER)):
+        beat = mav.heartbeat_encode(kind, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+        for parsed in link.gcs_parser.parse_buffer(beat.pack(mav)) or []:
+            link.bridge.on_mavlink(parsed, link.now)
+    assert not link.bridge.link_up and link.bridge.counters["other_component"] == 2
+    assert link.bridge.component_id == 1
+
+
+def test_an_abort_sent_twice_commands_the_vehicle_once() -> None:
+    link = Link()
+    link.speed = 1.0
+    link.run(1.5)
+    link.send(task("a", target=FAR))
+    link.run(1)
+    link.cut = True  # the first RTL is lost; the manager repeats its ABORT meanwhile
+    link.control("ABORT")
+    link.control("ABORT")
+    link.cut = False
+    link.run(2)
+    assert link.vehicle.received["COMMAND_LONG"] == 2  # the start, and one (repeated) RTL
+    assert [s for _, s, _ in link.statuses()] == ["RUNNING", "ABORTED"]
+
+
+def test_report_state_carries_the_time_of_the_position_not_of_the_question() -> None:
+    clock = [datetime(2026, 5, 4, 10, 0, tzinfo=UTC)]
+    link = Link(state_rate_hz=0.0)
+    link.bridge.wall = lambda: clock[0]
+    link.run(1.5)
+    clock[0] = datetime(2026, 5, 4, 10, 5, tzinfo=UTC)
+    link.control("REPORT_STATE", "-")
+    [sv] = link.states()
+    assert sv["time"] == "2026-05-04T10:00:00Z"

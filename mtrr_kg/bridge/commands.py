@@ -39,6 +39,8 @@ class CommandExchange:
     retries: int = 3
     #: What the exchange is for (the bridge's bookkeeping: "start", "abort", "pause", "resume").
     purpose: str = ""
+    #: The task it is for (the bridge's task key), so that a late answer is not taken for another's.
+    subject: str = ""
     state: CommandState = "idle"
     reason: str | None = None
     _confirmation: int = 0

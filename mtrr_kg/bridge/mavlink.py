@@ -29,6 +29,7 @@ Behaviour:
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 from collections import Counter, deque
@@ -97,7 +98,7 @@ class MavlinkBridge:
             None, srcSystem=config.source_system, srcComponent=config.source_component
         )
         self.system_id = config.system_id
-        self.component_id = 1
+        self.component_id: int | None = None  # the autopilot's, from its first HEARTBEAT
         self.kind = config.kind
         self.autopilot: int | None = None
         self.telemetry = Telemetry(
@@ -121,6 +122,7 @@ class MavlinkBridge:
         self._to_broker: list[Outgoing] = []
         self._next_state = 0.0
         self._next_gcs_beat = 0.0
+        self._position_time: datetime | None = None
         self._n = 0
         self._replay = dict(self.state.unacked)
         self._restore()
@@ -220,16 +222,25 @@ class MavlinkBridge:
             return
         self.counters["messages"] += 1
         src = msg.get_srcSystem()
-        if kind == "HEARTBEAT" and self.system_id is None and msg.type not in _NOT_VEHICLES:
+        autopilot = kind == "HEARTBEAT" and msg.type not in _NOT_VEHICLES
+        autopilot = autopilot and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
+        if autopilot and self.system_id is None:
             self.system_id = src
         if src != self.system_id:
             self.counters["other_system"] += 1
             return
         if kind == "HEARTBEAT":
-            self._heartbeat(msg, now)
+            # Only the autopilot's heartbeat counts: a camera or a companion computer of the same
+            # system has its own, and is not the vehicle.
+            if autopilot and self.component_id in (None, msg.get_srcComponent()):
+                self._heartbeat(msg, now)
+            else:
+                self.counters["other_component"] += 1
             return
         if kind in TELEMETRY_TYPES:
             moved = self.telemetry.update(msg)
+            if moved:
+                self._position_time = self.wall()
             if moved and self.link_up and self.config.state_rate_hz > 0 and now >= self._next_state:
                 self._next_state = now + 1.0 / self.config.state_rate_hz
                 self._send_state(now)
@@ -274,7 +285,7 @@ class MavlinkBridge:
 
     def _heartbeat(self, msg: Any, now: float) -> None:
         self.last_heartbeat = now
-        self.component_id = msg.get_srcComponent()
+        self.component_id = int(msg.get_srcComponent())
         self.autopilot = int(msg.autopilot)
         if self.kind is None:
             self.kind = kind_of_mav_type(int(msg.type))
@@ -323,18 +334,8 @@ class MavlinkBridge:
         if self.upload is not None and cur is not None and cur.phase == "uploading":
             self.upload = None  # begun again from MISSION_COUNT when the link is back
         if self.command is not None:
-            self.commands.appendleft(
-                CommandExchange(
-                    self.mav,
-                    self.command.target_system,
-                    self.command.target_component,
-                    self.command.command,
-                    self.command.params,
-                    self.command.timeout,
-                    self.command.retries,
-                    self.command.purpose,
-                )
-            )
+            # Sent again from the start once the link is back.
+            self.commands.appendleft(dataclasses.replace(self.command, state="idle", reason=None))
             self.command = None
 
     # --- internals: the work ---------------------------------------------------------------------
@@ -393,7 +394,7 @@ class MavlinkBridge:
         self.upload = MissionUpload(
             self.mav,
             self.system_id or 0,
-            self.component_id,
+            self.component_id or 1,
             items,
             self.config.upload_timeout,
             self.config.upload_retries,
@@ -424,21 +425,30 @@ class MavlinkBridge:
         self._command("start", mavlink2.MAV_CMD_MISSION_START, (float(cur.first), float(cur.items - 1)))
 
     def _command(self, purpose: str, command: int, params: tuple[float, ...]) -> None:
+        """Queue a command for the current task (at most one of each purpose at a time)."""
+        cur = self._current()
+        subject = "" if cur is None else cur.key
+        pending = [*self.commands, *([self.command] if self.command is not None else [])]
+        if any(c.purpose == purpose and c.subject == subject for c in pending):
+            return  # an ABORT repeated while the first is in flight, say: one is enough
         self.commands.append(
             CommandExchange(
                 self.mav,
                 self.system_id or 0,
-                self.component_id,
+                self.component_id or 1,
                 command,
                 params,
                 self.config.command_timeout,
                 self.config.command_retries,
                 purpose,
+                subject,
             )
         )
 
     def _command_done(self, done: CommandExchange) -> None:
         cur = self._current()
+        if cur is not None and done.subject != cur.key:
+            cur = None  # the answer for a task that is over: it changes nothing now
         if done.purpose == "start" and cur is not None and cur.phase == "starting":
             if done.state == "accepted":
                 cur.phase = "running"
@@ -532,7 +542,10 @@ class MavlinkBridge:
         return f"{self.codename}-{self.run_id}-{self._n}"
 
     def _send_state(self, now: float) -> None:
-        vector = self.telemetry.state_vector(self.codename, self.wall(), self._next_id())
+        # The time is the position's: an answer to REPORT_STATE does not make an old fix look new.
+        vector = self.telemetry.state_vector(
+            self.codename, self._position_time or self.wall(), self._next_id()
+        )
         if vector is None:
             return
         self.counters["state_vectors"] += 1
