@@ -237,7 +237,7 @@ def test_survey_is_refused_for_a_vehicle_without_onboard_planning() -> None:
     assert link.vehicle.uploads == 0
 
 
-def test_a_task_sent_again_is_recognised_and_never_uploaded_twice() -> None:
+def test_a_task_sent_again_is_recognised_and_never_uploaded_twice(caplog: pytest.LogCaptureFixture) -> None:
     link = Link()
     link.run(1.5)
     link.send(task("a"))
@@ -247,6 +247,8 @@ def test_a_task_sent_again_is_recognised_and_never_uploaded_twice() -> None:
     link.send(task("a"))  # and after it completed
     link.run(2)
     assert link.vehicle.uploads == 1 and link.bridge.counters["duplicate_tasks"] == 2
+    [warning] = [r.getMessage() for r in caplog.records if "ignored as a repeat" in r.getMessage()]
+    assert "task https://example.org/m/a of mission m1 is already completed here" in warning
     assert [s for _, s, _ in link.statuses()] == ["RUNNING", "COMPLETED"]
 
 

@@ -46,7 +46,7 @@ from mtrr_kg.bridge.config import BridgeConfig
 from mtrr_kg.bridge.health import StatusTexts, status_failure
 from mtrr_kg.bridge.items import TaskRefused, items_for_task, placeholder_home
 from mtrr_kg.bridge.mission_upload import MissionUpload
-from mtrr_kg.bridge.state import BridgeState, TaskRecord, task_key
+from mtrr_kg.bridge.state import FINAL_PHASES, BridgeState, TaskRecord, task_key
 from mtrr_kg.bridge.telemetry import TELEMETRY_TYPES, Telemetry
 from mtrr_kg.errors import MessageError
 from mtrr_kg.model import EventReport, TaskStatus, TaskStatusReport
@@ -161,8 +161,20 @@ class MavlinkBridge:
         changed = delivery.full_plan
         for task in tasks:
             key = task_key(task.mission_id, task.task)
-            if key in self.state.tasks and self.state.tasks[key].phase != "dropped":
+            seen = self.state.tasks.get(key)
+            if seen is not None and seen.phase != "dropped":
                 self.counters["duplicate_tasks"] += 1
+                if seen.phase in FINAL_PHASES:
+                    # Right for a repeat; wrong for a new mission that reuses an old id (a manager
+                    # started on fresh stores): say so, since the task will not run.
+                    log.warning(
+                        "%s: task %s of mission %s is already %s here (%s): ignored as a repeat",
+                        self.codename,
+                        task.task,
+                        task.mission_id,
+                        seen.phase,
+                        self.config.state_file or "this run",
+                    )
                 continue
             self.state.tasks[key] = TaskRecord.of(task)
             self.state.queue.append(key)
