@@ -146,3 +146,57 @@ def test_mixed_fleet_completes_a_mission_with_a_bridge_restart_mid_mission(
         assert history.count("state_vectors") > 0
     finally:
         history.close()
+
+
+def test_one_bridge_process_serves_several_vehicles_from_a_config_file(
+    mosquitto: Broker,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    from mtrr_kg import protocol
+    from mtrr_kg.config import BrokerSettings
+    from mtrr_kg.transport.mqtt import MqttTransport
+
+    boat, marob = free_udp_port(), free_udp_port()
+    (tmp_path / "fleet.ttl").write_text(FLEET.read_text())
+    config = tmp_path / "bridges.toml"
+    config.write_text(
+        f'broker = "{mosquitto.url}"\nfleet = "fleet.ttl"\nstate_dir = "state"\n'
+        f'[[vehicle]]\ncodename = "BOAT"\nconnect = "udpin:127.0.0.1:{boat}"\nstate_rate_hz = 5\n'
+        f'[[vehicle]]\ncodename = "MAROB"\nconnect = "udpin:127.0.0.1:{marob}"\nstate_rate_hz = 5\n'
+    )
+    seen: dict[str, float] = {}
+    client = MqttTransport(BrokerSettings(url=mosquitto.url), client_id="test-bridges", clean_start=True)
+    client.connect(5)
+    client.subscribe(
+        protocol.ALL_STATE, lambda t, p: seen.setdefault(protocol.parse_state_vector(t, p).vehicle, 0.0)
+    )
+    log = tmp_path / "bridges.log"
+    bridges = subprocess.Popen(
+        [*MTRR, "bridge", "mavlink", "--config", str(config)],
+        env=_env(tmp_path),
+        stdout=subprocess.DEVNULL,
+        stderr=log.open("wb"),
+    )
+    sim_args = [
+        *MTRR, "sim", "--fleet", str(FLEET), "--broker", mosquitto.url, "--quiet", "--rate", "0",
+        "--mavlink", f"BOAT=udpout:127.0.0.1:{boat}", "--mavlink", f"MAROB=udpout:127.0.0.1:{marob}",
+    ]  # fmt: skip
+    sim = subprocess.Popen(sim_args, env=_env(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while set(seen) != {"BOAT", "MAROB"}:
+            assert bridges.poll() is None and time.monotonic() < deadline, log.read_text()
+            time.sleep(0.1)
+    finally:
+        client.close()
+        sim.send_signal(signal.SIGINT)
+        bridges.send_signal(signal.SIGINT)
+        sim.wait(15)
+        bridges.wait(15)
+    text = log.read_text()
+    assert (
+        "bridging BOAT (MAVLink system 1)" in text
+        and "bridging MAROB (the first MAVLink system heard)" in text
+    )
+    assert "stopped: BOAT:" in text and "stopped: MAROB:" in text
+    assert (tmp_path / "state" / "BOAT.json").exists() and (tmp_path / "state" / "MAROB.json").exists()
