@@ -111,11 +111,13 @@ class Link:
             [t] = tasks
             payload = protocol.task_message(t)
         self.bridge.on_tasks(protocol.tasks_topic("BOAT"), json.dumps(payload).encode(), self.now)
+        self.bridge.tick(self.now)
         self.pump()
 
     def control(self, command: str, mission: str = "m1") -> None:
         payload = json.dumps({"mission": mission, "command": command}).encode()
         self.bridge.on_control(protocol.control_topic("BOAT"), payload, self.now)
+        self.bridge.tick(self.now)
         self.pump()
 
     def statuses(self) -> list[tuple[str, str, float | None]]:

@@ -123,6 +123,7 @@ class MavlinkBridge:
         self._next_state = 0.0
         self._next_gcs_beat = 0.0
         self._position_time: datetime | None = None
+        self._acks_unsaved = False
         self._n = 0
         self._replay = dict(self.state.unacked)
         self._restore()
@@ -140,14 +141,24 @@ class MavlinkBridge:
         return out
 
     def acknowledged(self, msg_id: str) -> None:
-        """The broker has acknowledged report ``msg_id``: it no longer needs publishing again."""
+        """The broker has acknowledged report ``msg_id``: it no longer needs publishing again.
+
+        Written to the state file at once, except during an upload, whose round trips an fsync
+        would hold up: then when the upload is over (a crash in between only makes a restarted
+        bridge publish the report again, with the same id).
+        """
         if self.state.unacked.pop(msg_id, None) is not None:
-            self.state.save()
+            if self.upload is None:
+                self.state.save()
+            else:
+                self._acks_unsaved = True
 
     # --- the manager's side ------------------------------------------------------------------------
 
     def on_tasks(self, topic: str, payload: bytes, now: float) -> None:
         """A task or full plan on ``mtrr/vehicles/{v}/tasks``; durable in the state file on return.
+
+        The work starts on the next :meth:`tick` (the runner ticks right after, with a fresh time).
 
         Raises:
             MessageError: a message the protocol refuses (the runner logs it and counts it).
@@ -181,10 +192,10 @@ class MavlinkBridge:
             changed = True
         if changed:
             self.state.save()
-        self.tick(now)
 
     def on_control(self, topic: str, payload: bytes, now: float) -> None:
-        """A control command on ``mtrr/vehicles/{v}/control`` (MessageError when refused)."""
+        """A control command on ``mtrr/vehicles/{v}/control`` (MessageError when refused); a command
+        for the vehicle goes out on the next :meth:`tick`."""
         obj = protocol.decode(topic, payload)
         command = obj.get("command")
         if command in ("PAUSE", "RESUME"):
@@ -222,7 +233,6 @@ class MavlinkBridge:
             self._command(
                 command.lower(), mavlink2.MAV_CMD_DO_PAUSE_CONTINUE, (0.0 if command == "PAUSE" else 1.0,)
             )
-        self.tick(now)
 
     # --- the vehicle's side ------------------------------------------------------------------------
 
@@ -282,6 +292,9 @@ class MavlinkBridge:
             self._to_vehicle.append(
                 self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             )
+        if self._acks_unsaved and self.upload is None:
+            self._acks_unsaved = False
+            self.state.save()
         beat = self.last_heartbeat
         if self.link_up and beat is not None and now - beat > self.config.heartbeat_timeout:
             self._link_lost()
@@ -379,10 +392,11 @@ class MavlinkBridge:
         if cur is not None and cur.phase == "uploading" and self.upload is None:
             self._begin_upload(cur, now)
         if self._current() is None and self.state.queue:
+            # Not saved here: after a crash, a task still first in the saved queue is uploaded
+            # again, as one saved "uploading" would be (and the upload's time holds no fsync).
             key = self.state.queue.pop(0)
             self.state.current = key
             self.state.tasks[key].phase = "uploading"
-            self.state.save()
             self._begin_upload(self.state.tasks[key], now)
 
     def _begin_upload(self, rec: TaskRecord, now: float) -> None:

@@ -90,6 +90,8 @@ class BridgeRunner:
             except MessageError as exc:
                 self.refused += 1
                 log.warning("bridge %s refused a message: %s", self.bridge.codename, exc)
+            # A fresh time: the handler's state file write (fsync) may have taken a while.
+            self.bridge.tick(self.clock())
         self.flush()
 
     # --- the loop ------------------------------------------------------------------------------
