@@ -200,3 +200,14 @@ def test_one_bridge_process_serves_several_vehicles_from_a_config_file(
     )
     assert "stopped: BOAT:" in text and "stopped: MAROB:" in text
     assert (tmp_path / "state" / "BOAT.json").exists() and (tmp_path / "state" / "MAROB.json").exists()
+
+
+def test_the_bridge_benchmark_runs_and_measures(capsys: pytest.CaptureFixture[str]) -> None:
+    from benchmarks import bench_bridge
+
+    bench_bridge.main(["--quick", "--tasks", "1", "--positions", "20"])
+    results = json.loads(capsys.readouterr().out)
+    for shape in ("goto_2_items", "row_21_items", "goto_2_items_item_1_lost"):
+        assert results["uploads"][shape]["upload_ms"]["n"] == 1
+    assert results["uploads"]["goto_2_items_item_1_lost"]["upload_ms"]["p50"] >= 500  # the re-request
+    assert results["state_vector_latency"]["received"] >= 15
