@@ -10,6 +10,7 @@ import socket
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from mtrr_kg import protocol
 from mtrr_kg.bridge.config import BridgeConfig
@@ -99,3 +100,59 @@ def test_a_task_completes_over_udp_while_garbage_hits_the_bridge_port(tmp_path: 
     assert runner.bridge.counters["bad_data"] > 50
     assert runner.errors == 0 and vehicle.uploads == 1
     assert all(s.vehicle == "BOAT" and s.depth == 0.0 for s in states(bus))
+
+
+def test_a_task_completes_over_a_serial_link(tmp_path: Path) -> None:
+    """A pseudo-terminal stands for the serial device (a telemetry radio, an autopilot on USB)."""
+    import os
+    import select
+
+    from pymavlink.dialects.v20 import common as m
+
+    master, slave = os.openpty()
+    device = os.ttyname(slave)
+    bus = InProcessBus()
+    config = BridgeConfig("BOAT", device, system_id=1, state_rate_hz=10.0, state_file=tmp_path / "b.json")
+    link = open_link(config.connect)
+    runner = BridgeRunner(MavlinkBridge(config), link, bus)
+    vehicle = MavlinkVehicle(1, "USV", HOME)
+    parser = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    stop = threading.Event()
+
+    def vehicle_side() -> None:  # the autopilot's end of the cable
+        last = next_beat = time.monotonic()
+        while not stop.is_set():
+            out: list[Any] = []
+            if select.select([master], [], [], 0.005)[0]:
+                for msg in parser.parse_buffer(os.read(master, 4096)) or []:
+                    out += vehicle.handle(msg, time.monotonic())
+            now = time.monotonic()
+            out += vehicle.tick(now) + vehicle.advance((now - last) * 40.0)
+            last = now
+            if now >= next_beat:
+                out += [vehicle.heartbeat(), *vehicle.telemetry(now)]
+                next_beat = now + 0.2
+            for msg in out:
+                os.write(master, msg.pack(vehicle.mav))
+
+    threads = [threading.Thread(target=f, daemon=True) for f in (vehicle_side, runner.run)]
+    for t in threads:
+        t.start()
+    try:
+        wait(lambda: runner.bridge.link_up, bus)
+        task = Task(
+            "m1", "https://example.org/m/a", "GOTO_WAYPOINT", "low", 1, {"target": "POINT(10.3560 63.4420)"}
+        )
+        bus.publish(protocol.tasks_topic("BOAT"), json.dumps(protocol.task_message(task)).encode())
+        wait(lambda: "COMPLETED" in statuses(bus), bus, timeout=30)
+    finally:
+        stop.set()
+        runner.stop()
+        for t in threads:
+            t.join(5)
+        runner.close()
+        link.close()
+        os.close(master)
+        os.close(slave)
+    assert statuses(bus) == ["RUNNING", "COMPLETED"] and vehicle.uploads == 1 and runner.errors == 0
+    assert states(bus)

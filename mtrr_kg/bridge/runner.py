@@ -42,7 +42,7 @@ def open_link(url: str, *, source_system: int = 255, source_component: int = 190
         return mavutil.mavlink_connection(
             url, source_system=source_system, source_component=source_component, autoreconnect=True
         )
-    except (OSError, ValueError) as exc:
+    except Exception as exc:  # pymavlink raises OSError, ValueError, OverflowError, serial's own…
         raise ConfigError(f"MAVLink link {url!r}: cannot open: {exc}") from None
 
 
