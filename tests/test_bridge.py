@@ -337,6 +337,13 @@ def test_the_cli_refuses_bad_options_with_one_line_and_no_traceback(tmp_path: Pa
     out = runner.invoke(main, ["bridge", "mavlink", "--config", str(bad)])
     assert out.exit_code == 1 and "vehicle #1: codename: missing" in out.output
     assert "Traceback" not in out.output
+    for url, why in (
+        ("udpin:127.0.0.1:99999", "port must be 0-65535"),
+        ("/dev/ttyNOPE", "could not open port"),
+    ):
+        out = runner.invoke(main, ["bridge", "mavlink", "--codename", "B", "--connect", url])
+        assert out.exit_code == 1 and f"MAVLink link '{url}': cannot open" in out.output and why in out.output
+        assert "Traceback" not in out.output
     out = runner.invoke(main, ["sim", "--fleet", str(FLEET_MIXED), "--mavlink", "NOPE=udpout:127.0.0.1:1"])
     assert out.exit_code == 1 and "no vehicle with codename 'NOPE'" in out.output
     out = runner.invoke(main, ["sim", "--fleet", str(FLEET_MIXED), "--mavlink-reject-upload", "x:NO_SPACE"])
