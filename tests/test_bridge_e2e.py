@@ -211,3 +211,55 @@ def test_the_bridge_benchmark_runs_and_measures(capsys: pytest.CaptureFixture[st
         assert results["uploads"][shape]["upload_ms"]["n"] == 1
     assert results["uploads"]["goto_2_items_item_1_lost"]["upload_ms"]["p50"] >= 500  # the re-request
     assert results["state_vector_latency"]["received"] >= 15
+
+
+def test_the_operator_aborts_the_mavlink_boat_which_returns_to_launch(
+    mosquitto: Broker,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    serve = Serve(mosquitto, tmp_path / "data", "--no-check-availability", "--http", "127.0.0.1:0")
+    port = free_udp_port()
+    bridge = Bridge(mosquitto, tmp_path, port)
+    sim_args = [
+        *MTRR, "sim", "--fleet", str(FLEET), "--broker", mosquitto.url, "--speedup", "2", "--rate", "0.5",
+        "--quiet", "--mavlink", f"BOAT=udpout:127.0.0.1:{port}",
+    ]  # fmt: skip
+    sim_log = tmp_path / "sim.log"
+    sim = subprocess.Popen(
+        sim_args, env=_env(tmp_path / "sim"), stdout=subprocess.DEVNULL, stderr=sim_log.open("wb")
+    )
+    history = History(f"sqlite:///{serve.data / 'history.sqlite'}")
+    try:
+        wait_for(sim_log, b"simulating", sim)
+        time.sleep(1.5)
+        started = serve.mtrr("mission", "start", str(PLAN), "--fleet", str(FLEET))
+        assert started.returncode == 0, started.stdout + started.stderr
+        deadline = time.monotonic() + 60
+        while boat_phase(tmp_path / "bridge.json").get(BOAT_TASKS[0]) != "running":
+            assert time.monotonic() < deadline, (tmp_path / "bridge-1.log").read_text()
+            time.sleep(0.05)
+        aborted = serve.mtrr("mission", "abort", "mixed", "--vehicle", "BOAT")
+        assert aborted.returncode == 0, aborted.stdout + aborted.stderr
+        deadline = time.monotonic() + 30
+        while boat_phase(tmp_path / "bridge.json").get(BOAT_TASKS[0]) != "aborted":
+            assert time.monotonic() < deadline, (tmp_path / "bridge-1.log").read_text()
+            time.sleep(0.1)
+        deadline = time.monotonic() + 30
+        reports: list[str] = []
+        while "ABORTED" not in reports:
+            assert time.monotonic() < deadline, reports
+            reports = [
+                r.report.status.value for r in history.status_reports("mixed") if r.report.vehicle == "BOAT"
+            ]
+            time.sleep(0.2)
+    finally:
+        history.close()
+        for proc in (sim, bridge.proc):
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    assert serve.stop() == 0
+    assert "BOAT (MAVLink system 1): 1 mission uploads" in sim_log.read_text()  # nothing after the abort
+    assert reports[0] == "RUNNING" and reports[-1] == "ABORTED"

@@ -8,6 +8,7 @@ the vehicle's own protocol on the other. The first is MAVLink (ArduSub, ArduRove
 - :mod:`mtrr_kg.bridge.mission_upload`: the mission upload handshake, timeouts and retries;
 - :mod:`mtrr_kg.bridge.commands`: COMMAND_LONG with COMMAND_ACK, timeouts and retries;
 - :mod:`mtrr_kg.bridge.telemetry`: MAVLink telemetry → state vectors;
+- :mod:`mtrr_kg.bridge.health`: the autopilot's own status (HEARTBEAT, STATUSTEXT) → failures, events;
 - :mod:`mtrr_kg.bridge.state`: the bridge's small persistent state (restart without repeats);
 - :mod:`mtrr_kg.bridge.mavlink`: the bridge core, a steppable state machine (no sockets);
 - :mod:`mtrr_kg.bridge.runner`: the I/O loop around it (pymavlink link + MQTT transport).
