@@ -376,18 +376,17 @@ class MavlinkBridge:
             self._command("start", mavlink2.MAV_CMD_MISSION_START, (float(cur.first), float(cur.items - 1)))
 
     def _advance(self, now: float) -> None:
-        if self.command is None and self.commands:
-            self.command = self.commands.popleft()
-            self._to_vehicle += self.command.start(now)
+        """Move the work on: a finished upload starts the task, a finished command is taken into
+        account, the next command goes out, the next task is uploaded."""
+        if self.upload is not None and self.upload.done:
+            finished, self.upload = self.upload, None
+            self._upload_done(finished)
         if self.command is not None and self.command.done:
             done, self.command = self.command, None
             self._command_done(done)
-            if self.commands:
-                self.command = self.commands.popleft()
-                self._to_vehicle += self.command.start(now)
-        if self.upload is not None and self.upload.done:
-            self._upload_done(self.upload)
-            self.upload = None
+        if self.command is None and self.commands:
+            self.command = self.commands.popleft()
+            self._to_vehicle += self.command.start(now)
         cur = self._current()
         if cur is not None and cur.phase == "uploading" and self.upload is None:
             self._begin_upload(cur, now)
