@@ -143,15 +143,12 @@ class MavlinkBridge:
     def acknowledged(self, msg_id: str) -> None:
         """The broker has acknowledged report ``msg_id``: it no longer needs publishing again.
 
-        Written to the state file at once, except during an upload, whose round trips an fsync
-        would hold up: then when the upload is over (a crash in between only makes a restarted
-        bridge publish the report again, with the same id).
+        Written to the state file by the next :meth:`tick` (one write for all the acknowledgements
+        since the last), and not during an upload, whose round trips an fsync would hold up. A crash
+        in between only makes a restarted bridge publish the report again, with the same id.
         """
         if self.state.unacked.pop(msg_id, None) is not None:
-            if self.upload is None:
-                self.state.save()
-            else:
-                self._acks_unsaved = True
+            self._acks_unsaved = True
 
     # --- the manager's side ------------------------------------------------------------------------
 
@@ -191,7 +188,7 @@ class MavlinkBridge:
             self.state.queue.append(key)
             changed = True
         if changed:
-            self.state.save()
+            self._save()
 
     def on_control(self, topic: str, payload: bytes, now: float) -> None:
         """A control command on ``mtrr/vehicles/{v}/control`` (MessageError when refused); a command
@@ -214,7 +211,7 @@ class MavlinkBridge:
             for key in [k for k in self.state.queue if self.state.tasks[k].mission == mission]:
                 self.state.queue.remove(key)
                 self.state.tasks[key].phase = "dropped"
-            self.state.save()
+            self._save()
             if cur is None or cur.mission != mission:
                 return
             if cur.phase in ("uploading", "starting"):
@@ -293,8 +290,7 @@ class MavlinkBridge:
                 self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             )
         if self._acks_unsaved and self.upload is None:
-            self._acks_unsaved = False
-            self.state.save()
+            self._save()
         beat = self.last_heartbeat
         if self.link_up and beat is not None and now - beat > self.config.heartbeat_timeout:
             self._link_lost()
@@ -364,6 +360,11 @@ class MavlinkBridge:
             self.command = None
 
     # --- internals: the work ---------------------------------------------------------------------
+
+    def _save(self) -> None:
+        """Write the state file (it holds every acknowledgement so far too)."""
+        self._acks_unsaved = False
+        self.state.save()
 
     def _current(self) -> TaskRecord | None:
         key = self.state.current
@@ -438,7 +439,7 @@ class MavlinkBridge:
         if upload.elapsed is not None:
             self.upload_times.append(upload.elapsed)
         cur.phase = "starting"
-        self.state.save()
+        self._save()
         ms = (upload.elapsed or 0.0) * 1000
         self._event(
             "MISSION_UPLOADED",
@@ -479,7 +480,7 @@ class MavlinkBridge:
                 cur.phase = "running"
                 cur.progress = 0.0
                 self._status(cur, TaskStatus.RUNNING, 0.0, None)
-                self.state.save()
+                self._save()
             else:
                 self._finish(cur, "failed", TaskStatus.FAILED, f"mission start refused: {done.reason}")
         elif done.purpose == "abort" and cur is not None:
@@ -517,9 +518,10 @@ class MavlinkBridge:
         passed = sum(1 for s in cur.seqs if s < seq)
         progress = float(int(100 * passed / len(cur.seqs)))
         if 0 < progress < 100 and progress > cur.progress:
+            # Not saved: after a restart MISSION_CURRENT gives the progress again, and the report
+            # its same id.
             cur.progress = progress
             self._status(cur, TaskStatus.RUNNING, progress, None)
-            self.state.save()
 
     def _item_reached(self, seq: int) -> None:
         cur = self._current()
@@ -534,7 +536,7 @@ class MavlinkBridge:
             self._event("MAVLINK_FAILURE", "warning", reason, self._report_id(rec, "failure", 0))
         if self.state.current == rec.key:
             self.state.current = None
-        self.state.save()
+        self._save()
 
     # --- internals: reports ----------------------------------------------------------------------
 
