@@ -14,7 +14,7 @@ runs as its own process, as in production; everything else runs in this process.
    2-item task with the first MISSION_ITEM_INT of item 1 lost (recovered by the vehicle's re-request
    after its 0.5 s timeout).
 2. **State-vector latency**: a plain pymavlink sender sends GLOBAL_POSITION_INT at 50 Hz (and a
-   HEARTBEAT every 0.5 s) to a bridge whose state rate is not limiting (1,000 Hz); a subscriber on the
+   HEARTBEAT every 0.5 s) to a bridge whose state rate is not limiting (100,000 Hz); a subscriber on the
    broker receives the state vectors. Latency = arrival of the state vector − sending of the MAVLink
    message (one clock: both ends are in this process). The position encodes the sample number.
 
@@ -172,7 +172,7 @@ def uploads(broker: str, folder: Path, n: int) -> dict[str, Any]:
 def latency(broker: str, folder: Path, n: int, rate_hz: float = 50.0) -> dict[str, Any]:
     """GLOBAL_POSITION_INT sent → state vector received, through the bridge and the broker."""
     port = _free_udp_port()
-    bridge = _Bridge(folder, broker, "LAT", port, "--system-id", "42", "--kind", "USV", "--rate", "1000")
+    bridge = _Bridge(folder, broker, "LAT", port, "--system-id", "42", "--kind", "USV", "--rate", "100000")
     sender = open_link(f"udpout:127.0.0.1:{port}", source_system=42, source_component=1)
     vehicle = MavlinkVehicle(42, "USV", HOME)  # for its HEARTBEAT
     client = MqttTransport(BrokerSettings(url=broker), client_id="bench-bridge-latency", clean_start=True)
