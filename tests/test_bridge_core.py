@@ -523,3 +523,24 @@ def test_report_state_carries_the_time_of_the_position_not_of_the_question() -> 
     link.control("REPORT_STATE", "-")
     [sv] = link.states()
     assert sv["time"] == "2026-05-04T10:00:00Z"
+
+
+def test_the_state_file_forgets_the_oldest_finished_tasks_and_keeps_the_rest(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mtrr_kg.bridge import state as state_module
+    from mtrr_kg.bridge.state import TaskRecord
+
+    monkeypatch.setattr(state_module, "MAX_REMEMBERED", 3)
+    st = BridgeState(tmp_path / "s.json")
+    for i in range(5):
+        rec = TaskRecord.of(task(f"t{i}", i + 1))
+        rec.phase = "completed"
+        st.tasks[rec.key] = rec
+    queued = TaskRecord.of(task("q", 9))
+    st.tasks[queued.key] = queued
+    st.queue.append(queued.key)
+    st.save()
+    kept = BridgeState.load(tmp_path / "s.json")
+    assert [r.task.rsplit("/", 1)[-1] for r in kept.tasks.values()] == ["t2", "t3", "t4", "q"]
+    assert kept.queue == [queued.key] and kept.tasks[queued.key].params == {"target": NEAR}

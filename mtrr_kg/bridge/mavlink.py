@@ -530,6 +530,7 @@ class MavlinkBridge:
 
     def _finish(self, rec: TaskRecord, phase: Any, status: TaskStatus, reason: str | None) -> None:
         rec.phase = phase
+        rec.params = {}  # a finished task is remembered by its key only: the state file stays small
         progress = 100.0 if status is TaskStatus.COMPLETED else max(rec.progress, 0.0)
         self._status(rec, status, progress, reason)
         if reason is not None:

@@ -23,8 +23,9 @@ from mtrr_kg.model import Task
 Phase = Literal["queued", "uploading", "starting", "running", "completed", "failed", "aborted", "dropped"]
 FINAL_PHASES = frozenset({"completed", "failed", "aborted", "dropped"})
 VERSION = 1
-#: Finished tasks remembered for recognising repeats; the oldest are forgotten beyond this.
-MAX_REMEMBERED = 10_000
+#: Finished tasks remembered for recognising repeats (by key, about 200 bytes each in the file);
+#: the oldest are forgotten beyond this.
+MAX_REMEMBERED = 5_000
 
 
 def task_key(mission: str, task: str) -> str:
