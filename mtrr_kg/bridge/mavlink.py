@@ -43,10 +43,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 from mtrr_kg import protocol
 from mtrr_kg.bridge.commands import CommandExchange
 from mtrr_kg.bridge.config import BridgeConfig
-from mtrr_kg.bridge.health import StatusTexts, status_failure
+from mtrr_kg.bridge.health import Severity, StatusTexts, status_failure
 from mtrr_kg.bridge.items import TaskRefused, items_for_task, placeholder_home
 from mtrr_kg.bridge.mission_upload import MissionUpload
-from mtrr_kg.bridge.state import FINAL_PHASES, BridgeState, TaskRecord, task_key
+from mtrr_kg.bridge.state import FINAL_PHASES, BridgeState, Phase, TaskRecord, task_key
 from mtrr_kg.bridge.telemetry import TELEMETRY_TYPES, Telemetry
 from mtrr_kg.errors import MessageError
 from mtrr_kg.model import EventReport, TaskStatus, TaskStatusReport
@@ -528,7 +528,7 @@ class MavlinkBridge:
         if cur is not None and cur.phase == "running" and cur.seqs and seq == cur.seqs[-1]:
             self._finish(cur, "completed", TaskStatus.COMPLETED, None)
 
-    def _finish(self, rec: TaskRecord, phase: Any, status: TaskStatus, reason: str | None) -> None:
+    def _finish(self, rec: TaskRecord, phase: Phase, status: TaskStatus, reason: str | None) -> None:
         rec.phase = phase
         rec.params = {}  # a finished task is remembered by its key only: the state file stays small
         progress = 100.0 if status is TaskStatus.COMPLETED else max(rec.progress, 0.0)
@@ -554,7 +554,7 @@ class MavlinkBridge:
             payload["reason"] = reason[: protocol.MAX_TEXT_LENGTH]
         self._publish(protocol.status_topic(self.codename), payload, msg_id)
 
-    def _event(self, kind: str, severity: Any, text: str, msg_id: str | None) -> None:
+    def _event(self, kind: str, severity: Severity, text: str, msg_id: str | None) -> None:
         msg_id = msg_id or self._next_id()
         report = EventReport(
             self.codename, self.wall(), kind, severity, text[: protocol.MAX_TEXT_LENGTH], msg_id
