@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as m
 from mtrr_kg import protocol
 from mtrr_kg.bridge.config import BridgeConfig
 from mtrr_kg.bridge.mavlink import MavlinkBridge
-from mtrr_kg.bridge.state import BridgeState
+from mtrr_kg.bridge.state import BridgeState, task_key
 from mtrr_kg.errors import ConfigError, MessageError
 from mtrr_kg.model import Task
 from mtrr_kg.sim.mavlink_vehicle import MavlinkFaults, MavlinkVehicle
@@ -544,3 +544,38 @@ def test_the_state_file_forgets_the_oldest_finished_tasks_and_keeps_the_rest(
     kept = BridgeState.load(tmp_path / "s.json")
     assert [r.task.rsplit("/", 1)[-1] for r in kept.tasks.values()] == ["t2", "t3", "t4", "q"]
     assert kept.queue == [queued.key] and kept.tasks[queued.key].params == {"target": NEAR}
+
+
+@pytest.mark.parametrize("vehicle_started", [True, False])
+def test_a_restart_before_the_start_was_acknowledged_asks_the_vehicle_before_starting_again(
+    tmp_path: Path, vehicle_started: bool
+) -> None:
+    link = Link(tmp_path / "bridge.json")
+    link.speed = 1.0
+    link.run(1.5)
+    handle = link.vehicle.handle
+    lost: list[Any] = []
+
+    def lossy(msg: Any, now: float) -> list[Any]:
+        if msg.get_type() != "COMMAND_LONG":
+            return handle(msg, now)
+        if not vehicle_started:  # the start itself is lost
+            lost.append(msg)
+            return []
+        return [a for a in handle(msg, now) if a.get_type() != "COMMAND_ACK"]  # carried out, ACK lost
+
+    link.vehicle.handle = lossy  # type: ignore[method-assign]
+    link.send(task("a", target=FAR))
+    link.vehicle.handle = handle  # type: ignore[method-assign]
+    assert len(lost) + link.vehicle.received.get("COMMAND_LONG", 0) == 1
+    assert (
+        BridgeState.load(tmp_path / "bridge.json").tasks[task_key("m1", "https://example.org/m/a")].phase
+        == "starting"
+    )
+    link.restart_bridge()
+    link.speed = 20.0
+    link.run(8)
+    starts = len(lost) + link.vehicle.received["COMMAND_LONG"]
+    assert starts == (1 if vehicle_started else 2)  # started again only if it had not started
+    assert [s for _, s, _ in link.statuses()][-1] == "COMPLETED"
+    assert link.vehicle.uploads == 1

@@ -53,6 +53,9 @@ from mtrr_kg.model import EventReport, TaskStatus, TaskStatusReport
 
 log = logging.getLogger(__name__)
 
+#: Seconds after the link comes up to wait for a MISSION_CURRENT before starting again a task whose
+#: start a restart left unacknowledged.
+START_CHECK_SECONDS = 3.0
 #: Control commands the bridge obeys: the protocol's, plus PAUSE/RESUME (docs/bridges.md).
 CONTROL_COMMANDS = ("ABORT", "REPORT_STATE", "PAUSE", "RESUME")
 _NOT_VEHICLES = {mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_TYPE_GIMBAL}
@@ -124,6 +127,8 @@ class MavlinkBridge:
         self._next_gcs_beat = 0.0
         self._position_time: datetime | None = None
         self._acks_unsaved = False
+        self._confirm_start = False
+        self._linked_at = 0.0
         self._n = 0
         self._replay = dict(self.state.unacked)
         self._restore()
@@ -296,6 +301,9 @@ class MavlinkBridge:
             self._link_lost()
         if not self.link_up:
             return
+        cur = self._current()
+        if self._confirm_start and cur is not None and now - self._linked_at > START_CHECK_SECONDS:
+            self._start_confirmed(cur, None)
         if self.upload is not None:
             self._to_vehicle += self.upload.tick(now)
         if self.command is not None:
@@ -313,6 +321,7 @@ class MavlinkBridge:
             self.telemetry.kind = self.kind
         if not self.link_up:
             self.link_up = True
+            self._linked_at = now
             self.counters["link_up"] += 1
             # Reports of a previous run the broker never acknowledged: same ids, so a copy that did
             # arrive is ignored by the manager.
@@ -371,10 +380,23 @@ class MavlinkBridge:
         return None if key is None else self.state.tasks.get(key)
 
     def _restore(self) -> None:
-        """After a restart: an unfinished upload starts over; an unacknowledged start is repeated."""
+        """After a restart: an unfinished upload starts over (see :meth:`_advance`); a start that was
+        not acknowledged is checked first: the vehicle's MISSION_CURRENT says whether the mission
+        runs (then it is followed, not started again), else MAV_CMD_MISSION_START goes out again."""
         cur = self._current()
-        if cur is not None and cur.phase == "starting":
-            self._command("start", mavlink2.MAV_CMD_MISSION_START, (float(cur.first), float(cur.items - 1)))
+        self._confirm_start = cur is not None and cur.phase == "starting"
+
+    def _start_confirmed(self, rec: TaskRecord, msg: Any | None) -> None:
+        """Settle a start left unacknowledged by a restart, with the first MISSION_CURRENT (or None
+        when none came in time)."""
+        self._confirm_start = False
+        running = (mavlink2.MISSION_STATE_ACTIVE, mavlink2.MISSION_STATE_PAUSED)
+        if msg is not None and msg.mission_state in running and msg.total == rec.items - rec.first:
+            rec.phase, rec.progress = "running", 0.0
+            self._status(rec, TaskStatus.RUNNING, 0.0, None)  # same id as a copy sent before
+            self._save()
+        else:
+            self._command("start", mavlink2.MAV_CMD_MISSION_START, (float(rec.first), float(rec.items - 1)))
 
     def _advance(self, now: float) -> None:
         """Move the work on: a finished upload starts the task, a finished command is taken into
@@ -498,6 +520,8 @@ class MavlinkBridge:
 
     def _mission_current(self, msg: Any) -> None:
         cur = self._current()
+        if cur is not None and cur.phase == "starting" and self._confirm_start:
+            self._start_confirmed(cur, msg)
         if cur is None or cur.phase != "running" or not cur.seqs:
             return
         seq = int(msg.seq)
