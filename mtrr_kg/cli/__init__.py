@@ -34,6 +34,7 @@ _COMMAND_MODULES = (
     "report",
     "serve",
     "sim",
+    "bridge",
     "demo",
     "interchange",
 )
