@@ -25,6 +25,12 @@ class InputError(MtrrError):
     """Input that could not be read or understood (exit code 2 at the CLI)."""
 
 
+class UnknownName(MtrrError):
+    """A name the user gave (query, parameter, mission, vehicle, format) that names nothing known
+    (exit code 2 at the CLI, like unreadable input). A mixin: the concrete errors below also keep
+    their family (a :class:`QueryError`, a :class:`MissionError`) for the library's callers."""
+
+
 class RdfSyntaxError(InputError):
     """An RDF file or text that does not parse (names the source and, when known, the line)."""
 
@@ -58,6 +64,18 @@ class QueryError(StoreError):
     """A SPARQL query or update that is malformed, refused (read-only), or lacks a parameter."""
 
 
+class UnknownQuery(QueryError, UnknownName):
+    """No named query by that name, or a parameter the query does not declare."""
+
+
+class QueryParameterError(QueryError, InputError):
+    """A query parameter value that cannot be read as the type the query declares."""
+
+
+class MissingStore(StoreError, InputError):
+    """A reading command named a store that does not exist (a typo): nothing was created."""
+
+
 class HistoryError(StoreError):
     """The relational history failed (schema, connection, constraint)."""
 
@@ -71,8 +89,12 @@ class MissionRefused(MissionError):
     """A start refused by a precondition: id in use, vehicle busy, vehicle unavailable…"""
 
 
-class UnknownMission(MissionError):
+class UnknownMission(MissionError, UnknownName):
     """No mission with that id."""
+
+
+class UnknownVehicle(MissionError, UnknownName):
+    """No vehicle with that codename (in the registry, or in the mission named)."""
 
 
 class ReportRefused(MissionError):

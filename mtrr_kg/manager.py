@@ -43,6 +43,7 @@ from mtrr_kg.errors import (
     MtrrError,
     StoreError,
     UnknownMission,
+    UnknownVehicle,
 )
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
 from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine, MissionScope
@@ -367,7 +368,7 @@ class MissionManager:
                 if v.codename == codename:
                     return v
             known = ", ".join(sorted(v.codename for v in self.fleet.values())) or "none"
-            raise MissionError(f"no vehicle {codename!r} in the fleet registry (known: {known})")
+            raise UnknownVehicle(f"no vehicle {codename!r} in the fleet registry (known: {known})")
 
     def remove_vehicle(self, codename: str) -> Vehicle:
         """Remove a vehicle from the registry (fleet graph and memory); returns its record.
@@ -1126,7 +1127,7 @@ class MissionManager:
             if vehicle is not None:
                 vv = rt.by_codename(vehicle)
                 if vv is None:
-                    raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+                    raise UnknownVehicle(f"vehicle {vehicle} is not in mission {mission_id!r}")
                 if vv.finished:
                     raise MissionError(
                         f"the plan of {vehicle} in mission {mission_id!r} is already {vv.plan_state}"
@@ -1217,7 +1218,7 @@ class MissionManager:
                 raise MissionError(f"mission {mission_id!r} is {rt.state.value}: nothing to reassign")
             source = rt.by_codename(vehicle)
             if source is None:
-                raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+                raise UnknownVehicle(f"vehicle {vehicle} is not in mission {mission_id!r}")
             proposal = rt.proposals.get(source.vehicle.iri)
             if (
                 proposal is None
@@ -1251,7 +1252,7 @@ class MissionManager:
             if to is not None:
                 target = rt.by_codename(to)
                 if target is None:
-                    raise MissionError(f"vehicle {to} is not in mission {mission_id!r}")
+                    raise UnknownVehicle(f"vehicle {to} is not in mission {mission_id!r}")
                 if (
                     target.plan_state in (PlanState.FAILED, PlanState.ABORTED)
                     or target.vehicle.iri in rt.proposals
@@ -1316,7 +1317,7 @@ class MissionManager:
                 )
             vv = rt.by_codename(vehicle)
             if vv is None:
-                raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+                raise UnknownVehicle(f"vehicle {vehicle} is not in mission {mission_id!r}")
             if vv.plan_state in (PlanState.FAILED, PlanState.ABORTED):
                 raise MissionError(
                     f"the plan of {vehicle} in mission {mission_id!r} is {vv.plan_state}: "

@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from mtrr_kg import protocol
-from mtrr_kg.errors import MessageError, MtrrError, TransportError
+from mtrr_kg.errors import InputError, MessageError, MtrrError, TransportError, UnknownName
 from mtrr_kg.manager import MissionManager, Mode, StartResult
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import CommandRejected, OperatorCommand, Reply
@@ -110,7 +110,7 @@ class CommandChannel:
                     self._reply(rid, True, None, {"vehicles": rows})
                 return True
         except MtrrError as exc:
-            self._reply(rid, False, str(exc), {})
+            self._reply(rid, False, str(exc), error_result(exc))
             return True
         except Exception as exc:  # the channel must outlive any bug in one command
             log.exception("operator command %s failed", command.command)
@@ -125,12 +125,12 @@ class CommandChannel:
             return (
                 False,
                 f"unknown command {command.command!r} (known: {', '.join(sorted(self._handlers))})",
-                {},
+                {"error_kind": "unknown_name"},
             )
         try:
             result = handler(command)
         except MtrrError as exc:
-            return False, str(exc), {}
+            return False, str(exc), error_result(exc)
         except Exception as exc:  # the channel must outlive any bug in one command
             log.exception("operator command %s failed", command.command)
             return False, f"internal error: {exc}", {}
@@ -184,6 +184,17 @@ class CommandChannel:
 
     def _status(self, c: OperatorCommand) -> Mapping[str, Any]:
         return {"missions": self.manager.status(c.mission)}
+
+
+def error_result(exc: MtrrError) -> dict[str, Any]:
+    """The ``result`` of an error reply: ``error_kind`` tells the operator's CLI an unknown name
+    (``unknown_name``: mission, vehicle) or unreadable command input (``bad_input``) from a refusal
+    (no kind), so that it exits 2 or 1 as docs/cli.md says."""
+    if isinstance(exc, UnknownName):
+        return {"error_kind": "unknown_name"}
+    if isinstance(exc, InputError):
+        return {"error_kind": "bad_input"}
+    return {}
 
 
 def _start_args(c: OperatorCommand, default_mode: Mode) -> tuple[str, str | None, Mode]:

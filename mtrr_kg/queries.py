@@ -32,7 +32,7 @@ from rdflib.namespace import XSD
 from rdflib.term import Node
 
 from mtrr_kg import vocab
-from mtrr_kg.errors import QueryError
+from mtrr_kg.errors import QueryError, QueryParameterError, UnknownQuery
 from mtrr_kg.resources import queries_dir
 from mtrr_kg.store.base import GraphStore, Row
 from mtrr_kg.store.terms import check_iri, projected_variables, query_form
@@ -81,7 +81,7 @@ class Param:
     def to_term(self, value: object) -> Node:
         """Convert ``value`` (a Python value, a string, or an rdflib term) to this parameter's RDF term.
 
-        Raises QueryError naming the parameter when the value does not fit the type.
+        Raises QueryParameterError (a QueryError) naming the parameter when the value does not fit the type.
         """
         if isinstance(value, str):
             try:
@@ -89,15 +89,17 @@ class Param:
             except UnicodeEncodeError:
                 # A lone surrogate (e.g. undecodable bytes on the command line) cannot be sent to any
                 # store: refuse it here, with the parameter's name, instead of failing in the driver.
-                raise QueryError(
+                raise QueryParameterError(
                     f"parameter {self.name!r} ({self.type}): {value!r} is not valid UTF-8"
                 ) from None
         try:
             return _CONVERTERS[self.type](value)
         except QueryError as exc:
-            raise QueryError(f"parameter {self.name!r} ({self.type}): {exc.message}", hint=exc.hint) from None
+            raise QueryParameterError(
+                f"parameter {self.name!r} ({self.type}): {exc.message}", hint=exc.hint
+            ) from None
         except (ValueError, TypeError, InvalidOperation, ArithmeticError):
-            raise QueryError(
+            raise QueryParameterError(
                 f"parameter {self.name!r} ({self.type}): {value!r} is not a valid {self.type}"
             ) from None
 
@@ -132,7 +134,7 @@ class NamedQuery:
             if param.name == name:
                 return param
         declared = ", ".join(p.name for p in self.params) or "none"
-        raise QueryError(f"query {self.name!r} has no parameter {name!r} (declared: {declared})")
+        raise UnknownQuery(f"query {self.name!r} has no parameter {name!r} (declared: {declared})")
 
     def bind(self, **values: object) -> dict[str, Node]:
         """Validate and convert parameter values to RDF terms by declared type.
@@ -147,7 +149,7 @@ class NamedQuery:
                 bindings[name] = param.to_term(value)
         missing = [p.name for p in self.params if not p.optional and p.name not in bindings]
         if missing:
-            raise QueryError(
+            raise QueryParameterError(
                 f"query {self.name!r} needs parameter(s) {', '.join(missing)}",
                 hint="; ".join(
                     f"{p.name} ({p.type}): {p.description}" for p in self.params if p.name in missing
@@ -338,16 +340,16 @@ def _root() -> Path:
 def load_query(name: str) -> NamedQuery:
     """The named query ``name`` (``"analyst/where-is-everyone"``, ``.rq`` optional), parsed once.
 
-    Raises QueryError naming it (with close matches) when there is no such query.
+    Raises UnknownQuery (a QueryError) naming it, with close matches, when there is no such query.
     """
     clean = name[:-3] if name.endswith(".rq") else name
     if not _NAME_RE.fullmatch(clean):
-        raise QueryError(f"not a query name: {name!r} (e.g. analyst/where-is-everyone)")
+        raise UnknownQuery(f"not a query name: {name!r} (e.g. analyst/where-is-everyone)")
     path = _root() / f"{clean}.rq"
     if not path.is_file():
         known = [q.name for q in list_queries()]
         close = difflib.get_close_matches(clean, known, n=3, cutoff=0.5)
-        raise QueryError(
+        raise UnknownQuery(
             f"no query named {name!r}",
             hint=f"did you mean {', '.join(close)}?" if close else "mtrr query --list shows them all",
         )

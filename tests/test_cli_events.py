@@ -102,5 +102,5 @@ def test_table_output(data: Path) -> None:
 @pytest.mark.parametrize("source", ["history", "graph"])
 def test_an_unknown_mission_is_an_error(data: Path, source: str) -> None:
     code, _, err = mtrr("events", "nope", "--data", str(data), "--from", source)
-    assert code == 1
+    assert code == 2
     assert "no mission 'nope'" in err

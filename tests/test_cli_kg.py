@@ -32,7 +32,10 @@ def mtrr(*args: str, env: dict[str, str] | None = None) -> tuple[int, str, str]:
 
 @pytest.fixture
 def graph_url(tmp_path: Path) -> str:
-    return f"oxigraph:{tmp_path / 'graph'}"
+    """An empty embedded store (created: the reading commands refuse one that does not exist)."""
+    url = f"oxigraph:{tmp_path / 'graph'}"
+    open_graph_store(url).close()
+    return url
 
 
 def _triples(path: Path) -> int:
@@ -104,10 +107,10 @@ def test_export_to_stdout_in_trig_holds_every_graph(graph_url: str) -> None:
         (["kg", "load", "missing.ttl"], 2, "cannot read missing.ttl"),
         (["kg", "load", "{bad}"], 2, "cannot tell the RDF format"),
         (["kg", "load", "{bad}.ttl", "--graph-name", "graph:x"], 2, "turtle data does not parse"),
-        (["kg", "load", str(FLEET), "--format", "yaml"], 1, "unknown RDF format 'yaml'"),
-        (["kg", "load", str(FLEET), "--graph-name", "not an iri"], 1, "not a valid absolute IRI"),
-        (["kg", "export", "--format", "ttl"], 1, "name the graph to export"),
-        (["kg", "stats", "--history", "nosuchdb://x"], 1, "bad history URL"),
+        (["kg", "load", str(FLEET), "--format", "yaml"], 2, "'yaml' is not one of 'turtle', 'ntriples'"),
+        (["kg", "load", str(FLEET), "--graph-name", "not an iri"], 2, "not a valid absolute IRI"),
+        (["kg", "export", "--format", "turtle"], 2, "name the graph to export"),
+        (["kg", "stats", "--history", "nosuchdb://x"], 2, "bad history URL"),
     ],
 )
 def test_errors(graph_url: str, tmp_path: Path, args: list[str], code: int, message: str) -> None:
@@ -117,7 +120,7 @@ def test_errors(graph_url: str, tmp_path: Path, args: list[str], code: int, mess
     args = [a.replace("{bad}", str(bad)) for a in args]
     exit_code, _, err = mtrr(*args, "--graph", graph_url)
     assert exit_code == code, err
-    assert err.startswith("mtrr: error: ") and message in err
+    assert err.startswith(("mtrr: error: ", "Usage: ")) and message in err and "Traceback" not in err
     with open_graph_store(graph_url) as store:
         assert store.count() == 0
 

@@ -162,17 +162,17 @@ def test_update_text_without_kind_is_refused(graph_url: str, tmp_path: Path) -> 
         (["query"], 2, "give a query NAME or --file"),
         (["query", "analyst/vehicles", "--file", "x.rq"], 2, "give a query NAME or --file"),
         (["query", "--file", "missing.rq"], 2, "cannot read the query file missing.rq"),
-        (["query", "analyst/nope"], 1, "no query named 'analyst/nope'"),
+        (["query", "analyst/nope"], 2, "no query named 'analyst/nope'"),
         (["query", "analyst/vehicle-track", "-p", "vehicle"], 2, "--param 'vehicle': write NAME=VALUE"),
         (["query", "analyst/vehicle-track", "-p", "a=1", "-p", "a=2"], 2, "given twice"),
-        (["query", "analyst/vehicle-track", "-p", "vehicle=urn:x:v"], 1, "needs parameter(s) start, end"),
+        (["query", "analyst/vehicle-track", "-p", "vehicle=urn:x:v"], 2, "needs parameter(s) start, end"),
         (
             ["query", "analyst/vehicle-track", "-p", "vehicle=urn:x:v", "-p", "start=now", "-p", "end=later"],
-            1,
+            2,
             "parameter 'start' (dateTime): 'now' is not a valid dateTime",
         ),
-        (["query", "analyst/vehicles", "-p", "colour=red"], 1, "has no parameter 'colour'"),
-        (["query", "analyst/vehicles", "--graph", "http://127.0.0.1:1"], 1, "bad graph store URL"),
+        (["query", "analyst/vehicles", "-p", "colour=red"], 2, "has no parameter 'colour'"),
+        (["query", "analyst/vehicles", "--graph", "http://127.0.0.1:1"], 2, "bad graph store URL"),
     ],
 )
 def test_errors_are_one_line_with_exit_codes(

@@ -5,22 +5,27 @@ manager inferred (with the time each cleared).
     mtrr events fig4 --from graph     # as the graph holds them (queries/analyst/mission-events.rq)
     mtrr events fig4 --open --format json
 
-Exit codes: 0 listed (possibly nothing); 1 no such mission, or a store failed.
+Exit codes: 0 listed (possibly nothing); 1 a store failed; 2 no such mission, or the store does
+not exist (it is never created here).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
+from datetime import UTC, datetime
 from pathlib import Path
 
 import click
-from rich.console import Console
 from rich.table import Table
 
 from mtrr_kg import config
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import store_options
+from mtrr_kg.cli.output import echo_tables, format_option, short_time
 from mtrr_kg.inference import EventRow, events_from_graph, events_from_history
+from mtrr_kg.store.existing import require_graph_store, require_history
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 
@@ -30,12 +35,16 @@ def _load(
 ) -> list[EventRow]:
     folder = config.data_dir(data)
     if source == "graph":
-        store = open_graph_store(config.graph_url(graph_url, Path(folder)))
+        url = config.graph_url(graph_url, Path(folder))
+        require_graph_store(url)
+        store = open_graph_store(url)
         try:
             return events_from_graph(store, mission)
         finally:
             store.close()
-    history = History(config.history_url(history_url, Path(folder)))
+    url = config.history_url(history_url, Path(folder))
+    require_history(url)
+    history = History(url)
     try:
         return events_from_history(history, mission)
     finally:
@@ -54,7 +63,7 @@ def _load(
     help="Read the history (notifications and event reports) or the graph (event nodes).",
 )
 @click.option("--open", "only_open", is_flag=True, help="Only inferred events not cleared yet.")
-@click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table", show_default=True)
+@format_option("table", "json", "csv")
 @handle_errors
 def command(
     mission: str,
@@ -63,26 +72,41 @@ def command(
     history_url: str | None,
     source: str,
     only_open: bool,
-    fmt: str,
+    output_format: str,
 ) -> None:
     """List MISSION's events, oldest first: vehicle event reports and inferred events."""
     rows = _load(source, mission, data, graph_url, history_url)
     if only_open:
         rows = [r for r in rows if r.source == "inferred" and r.cleared is None]
-    if fmt == "json":
+    if output_format == "json":
         click.echo(json.dumps([r.as_dict() for r in rows], indent=2))
         return
-    table = Table(title=f"{mission}: {len(rows)} events ({source})")
-    for col in ("time", "source", "kind", "severity", "vehicle", "description", "cleared"):
-        table.add_column(col)
+    if output_format == "csv":
+        dicts = [r.as_dict() for r in rows]
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=list(dicts[0]) if dicts else ["time"], lineterminator="\n")
+        writer.writeheader()
+        writer.writerows({k: "" if v is None else v for k, v in d.items()} for d in dicts)
+        click.echo(buffer.getvalue().rstrip("\n"))
+        return
+    # Six columns fit 80 terminal columns with the kinds whole: the source is told by the status
+    # (a vehicle's own report, or an inferred event open or cleared at a time). When every time is on
+    # one day, the day goes in the title and the cells keep the time of day.
+    times = [t for r in rows for t in (r.time, r.cleared) if t is not None]
+    days = {t.astimezone(UTC).date() for t in times}
+    one_day = days.pop() if len(days) == 1 else None
+
+    def when(value: datetime) -> str:
+        return value.astimezone(UTC).strftime("%H:%M:%S") if one_day else short_time(value)
+
+    title = f"{mission}: {len(rows)} events ({source})" + (f", {one_day.isoformat()} UTC" if one_day else "")
+    table = Table(title=title)
+    for col in ("time", "kind", "severity", "vehicle", "description", "status"):
+        table.add_column(col, no_wrap=col in ("kind", "severity", "vehicle"))
     for r in rows:
-        table.add_row(
-            r.time.isoformat() if r.time else "",
-            r.source,
-            r.kind,
-            r.severity,
-            r.vehicle,
-            r.description,
-            r.cleared.isoformat() if r.cleared else ("open" if r.source == "inferred" else ""),
-        )
-    Console(width=200).print(table)
+        if r.source != "inferred":
+            status = f"reported by {r.source}"
+        else:
+            status = f"cleared {when(r.cleared)}" if r.cleared else "open"
+        table.add_row(when(r.time) if r.time else "", r.kind, r.severity, r.vehicle, r.description, status)
+    echo_tables(table)

@@ -12,15 +12,16 @@ from typing import Any
 
 import click
 
-from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
+from mtrr_kg.cli.common import handle_errors, reply_exit_code
 from mtrr_kg.cli.mission import _read, _send
 from mtrr_kg.cli.options import broker_options
+from mtrr_kg.cli.output import format_option
 from mtrr_kg.protocol import Reply
 
 _timeout = click.option(
     "--timeout", default=10.0, show_default=True, help="Seconds to wait for the manager's reply."
 )
-_json = click.option("--json", "as_json", is_flag=True, help="Print the reply as JSON.")
+_json = format_option("table", "json", json_flag=True, help="table: lines for people; json: the whole reply.")
 
 
 def _table(rows: list[dict[str, Any]]) -> None:
@@ -39,13 +40,14 @@ def _table(rows: list[dict[str, Any]]) -> None:
 
 
 def _finish(reply: Reply, as_json: bool) -> dict[str, Any]:
-    """Print the reply as JSON or, on error, its message; exit 1 when it is an error."""
+    """Print the reply as JSON or, on error, its message; exit 1 when it is a refusal, 2 when the
+    manager did not know a name (a vehicle) or could not read the input."""
     if as_json:
         click.echo(json.dumps({"ok": reply.ok, "error": reply.error, "result": reply.result}, indent=2))
     if not reply.ok:
         if not as_json:
             click.echo(f"mtrr: error: {reply.error}", err=True)
-        raise SystemExit(EXIT_FAILED)
+        raise SystemExit(reply_exit_code(reply))
     return dict(reply.result)
 
 
@@ -61,11 +63,13 @@ def command() -> None:
 @_timeout
 @_json
 @handle_errors
-def load(fleet: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def load(fleet: str, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Register the vehicles of FLEET (Turtle), checked by the fleet shapes. Exit 1 when it does not
     conform (the problems are printed), 2 when it cannot be read."""
-    result = _finish(_send(broker, username, timeout, "fleet_load", None, fleet=_read(fleet)), as_json)
-    if not as_json:
+    result = _finish(
+        _send(broker, username, timeout, "fleet_load", None, fleet=_read(fleet)), output_format == "json"
+    )
+    if output_format != "json":
         click.echo(f"loaded: {', '.join(result.get('loaded', []))}")
 
 
@@ -74,10 +78,10 @@ def load(fleet: str, broker: str, username: str | None, timeout: float, as_json:
 @_timeout
 @_json
 @handle_errors
-def list_(broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def list_(broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Every registered vehicle: type, planning level, availability, last seen, capabilities."""
-    result = _finish(_send(broker, username, timeout, "fleet_list", None), as_json)
-    if not as_json:
+    result = _finish(_send(broker, username, timeout, "fleet_list", None), output_format == "json")
+    if output_format != "json":
         _table(list(result.get("vehicles", [])))
 
 
@@ -87,10 +91,12 @@ def list_(broker: str, username: str | None, timeout: float, as_json: bool) -> N
 @_timeout
 @_json
 @handle_errors
-def show(vehicle: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def show(vehicle: str, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """One vehicle (by codename): its registry entry and its description in Turtle."""
-    r = _finish(_send(broker, username, timeout, "fleet_show", None, vehicle=vehicle), as_json)
-    if not as_json:
+    r = _finish(
+        _send(broker, username, timeout, "fleet_show", None, vehicle=vehicle), output_format == "json"
+    )
+    if output_format != "json":
         for key in ("codename", "iri", "type", "label", "level", "max_depth", "availability", "last_seen"):
             click.echo(f"{key + ':':<14} {r.get(key) if r.get(key) is not None else '-'}")
         click.echo(f"{'capabilities:':<14} {' '.join(r.get('capabilities', [])) or '-'}")
@@ -104,10 +110,12 @@ def show(vehicle: str, broker: str, username: str | None, timeout: float, as_jso
 @_timeout
 @_json
 @handle_errors
-def remove(vehicle: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def remove(vehicle: str, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Remove VEHICLE (codename) from the registry; refused while it is in an active mission."""
-    r = _finish(_send(broker, username, timeout, "fleet_remove", None, vehicle=vehicle), as_json)
-    if not as_json:
+    r = _finish(
+        _send(broker, username, timeout, "fleet_remove", None, vehicle=vehicle), output_format == "json"
+    )
+    if output_format != "json":
         click.echo(f"removed: {r.get('removed')}")
 
 
@@ -122,9 +130,9 @@ def remove(vehicle: str, broker: str, username: str | None, timeout: float, as_j
 @_timeout
 @_json
 @handle_errors
-def status(refresh: bool, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def status(refresh: bool, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Availability of every registered vehicle, live from the running manager."""
     args: dict[str, Any] = {"refresh": True} if refresh else {}
-    result = _finish(_send(broker, username, timeout, "fleet_status", None, **args), as_json)
-    if not as_json:
+    result = _finish(_send(broker, username, timeout, "fleet_status", None, **args), output_format == "json")
+    if output_format != "json":
         _table(list(result.get("vehicles", [])))

@@ -1,32 +1,34 @@
 """``mtrr kg``: load RDF into the graph store, export it, and show what it holds.
 
     mtrr kg load fleet.ttl --graph-name graph:fleet
-    mtrr kg export --format nq -o backup.nq
-    mtrr kg export --format ttl --graph-name graph:fleet
+    mtrr kg export --format nquads -o backup.nq
+    mtrr kg export --format turtle --graph-name graph:fleet
     mtrr kg stats [--history sqlite:///mtrr-data/history.sqlite]
 
-Exit codes: 0 done; 1 the store failed or refused; 2 an input file could not be read or parsed.
+Exit codes: 0 done; 1 the store failed or refused; 2 an input (file, option, IRI, URL) could not be
+read, or (export, stats) the store does not exist: only ``load`` creates one.
 """
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 from pathlib import Path
 
 import click
 from rdflib import URIRef
-from rich.console import Console
 from rich.table import Table
 
 from mtrr_kg.cli.common import handle_errors
+from mtrr_kg.cli.output import RDF_FORMATS, format_option, render
 from mtrr_kg.cli.query import graph_options, open_store, short
-from mtrr_kg.errors import ConfigError, HistoryError, InputError
+from mtrr_kg.errors import ConfigError, HistoryError, InputError, MtrrError
 from mtrr_kg.queries import Param, run_select
+from mtrr_kg.store.existing import require_history
 from mtrr_kg.store.terms import format_for_path, rdf_format
 
 _GRAPH_NAME = Param("graph-name", "iri", "a named graph")
-_EXPORT_FORMATS = ["ttl", "turtle", "nq", "nquads", "nt", "ntriples", "trig", "jsonld", "xml"]
 
 
 def _graph_name(value: str | None) -> URIRef | None:
@@ -52,25 +54,21 @@ def command() -> None:
     metavar="IRI",
     help="Named graph for triple formats (Turtle, N-Triples…), e.g. graph:fleet.",
 )
-@click.option(
-    "--format",
-    "rdf_format_name",
-    default=None,
-    help="RDF format (ttl, nt, nq, trig, jsonld, xml); default: from the file extension.",
-)
+@format_option(*RDF_FORMATS, default=None, help="RDF format of FILE; default: from the file extension.")
 @graph_options
 @handle_errors
 def load(
-    file: Path, graph_name: str | None, rdf_format_name: str | None, graph_url: str | None, data: Path | None
+    file: Path, graph_name: str | None, output_format: str | None, graph_url: str | None, data: Path | None
 ) -> None:
-    """Load an RDF FILE into the graph store in one transaction (per graph on remote stores)."""
-    info = rdf_format(rdf_format_name) if rdf_format_name else format_for_path(file.name)
+    """Load an RDF FILE into the graph store in one transaction (per graph on remote stores); the
+    store is created when it does not exist yet."""
+    info = rdf_format(output_format) if output_format else format_for_path(file.name)
     graph = _graph_name(graph_name)
     try:
         content = file.read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read {file}: {exc}") from exc
-    with open_store(graph_url, data) as store:
+    with open_store(graph_url, data, create=True) as store:
         before = store.count(graph) if graph is not None else store.count()
         store.load(content, info.name, graph)
         store.flush()
@@ -80,13 +78,10 @@ def load(
 
 
 @command.command("export")
-@click.option(
-    "--format",
-    "rdf_format_name",
-    type=click.Choice(_EXPORT_FORMATS),
-    default="nq",
-    show_default=True,
-    help="ttl, nt, xml and jsonld-of-one-graph need --graph-name; nq, trig, jsonld can hold everything.",
+@format_option(
+    *RDF_FORMATS,
+    default="nquads",
+    help="turtle, ntriples and xml hold one graph (give --graph-name); nquads, trig, jsonld hold all.",
 )
 @click.option("--graph-name", "graph_name", default=None, metavar="IRI", help="Export only this named graph.")
 @click.option(
@@ -100,7 +95,7 @@ def load(
 @graph_options
 @handle_errors
 def export(
-    rdf_format_name: str,
+    output_format: str,
     graph_name: str | None,
     output: Path | None,
     graph_url: str | None,
@@ -109,21 +104,23 @@ def export(
     """Export the whole store, or one named graph, as RDF."""
     graph = _graph_name(graph_name)
     with open_store(graph_url, data) as store:
-        content = store.export(rdf_format_name, graph)
+        content = store.export(output_format, graph)
     if output is None:
         click.echo(content.decode("utf-8"), nl=False)
         return
     try:
         output.write_bytes(content)
     except OSError as exc:
-        raise ConfigError(f"cannot write {output}: {exc}") from exc
+        raise MtrrError(f"cannot write {output}: {exc}") from exc
     click.echo(f"exported {len(content)} bytes to {output}", err=True)
 
 
 def history_counts(url: str) -> dict[str, int]:
-    """Rows per table of the relational history at ``url`` (SQLAlchemy), read-only and generic."""
+    """Rows per table of the relational history at ``url`` (SQLAlchemy), read-only and generic;
+    MissingStore when it is a SQLite file that does not exist (it is not created)."""
     import sqlalchemy as sa
 
+    require_history(url)
     try:
         engine = sa.create_engine(url)
     except (sa.exc.ArgumentError, ImportError, ValueError) as exc:
@@ -151,11 +148,13 @@ def history_counts(url: str) -> dict[str, int]:
     default=None,
     help="Also count the rows of this history database, per table (SQLAlchemy URL) [MTRR_HISTORY].",
 )
-@click.option("--format", "output", type=click.Choice(["table", "json"]), default="table", show_default=True)
+@format_option("table", "json", "csv", help="csv: one row per named graph (and history table).")
 @graph_options
 @handle_errors
-def stats(history_url: str | None, output: str, graph_url: str | None, data: Path | None) -> None:
-    """Quads per named graph (and history rows per table with --history)."""
+def stats(history_url: str | None, output_format: str, graph_url: str | None, data: Path | None) -> None:
+    """Quads per named graph (and history rows per table with --history). A store that does not
+    exist is an error (exit 2), never created."""
+    output = output_format
     with open_store(graph_url, data) as store:
         url = store.url
         # The back ends' graph_sizes() leaves out a server's own graphs (Virtuoso's system graphs).
@@ -181,7 +180,17 @@ def stats(history_url: str | None, output: str, graph_url: str | None, data: Pat
             payload["history"] = history
         click.echo(json.dumps(payload, indent=2))
         return
-    console = Console(file=io.StringIO(), width=200, color_system=None)
+    if output == "csv":
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["store", "name", "count"])
+        for name, count in sizes.items():
+            writer.writerow(["graph", name, count])
+        writer.writerow(["graph", "", total - named])  # the default graph
+        for name, count in (history or {}).items():
+            writer.writerow(["history", name, count])
+        click.echo(buffer.getvalue().rstrip("\n"))
+        return
     table = Table(title=f"graph store {url}", header_style="bold")
     table.add_column("named graph", overflow="fold")
     table.add_column("quads", justify="right")
@@ -190,14 +199,12 @@ def stats(history_url: str | None, output: str, graph_url: str | None, data: Pat
     if total - named:
         table.add_row("(default graph)", f"{total - named:,}")
     table.add_row("total", f"{total:,}", style="bold")
-    console.print(table)
+    tables = [table]
     if history is not None:
         rows_table = Table(title=f"history {history_url}", header_style="bold")
         rows_table.add_column("table")
         rows_table.add_column("rows", justify="right")
         for name, count in history.items():
             rows_table.add_row(name, f"{count:,}")
-        console.print(rows_table)
-    out = console.file
-    assert isinstance(out, io.StringIO)
-    click.echo(out.getvalue().rstrip("\n"))
+        tables.append(rows_table)
+    click.echo(render(*tables))

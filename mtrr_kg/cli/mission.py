@@ -10,8 +10,9 @@ from typing import Any
 
 import click
 
-from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
+from mtrr_kg.cli.common import handle_errors, reply_exit_code
 from mtrr_kg.cli.options import broker_options
+from mtrr_kg.cli.output import format_option
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
 from mtrr_kg.operator import OperatorClient
@@ -61,13 +62,13 @@ def _show(reply: Reply, as_json: bool) -> None:
     if not reply.ok:
         if not as_json:
             click.echo(f"mtrr: error: {reply.error}", err=True)
-        raise SystemExit(EXIT_FAILED)
+        raise SystemExit(reply_exit_code(reply))
 
 
 _timeout = click.option(
     "--timeout", default=10.0, show_default=True, help="Seconds to wait for the manager's reply."
 )
-_json = click.option("--json", "as_json", is_flag=True, help="Print the reply as JSON.")
+_json = format_option("table", "json", json_flag=True, help="table: lines for people; json: the whole reply.")
 
 
 @click.group("mission")
@@ -92,14 +93,20 @@ def command() -> None:
 @_json
 @handle_errors
 def start(
-    plan: str, fleet: str | None, mode: str, broker: str, username: str | None, timeout: float, as_json: bool
+    plan: str,
+    fleet: str | None,
+    mode: str,
+    broker: str,
+    username: str | None,
+    timeout: float,
+    output_format: str,
 ) -> None:
     """Validate PLAN and start it. Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
     args: dict[str, Any] = {"plan": _read(plan), "mode": mode}
     if fleet:
         args["fleet"] = _read(fleet)
     reply = _send(broker, username, timeout, "start", None, **args)
-    _show(reply, as_json)
+    _show(reply, output_format == "json")
 
 
 @command.command("status")
@@ -108,9 +115,11 @@ def start(
 @_timeout
 @_json
 @handle_errors
-def status(mission: str | None, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def status(
+    mission: str | None, broker: str, username: str | None, timeout: float, output_format: str
+) -> None:
     """Show one mission, or every mission of the running manager."""
-    _show(_send(broker, username, timeout, "status", mission), as_json)
+    _show(_send(broker, username, timeout, "status", mission), output_format == "json")
 
 
 @command.command("abort")
@@ -121,11 +130,11 @@ def status(mission: str | None, broker: str, username: str | None, timeout: floa
 @_json
 @handle_errors
 def abort(
-    mission: str, vehicle: str | None, broker: str, username: str | None, timeout: float, as_json: bool
+    mission: str, vehicle: str | None, broker: str, username: str | None, timeout: float, output_format: str
 ) -> None:
     """Abort MISSION, or one vehicle's plan in it."""
     args = {"vehicle": vehicle} if vehicle else {}
-    _show(_send(broker, username, timeout, "abort", mission, **args), as_json)
+    _show(_send(broker, username, timeout, "abort", mission, **args), output_format == "json")
 
 
 @command.command("pause")
@@ -134,9 +143,9 @@ def abort(
 @_timeout
 @_json
 @handle_errors
-def pause(mission: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def pause(mission: str, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Stop dispatching MISSION's next tasks (reports are still stored)."""
-    _show(_send(broker, username, timeout, "pause", mission), as_json)
+    _show(_send(broker, username, timeout, "pause", mission), output_format == "json")
 
 
 @command.command("resume")
@@ -145,9 +154,9 @@ def pause(mission: str, broker: str, username: str | None, timeout: float, as_js
 @_timeout
 @_json
 @handle_errors
-def resume(mission: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def resume(mission: str, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Continue a paused MISSION where it stopped."""
-    _show(_send(broker, username, timeout, "resume", mission), as_json)
+    _show(_send(broker, username, timeout, "resume", mission), output_format == "json")
 
 
 @command.command("reassign")
@@ -167,7 +176,7 @@ def reassign(
     broker: str,
     username: str | None,
     timeout: float,
-    as_json: bool,
+    output_format: str,
 ) -> None:
     """Give the remaining work of VEHICLE in MISSION (its plan failed, lost contact or was aborted)
     to another capable vehicle of the mission: accept a proposal (policy notify), or choose --to.
@@ -180,7 +189,7 @@ def reassign(
     if decline:
         args["decline"] = True
     reply = _send(broker, username, timeout, "reassign", mission, **args)
-    if reply.ok and not as_json:
+    if reply.ok and output_format != "json":
         for change in reply.result.get("changes", []):
             n = len(change.get("copies", {}))
             click.echo(f"change {change['number']}: {n} action(s) of {vehicle} reassigned to {change['to']}")
@@ -188,7 +197,7 @@ def reassign(
             click.echo(f"declined: the work of {vehicle} stays undone")
         if reply.result.get("pending"):
             click.echo(f"still proposed: {', '.join(reply.result['pending'])}")
-    _show(reply, as_json)
+    _show(reply, output_format == "json")
 
 
 @command.command("edit")
@@ -212,7 +221,7 @@ def edit(
     broker: str,
     username: str | None,
     timeout: float,
-    as_json: bool,
+    output_format: str,
 ) -> None:
     """Edit the plan of VEHICLE in running MISSION: --insert FILE [--after ACTION], --replace ACTION
     --insert FILE, or --skip ACTION. The plan after the edit must pass the plan shapes; work already
@@ -234,11 +243,11 @@ def edit(
     if insert:
         args["actions"] = _read(insert)
     reply = _send(broker, username, timeout, "edit", mission, **args)
-    if reply.ok and not as_json:
+    if reply.ok and output_format != "json":
         r = reply.result
         click.echo(
             f"change {r['number']}: {kind} on the plan of {vehicle}"
             + (f"; inserted {', '.join(r['inserted'])}" if r.get("inserted") else "")
             + (f"; withdrawn {', '.join(r['withdrawn'])}" if r.get("withdrawn") else "")
         )
-    _show(reply, as_json)
+    _show(reply, output_format == "json")

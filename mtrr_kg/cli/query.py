@@ -6,7 +6,8 @@
     mtrr query --list
 
 Exit codes: 0 done (ASK: true); 1 the query or the store failed, or ASK answered false; 2 an input
-(query file, ``--param`` syntax) could not be read.
+(query file, ``--param`` syntax or value) could not be read, a name (query, parameter) is unknown, or
+the store does not exist (a reading command never creates one).
 """
 
 from __future__ import annotations
@@ -21,14 +22,15 @@ from typing import Any, TypeVar
 import click
 from rdflib import BNode, Graph, Literal, URIRef
 from rdflib.term import Node
-from rich.console import Console
 from rich.table import Table
 
 from mtrr_kg import config, vocab
 from mtrr_kg.cli.common import EXIT_FAILED, EXIT_INPUT, fail, handle_errors
+from mtrr_kg.cli.output import format_option, render
 from mtrr_kg.errors import InputError
 from mtrr_kg.queries import NamedQuery, list_queries, load_query, parse_query, run_query
 from mtrr_kg.store.base import GraphStore, Row
+from mtrr_kg.store.existing import require_graph_store
 from mtrr_kg.store.graph import open_graph_store
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -40,6 +42,18 @@ SHORT_PREFIXES = (
     ("data:", str(vocab.DATA)),
     ("xsd:", str(vocab.XSD)),
 )
+
+
+_TABULAR = ("table", "csv", "json")
+_FORMATS = (*_TABULAR, "turtle", "ntriples", "jsonld")
+#: --format → rdflib serializer for a CONSTRUCT's graph (table: Turtle, json: JSON-LD).
+_GRAPH_SERIALIZERS = {
+    "table": "turtle",
+    "turtle": "turtle",
+    "ntriples": "nt",
+    "json": "json-ld",
+    "jsonld": "json-ld",
+}
 
 
 def graph_options(func: F) -> F:
@@ -63,9 +77,16 @@ def graph_options(func: F) -> F:
     return func
 
 
-def open_store(graph_url: str | None, data: Path | None) -> GraphStore:
-    """The store named by ``--graph`` (or ``$MTRR_GRAPH``, or ``DATA/graph``)."""
-    return open_graph_store(config.graph_url(graph_url, data=config.data_dir(data)))
+def open_store(graph_url: str | None, data: Path | None, *, create: bool = False) -> GraphStore:
+    """The store named by ``--graph`` (or ``$MTRR_GRAPH``, or ``DATA/graph``).
+
+    Unless ``create`` (a command that writes, ``mtrr kg load``), a missing embedded store is a
+    MissingStore error naming its path, and nothing is created.
+    """
+    url = config.graph_url(graph_url, data=config.data_dir(data))
+    if not create:
+        require_graph_store(url)
+    return open_graph_store(url)
 
 
 def parse_params(pairs: Sequence[str]) -> dict[str, str]:
@@ -128,12 +149,7 @@ def render_rows(rows: list[Row], columns: Sequence[str] | None, output: str) -> 
         table.add_column(column, overflow="fold")
     for row in rows:
         table.add_row(*(short(row[c]) if c in row else "" for c in columns))
-    console = Console(file=io.StringIO(), width=200, force_terminal=False, color_system=None)
-    console.print(table)
-    console.print(f"{len(rows)} row{'s' if len(rows) != 1 else ''}")
-    out = console.file
-    assert isinstance(out, io.StringIO)
-    return out.getvalue().rstrip("\n")
+    return render(table, f"{len(rows)} row{'s' if len(rows) != 1 else ''}")
 
 
 def render_list(queries: list[NamedQuery], output: str) -> str:
@@ -168,15 +184,12 @@ def render_list(queries: list[NamedQuery], output: str) -> str:
             writer.writerow([q.name, q.form, q.title, params(q)])
         return buffer.getvalue().rstrip("\n")
     table = Table(header_style="bold")
-    for column in ("name", "form", "title", "params"):
+    table.add_column("name", no_wrap=True)  # kept whole: it is what one types next
+    for column in ("form", "title", "params"):
         table.add_column(column, overflow="fold")
     for q in queries:
         table.add_row(q.name, q.form, q.title, params(q))
-    console = Console(file=io.StringIO(), width=200, color_system=None)
-    console.print(table)
-    out = console.file
-    assert isinstance(out, io.StringIO)
-    return out.getvalue().rstrip("\n")
+    return render(table)
 
 
 @click.command("query")
@@ -192,13 +205,10 @@ def render_list(queries: list[NamedQuery], output: str) -> str:
     help="Run the SPARQL in this file instead of a named query (its header is optional).",
 )
 @click.option("--list", "list_all", is_flag=True, help="List the named queries and their parameters.")
-@click.option(
-    "--format",
-    "output",
-    type=click.Choice(["table", "csv", "json"]),
-    default="table",
-    show_default=True,
-    help="Output of SELECT results (CONSTRUCT prints Turtle, or JSON-LD with json).",
+@format_option(
+    *_FORMATS,
+    help="SELECT results and the list: table, csv or json; a CONSTRUCT's graph: turtle (also for "
+    "table), ntriples, or jsonld (also for json); an ASK: true/false, or JSON with json.",
 )
 @click.option("--allow-update", is_flag=True, help="Allow a SPARQL Update to run (read-only otherwise).")
 @graph_options
@@ -208,7 +218,7 @@ def command(
     params: tuple[str, ...],
     query_file: Path | None,
     list_all: bool,
-    output: str,
+    output_format: str,
     allow_update: bool,
     graph_url: str | None,
     data: Path | None,
@@ -219,7 +229,10 @@ def command(
     they are bound, never pasted into the query text. Exit status: 0 done (ASK true), 1 the query or
     the store failed (ASK false), 2 an input could not be read.
     """
+    output = output_format
     if list_all:
+        if output not in _TABULAR:
+            fail(f"--format {output} is for a CONSTRUCT's graph; the list is table, csv or json", EXIT_INPUT)
         click.echo(render_list(list_queries(), output))
         return
     if (name is None) == (query_file is None):
@@ -234,6 +247,7 @@ def command(
         assert name is not None
         query = load_query(name)
     values = parse_params(params)
+    _check_format(query, output)
     with open_store(graph_url, data) as store:
         result = run_query(store, query, allow_update=allow_update, **values)
         if query.is_update or query.form == "UPDATE":
@@ -245,6 +259,14 @@ def command(
         if not result:
             raise SystemExit(EXIT_FAILED)
     elif isinstance(result, Graph):
-        click.echo(result.serialize(format="json-ld" if output == "json" else "turtle").rstrip("\n"))
+        click.echo(result.serialize(format=_GRAPH_SERIALIZERS.get(output, "turtle")).rstrip("\n"))
     else:
         click.echo(render_rows(result, query.variables, output))
+
+
+def _check_format(query: NamedQuery, output: str) -> None:
+    """Exit 2 before running anything when ``--format`` does not fit what the query returns."""
+    if query.form in ("CONSTRUCT", "DESCRIBE") and output == "csv":
+        fail(f"query {query.name} gives a graph: use --format turtle, ntriples or jsonld", EXIT_INPUT)
+    if query.form == "SELECT" and output not in _TABULAR:
+        fail(f"query {query.name} gives rows: use --format table, csv or json, not {output}", EXIT_INPUT)

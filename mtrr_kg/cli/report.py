@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 
 import click
-from rich.console import Console
 from rich.table import Table
 
 from mtrr_kg import config
 from mtrr_kg.cli.common import handle_errors
+from mtrr_kg.cli.output import echo_tables, format_option
 from mtrr_kg.report import timing_report
+from mtrr_kg.store.existing import require_history
 from mtrr_kg.store.history import History
 
 
@@ -29,13 +32,21 @@ def command() -> None:
     help="History database URL [MTRR_HISTORY]; default: DATA/history.sqlite.",
 )
 @click.option(
-    "--data", envvar="MTRR_DATA", default=None, help="Data folder [MTRR_DATA]; default ./mtrr-data."
+    "--data",
+    envvar="MTRR_DATA",
+    default=None,
+    type=click.Path(file_okay=False),
+    help="Data folder holding the default history [MTRR_DATA]; default: ./mtrr-data.",
 )
-@click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table", show_default=True)
+@format_option("table", "json", "csv", help="csv: one row per activity and sub-activity.")
 @handle_errors
-def timings(mission: str, history_url: str | None, data: str | None, fmt: str) -> None:
-    """Per sub-activity totals, averages per report and Pareto shares for MISSION."""
-    history = History(config.history_url(history_url, config.data_dir(data)))
+def timings(mission: str, history_url: str | None, data: str | None, output_format: str) -> None:
+    """Per sub-activity totals, averages per report and Pareto shares for MISSION. Exit 2 when the
+    mission or the history does not exist (it is never created here)."""
+    fmt = output_format
+    url = config.history_url(history_url, config.data_dir(data))
+    require_history(url)
+    history = History(url)
     try:
         report = timing_report(history, mission)
     finally:
@@ -57,7 +68,16 @@ def timings(mission: str, history_url: str | None, data: str | None, fmt: str) -
             )
         )
         return
-    console = Console()
+    if fmt == "csv":
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["activity", "occurrences", "sub", "total_ms", "avg_ms", "share_pct"])
+        for a in report:
+            for s in a.subs:
+                writer.writerow([a.activity, a.occurrences, s.sub, s.total_ms, s.avg_ms, s.share_pct])
+        click.echo(buffer.getvalue().rstrip("\n"))
+        return
+    tables = []
     for a in report:
         table = Table(title=f"{mission}: {a.activity} ({a.occurrences} times, {a.total_ms:.1f} ms in all)")
         for col in ("sub-activity", "total ms", "avg ms", "share %", "cumulative %"):
@@ -67,4 +87,5 @@ def timings(mission: str, history_url: str | None, data: str | None, fmt: str) -
             cum += s.share_pct
             table.add_row(s.sub, f"{s.total_ms:.2f}", f"{s.avg_ms:.3f}", f"{s.share_pct:.2f}", f"{cum:.2f}")
         table.add_row("TOTAL", f"{a.total_ms:.2f}", f"{a.avg_ms:.3f}", "100.00", "")
-        console.print(table)
+        tables.append(table)
+    echo_tables(*tables)
