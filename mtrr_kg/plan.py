@@ -226,6 +226,15 @@ def parse_fleet(graph: Graph) -> dict[str, Vehicle]:
     return vehicles
 
 
+def undescribed_vehicles(plan: Graph) -> tuple[list[str], list[str]]:
+    """The vehicles ``plan`` assigns (``mtrr:assignedVehicle``, ``mtrr:assignedTo``), and those of
+    them it does not describe (no ``rdf:type``), both sorted. A plan whose vehicles are all
+    undescribed cannot be validated without a fleet description: every action would be reported."""
+    assigned = {str(v) for p in (V.assignedVehicle, V.assignedTo) for v in plan.objects(None, p)}
+    missing = sorted(v for v in assigned if (URIRef(v), V.RDF.type, None) not in plan)
+    return sorted(assigned), missing
+
+
 def parse_mission(graph: Graph) -> Mission:
     """The one mission described in ``graph``, with its plan's actions.
 

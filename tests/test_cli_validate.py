@@ -60,10 +60,35 @@ def test_fleet_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     assert code == 0
 
 
-def test_without_fleet_vehicles_are_unknown() -> None:
-    code, out, _ = run(str(EXAMPLES / "plan-relay.ttl"))
-    assert code == 1
-    assert "a vehicle described in the fleet" in out
+@pytest.mark.parametrize("name", ["plan-relay.ttl", "plan-fig4.ttl", "plan-trial.ttl"])
+def test_without_fleet_one_message_says_to_give_it(name: str) -> None:
+    """Issue 13 item 5: no vehicle description at all is one message (exit 2), not a problem per
+    action (36 for fig4)."""
+    code, out, err = run(str(EXAMPLES / name))
+    assert code == 2
+    assert out == ""
+    assert err.count("\n") == 1 and "mtrr: error: " in err and "no description of its vehicles" in err
+    assert "--fleet" in err and "NTNU" in err
+
+
+def test_without_fleet_a_plan_that_describes_its_vehicles_is_validated(tmp_path: Path) -> None:
+    relay = (EXAMPLES / "plan-relay.ttl").read_text()
+    fleet = (EXAMPLES / "fleet.ttl").read_text()
+    described = tmp_path / "described.ttl"
+    described.write_text(relay + "\n" + fleet)
+    assert run(str(described))[:2] == (0, "conforms: yes\n")
+    # Only MAROB described: validated, and NTNU is the problem (not the one-line message).
+    partly = tmp_path / "partly.ttl"
+    partly.write_text(
+        relay
+        + "\n"
+        + fleet.split("fleet:MAROB")[0].split("fleet:NTNU")[0]
+        + "fleet:MAROB"
+        + fleet.split("fleet:MAROB")[1]
+    )
+    code, out, err = run(str(partly))
+    assert code == 1 and err == ""
+    assert "NTNU" in out and "a vehicle described in the fleet" in out
 
 
 @pytest.mark.parametrize(
