@@ -32,7 +32,7 @@ from typing import Any, Literal
 from rdflib import BNode, Graph, URIRef
 from rdflib.term import Node
 
-from mtrr_kg import protocol, vocab
+from mtrr_kg import protocol, recorded, vocab
 from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples, sequence_key
 from mtrr_kg.errors import (
     ConfigError,
@@ -1189,9 +1189,14 @@ class MissionManager:
             return rt.summary()
 
     def status(self, mission_id: str | None = None) -> list[dict[str, Any]]:
-        """Summaries of one mission or of every mission this manager runs or ran since it started."""
+        """Summaries of one mission or of every mission this manager runs or ran since it started;
+        one that ended before is summarized from the history (:func:`recorded.recorded_summary`)."""
         with self._lock:
             if mission_id is not None:
+                if mission_id not in self.missions:
+                    summary = recorded.recorded_summary(self.history, mission_id)
+                    if summary is not None:
+                        return [summary]
                 return [self._runtime(mission_id).summary()]
             return [rt.summary() for rt in self.missions.values()]
 
@@ -2052,6 +2057,9 @@ class MissionManager:
     def _runtime(self, mission_id: str) -> MissionRuntime:
         rt = self.missions.get(mission_id)
         if rt is None:
+            record = self.history.mission(mission_id)
+            if record is not None:  # ended under an earlier run: over, not unknown (mtrr_kg.recorded)
+                raise recorded.ended_error(record)
             raise UnknownMission(f"no mission {mission_id!r} in this manager")
         return rt
 

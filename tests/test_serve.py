@@ -197,7 +197,7 @@ def test_operator_cli_refuses_explains_aborts_pauses_and_resumes(serve: Serve) -
     assert aborted.returncode == 0 and "ABORTED" in aborted.stdout
     again = serve.mtrr("mission", "abort", "relay", "--vehicle", "MAROB")
     assert again.returncode == 1 and "already" in again.stderr
-    assert serve.mtrr("mission", "abort", "nope").returncode == 1
+    assert serve.mtrr("mission", "abort", "nope").returncode == 2  # an unknown name (docs/cli.md)
 
 
 @pytest.mark.availability

@@ -10,7 +10,8 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from mtrr_kg.cli.common import handle_errors
+from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
+from mtrr_kg.cli.output import echo_tables, fit
 from mtrr_kg.cli.sim import parse_silence
 from mtrr_kg.demo import DemoSummary, run_demo
 from mtrr_kg.sim.fleet import Faults, SimFleet
@@ -41,10 +42,13 @@ def _live_table(station: Station, sim: SimFleet, mission_id: str) -> Table:
 
 
 def _summary(summary: DemoSummary) -> Table:
+    """One row per mission that started (refusals are told as text)."""
     table = Table(title="demo summary")
     for col in ("mission", "state", "tasks completed per vehicle", "simulated", "wall", "start (ms)"):
-        table.add_column(col)
+        table.add_column(col, no_wrap=col in ("mission", "state"))
     for m in summary.missions:
+        if not m.accepted:
+            continue
         table.add_row(
             m.mission,
             m.state,
@@ -57,13 +61,16 @@ def _summary(summary: DemoSummary) -> Table:
 
 
 def _timings(summary: DemoSummary) -> Table:
+    """The start activity's sub-activities, one row each and a column per started mission: the
+    sub-activities are many and their names long, the missions few (so it fits 80 columns)."""
+    started = [m for m in summary.missions if m.accepted]
     table = Table(title="start of mission, by sub-activity (ms)")
-    subs = list(summary.missions[0].start_timings) if summary.missions else []
-    table.add_column("mission")
-    for s in subs:
-        table.add_column(s)
-    for m in summary.missions:
-        table.add_row(m.mission, *(f"{m.start_timings.get(s, 0.0):.2f}" for s in subs))
+    table.add_column("sub-activity", no_wrap=True)
+    for m in started:
+        table.add_column(m.mission, justify="right")
+    subs = list(dict.fromkeys(s for m in started for s in m.start_timings))
+    for sub in subs:
+        table.add_row(sub, *(f"{m.start_timings.get(sub, 0.0):.2f}" for m in started))
     return table
 
 
@@ -71,9 +78,10 @@ def _timings(summary: DemoSummary) -> Table:
 @click.option(
     "--data",
     type=click.Path(file_okay=False, path_type=Path),
-    default=Path("mtrr-data"),
+    default=Path("mtrr-demo"),
     show_default=True,
-    help="Folder for the demo's graph and history, left for `mtrr query`.",
+    help="Folder for the demo's graph and history, left for `mtrr query --data DIR` (apart from "
+    "`mtrr serve`'s ./mtrr-data, so that the README's deployment starts clean).",
 )
 @click.option("--keep", is_flag=True, help="Keep earlier demo data in the folder (default: reset it).")
 @click.option(
@@ -86,7 +94,11 @@ def _timings(summary: DemoSummary) -> Table:
 @click.option(
     "--fleet", type=click.Path(dir_okay=False, path_type=Path), help="Fleet (default: the trial's)."
 )
-@click.option("--no-live", is_flag=True, help="No live display (logs and CI).")
+@click.option(
+    "--no-live",
+    is_flag=True,
+    help="No live display: progress lines on stderr instead (the default off a terminal).",
+)
 @click.option(
     "--silence",
     multiple=True,
@@ -112,7 +124,11 @@ def command(
     adaptation: str,
 ) -> None:
     """Run the example plans end to end: embedded graph, SQLite history, in-process bus, and the four
-    trial vehicles simulated (AUVs NTNU, PORTO1, PORTO2; USV MAROB)."""
+    trial vehicles simulated (AUVs NTNU, PORTO1, PORTO2; USV MAROB).
+
+    Exit status: 0 every mission completed; 1 one was refused or did not complete (each is named on
+    stderr with the reason); 2 bad input (a plan or fleet that cannot be read, a bad --silence).
+    """
     console = Console()
     if not keep:
         for name in ("graph", "history.sqlite", "history.sqlite-wal", "history.sqlite-shm"):
@@ -124,10 +140,14 @@ def command(
     live = None if no_live or not console.is_terminal else Live(console=console, refresh_per_second=8)
     steps = [0]
 
+    def on_progress(line: str) -> None:
+        if live is None:  # the live display shows progress itself
+            click.echo(f"mtrr demo: {line}", err=True)
+
     def on_step(station: Station, sim: SimFleet, mission_id: str) -> None:
         steps[0] += 1
         if live is not None and steps[0] % 5 == 0:
-            live.update(_live_table(station, sim, mission_id))
+            live.update(fit(_live_table(station, sim, mission_id), console.width))
 
     if live is not None:
         live.start()
@@ -139,20 +159,24 @@ def command(
             on_step=on_step,
             faults=Faults(silence=parse_silence(silence)) if silence else None,
             adaptation="notify" if adaptation == "notify" else "off" if adaptation == "off" else "auto",
+            on_progress=on_progress,
         )
     finally:
         if live is not None:
             live.stop()
     for m in summary.missions:
         if not m.accepted:
-            console.print(f"[red]{m.explanation}[/red]")
-    console.print(_summary(summary))
-    console.print(_timings(summary))
-    console.print(
+            click.echo(m.explanation)  # text: the refusal's reasons, one per line
+    if any(m.accepted for m in summary.missions):
+        echo_tables(_summary(summary), _timings(summary))
+    click.echo(
         f"stored: {summary.vectors_stored:,} state vectors, {summary.status_reports:,} task status reports, "
         f"{summary.events:,} events, {summary.notifications:,} notifications; "
         f"graph {summary.graph_quads:,} quads"
     )
-    console.print(f"data left in {data}/ — try: mtrr query --list --graph oxigraph:{data}/graph")
-    if any(not m.accepted or m.state != "COMPLETED" for m in summary.missions):
-        raise SystemExit(1)
+    click.echo(f"data left in {data}/ — try: mtrr query analyst/where-is-everyone --data {data}")
+    failed = [m for m in summary.missions if not m.accepted or m.state != "COMPLETED"]
+    for m in failed:
+        click.echo(f"mtrr: error: {m.why()}", err=True)
+    if failed:
+        raise SystemExit(EXIT_FAILED)

@@ -53,7 +53,8 @@ def _show(reply: Reply, as_json: bool) -> None:
         if "explanation" in result:
             click.echo(result["explanation"])
         for m in result.get("missions", [result] if "state" in result else []):
-            click.echo(f"mission {m['mission']}: {m['state']} ({m['mode']} mode)")
+            ended = f", ended {m['ended']} (before this manager started)" if m.get("recorded") else ""
+            click.echo(f"mission {m['mission']}: {m['state']} ({m['mode']} mode){ended}")
             for codename, v in sorted(m["vehicles"].items()):
                 click.echo(
                     f"  {codename:<10} {v['level']:<4} {v['plan']:<9} {v['done']}/{v['tasks']} done"
