@@ -34,16 +34,43 @@ class JsonFormatter(logging.Formatter):
         return json.dumps(out)
 
 
-def setup_logging(fmt: str, level: str) -> None:
+#: Loggers of this project; every other logger belongs to a library (httpx, alembic, paho, uvicorn…).
+OWN_LOGGERS = ("mtrr", "mtrr_kg")
+
+
+class LibraryFilter(logging.Filter):
+    """Let our own records through at the root level, and a library's only from ``library_level``:
+    a client library logs a line per HTTP request or migration step at INFO, which would drown the
+    manager's own events (one remote graph store: 720 of 732 lines in 40 s were httpx's)."""
+
+    def __init__(self, own_level: int, library_level: int) -> None:
+        super().__init__()
+        self.own_level = own_level
+        self.library_level = library_level
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        own = record.name in OWN_LOGGERS or record.name.startswith(tuple(f"{n}." for n in OWN_LOGGERS))
+        return record.levelno >= (self.own_level if own else self.library_level)
+
+
+def setup_logging(fmt: str, level: str, library_level: str = "warning") -> None:
+    """Log to stderr as text or JSON lines: ours from ``level``, libraries' from ``library_level``
+    (everything from ``debug`` when ``level`` is ``debug``)."""
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(
         JsonFormatter()
         if fmt == "json"
         else logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
     )
+    own = logging.getLevelNamesMapping()[level.upper()]
+    libraries = logging.getLevelNamesMapping()[library_level.upper()]
+    handler.addFilter(LibraryFilter(own, own if own == logging.DEBUG else libraries))
     root = logging.getLogger()
     root.handlers[:] = [handler]
-    root.setLevel(level.upper())
+    root.setLevel(min(own, libraries))
+
+
+_LEVELS = ["debug", "info", "warning", "error", "critical"]
 
 
 @click.command("serve")
@@ -161,8 +188,27 @@ def setup_logging(fmt: str, level: str) -> None:
     default=None,
     help="File of NAME:TOKEN lines: the operators allowed to command over HTTP (else MTRR_OPERATOR_TOKENS).",
 )
-@click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
-@click.option("--log-level", default="info", show_default=True)
+@click.option(
+    "--log-format",
+    type=click.Choice(["text", "json"]),
+    default="text",
+    show_default=True,
+    help="text lines, or one JSON object per line (for log shippers).",
+)
+@click.option(
+    "--log-level",
+    type=click.Choice(_LEVELS, case_sensitive=False),
+    default="info",
+    show_default=True,
+    help="Level of the manager's own log (mission starts, refusals, aborts, stores, broker).",
+)
+@click.option(
+    "--library-log-level",
+    type=click.Choice(_LEVELS, case_sensitive=False),
+    default="warning",
+    show_default=True,
+    help="Level of the client libraries' logs (httpx requests, alembic, paho); debug with --log-level debug.",
+)
 @handle_errors
 def command(
     broker: str,
@@ -190,6 +236,7 @@ def command(
     no_http: bool,
     operator_token_file: str | None,
     log_level: str,
+    library_log_level: str,
 ) -> None:
     """Run the mission manager: vehicles and operator talk to it over the broker.
 
@@ -212,7 +259,7 @@ def command(
         host, port = parse_address(http)
         web_settings = WebSettings(host, port, OperatorTokens.load(operator_token_file))
         web_settings.check()
-    setup_logging(log_format, log_level)
+    setup_logging(log_format, log_level, library_log_level)
     log = logging.getLogger("mtrr.serve")
     stop = threading.Event()
 
