@@ -27,7 +27,9 @@ FLEET = EXAMPLES / "fleet.ttl"
 
 
 def _env(data: Path) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MTRR_")}
+    # Every MTRR_* setting of the caller is dropped but the test HTTP address (tests/conftest.py):
+    # port 8080 may be taken on a shared machine.
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MTRR_") or k == "MTRR_HTTP"}
     env["MTRR_DATA"] = str(data)
     env["PYTHONPATH"] = str(REPO)
     return env
@@ -140,7 +142,7 @@ def test_fleet_registry_and_a_silent_vehicle_refusing_the_start(
     ntnu = next(line for line in listed.output.splitlines() if line.startswith("NTNU"))
     assert ntnu.split()[:4] == ["NTNU", "AUV", "high", "stale"] and "never" in ntnu
 
-    status = mtrr(mosquitto, "fleet", "status", "--refresh", "--json")
+    status = mtrr(mosquitto, "fleet", "status", "--refresh", "--format", "json")
     assert status.exit_code == 0, status.output
     rows = json.loads(status.output)["result"]["vehicles"]
     assert {r["codename"]: r["availability"] for r in rows} == {
@@ -163,12 +165,12 @@ def test_fleet_registry_and_a_silent_vehicle_refusing_the_start(
     removed = mtrr(mosquitto, "fleet", "remove", "PORTO1")
     assert removed.exit_code == 0 and "removed: PORTO1" in removed.output
     missing = mtrr(mosquitto, "fleet", "show", "PORTO1")
-    assert missing.exit_code == 1 and "no vehicle 'PORTO1'" in missing.output
+    assert missing.exit_code == 2 and "no vehicle 'PORTO1'" in missing.output
 
     # The registry survives a restart of the manager (the embedded graph on disk).
     assert processes[0].stop() == 0
     processes.append(serve(mosquitto, data, 2))
-    again = mtrr(mosquitto, "fleet", "list", "--json")
+    again = mtrr(mosquitto, "fleet", "list", "--format", "json")
     assert again.exit_code == 0, again.output
     names = [r["codename"] for r in json.loads(again.output)["result"]["vehicles"]]
     assert names == ["MAROB", "NTNU", "PORTO2"]

@@ -67,7 +67,7 @@ def test_export_round_trips_through_nquads(graph_url: str, tmp_path: Path) -> No
     mtrr("kg", "load", str(FLEET), "--graph-name", "graph:fleet", "--graph", graph_url)
     mtrr("kg", "load", str(PLAN), "--graph-name", TRIAL, "--graph", graph_url)
     dump = tmp_path / "all.nq"
-    code, _, err = mtrr("kg", "export", "--format", "nq", "-o", str(dump), "--graph", graph_url)
+    code, _, err = mtrr("kg", "export", "--format", "nquads", "-o", str(dump), "--graph", graph_url)
     assert code == 0 and "exported" in err
     other = f"oxigraph:{tmp_path / 'other'}"
     assert mtrr("kg", "load", str(dump), "--graph", other)[0] == 0
@@ -169,7 +169,7 @@ def test_load_export_stats_on_real_servers(
         assert code == 0
         assert json.loads(out)["graphs"] == {str(vocab.FLEET_GRAPH): _triples(FLEET), TRIAL: _triples(PLAN)}
         code, out, _ = mtrr(
-            "kg", "export", "--format", "ttl", "--graph-name", "graph:fleet", "--graph", server.url
+            "kg", "export", "--format", "turtle", "--graph-name", "graph:fleet", "--graph", server.url
         )
         assert code == 0
         assert set(Graph().parse(data=out, format="turtle")) == set(Graph().parse(FLEET, format="turtle"))

@@ -25,7 +25,9 @@ MTRR = [sys.executable, "-m", "mtrr_kg"]
 
 
 def _env(data: Path) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MTRR_")}
+    # Every MTRR_* setting of the caller is dropped but the test HTTP address (tests/conftest.py):
+    # port 8080 may be taken on a shared machine.
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MTRR_") or k == "MTRR_HTTP"}
     env["MTRR_DATA"] = str(data)
     env["PYTHONPATH"] = str(REPO)
     return env
@@ -169,7 +171,7 @@ def test_real_mosquitto_clients_play_a_vehicle_and_see_the_next_task(serve: Serv
     second = json.loads(listener.stdout.readline())  # type: ignore[union-attr]
     listener.wait(timeout=10)
     assert second["seq"] == 2 and second["type"] == "SURVEY" and second["task"] != first["task"]
-    status = serve.mtrr("mission", "status", "relay", "--json")
+    status = serve.mtrr("mission", "status", "relay", "--format", "json")
     assert status.returncode == 0, status.stderr
     vehicles = json.loads(status.stdout)["result"]["missions"][0]["vehicles"]
     assert vehicles["NTNU"]["done"] == 1
@@ -234,7 +236,7 @@ def test_serve_and_sim_complete_a_mission_over_mosquitto(serve: Serve, tmp_path:
         deadline = time.monotonic() + 120
         state = ""
         while time.monotonic() < deadline:
-            out = serve.mtrr("mission", "status", "trial", "--json")
+            out = serve.mtrr("mission", "status", "trial", "--format", "json")
             state = json.loads(out.stdout)["result"]["missions"][0]["state"]
             if state != "ACTIVE":
                 break

@@ -389,7 +389,7 @@ def test_cli_refuses_unknown_silenced_vehicle() -> None:
         command,
         ["--fleet", str(EXAMPLES / "fleet.ttl"), "--broker", "mqtt://127.0.0.1:1", "--silence", "NOPE:5"],
     )
-    assert result.exit_code == 1
+    assert result.exit_code == 2  # a bad option value (docs/cli.md)
     assert "no vehicle with codename NOPE" in result.output
 
 
