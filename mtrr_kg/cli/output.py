@@ -105,7 +105,7 @@ def fit(table: Table, width: int) -> Table:
     if not columns:
         return table
     header = [max((len(w) for w in str(c.header).split()), default=1) for c in columns]
-    widest = [max(header[i], *(_cell_width(cell) for cell in c.cells)) for i, c in enumerate(columns)]
+    widest = [max([header[i], *(_cell_width(cell) for cell in c.cells)]) for i, c in enumerate(columns)]
     keep = [c.no_wrap for c in columns]
     for column in columns:
         column.no_wrap = False
