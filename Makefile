@@ -6,13 +6,19 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint typecheck pytest bench reliability clean
 
+# One line per phase: the install takes a minute or more on a fresh machine, and pip --quiet is silent.
 $(STAMP): pyproject.toml
+	@echo "make: [1/3] creating the virtualenv $(VENV) with $(PYTHON)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@echo "make: [2/3] upgrading pip"
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	@echo "make: [3/3] installing mtrr-kg and its dependencies (about a minute on a fresh machine)"
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+	@echo "make: $(VENV) is ready"
 
 demo: $(STAMP)
+	@echo "make: running the demo (mtrr demo): stores in ./mtrr-demo"
 	$(BIN)/mtrr demo
 
 lint: $(STAMP)

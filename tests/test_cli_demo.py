@@ -62,3 +62,20 @@ def test_a_mission_that_cannot_finish_is_stopped_and_the_exit_says_why(tmp_path:
         in error[0]
     )
     assert "NTNU silent" in error[0]
+
+
+def test_make_demo_says_what_each_phase_does() -> None:
+    """Issue 13 item 11: `make demo` on a fresh clone prints a line per phase (create, pip, install,
+    demo) rather than a silent minute. Dry run: nothing is executed."""
+    import shutil
+    import subprocess
+
+    from tests.conftest import REPO
+
+    if shutil.which("make") is None:
+        pytest.skip("make is not installed")
+    out = subprocess.run(
+        ["make", "-n", "-B", "demo"], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout
+    phases = [line for line in out.splitlines() if line.startswith('echo "make: ')]
+    assert [p.split('"')[1].split(" ")[1] for p in phases] == ["[1/3]", "[2/3]", "[3/3]", ".venv", "running"]

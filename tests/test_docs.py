@@ -3,6 +3,7 @@ the README opens with the two set-up commands."""
 
 from __future__ import annotations
 
+import importlib.util
 import re
 
 import click
@@ -36,3 +37,85 @@ def test_every_command_is_in_docs_cli_md() -> None:
 def test_readme_opens_with_the_two_commands() -> None:
     head = (REPO / "README.md").read_text().split("\n## ")[0]
     assert "make demo" in head and "make test" in head
+
+
+def test_docs_cli_md_is_up_to_date() -> None:
+    """docs/cli.md is what tools/gen_cli_docs.py prints now: a changed option, default or help text
+    that was not regenerated fails here (issue 13 item 16)."""
+    spec = importlib.util.spec_from_file_location("gen_cli_docs", REPO / "tools" / "gen_cli_docs.py")
+    assert spec is not None and spec.loader is not None
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert (REPO / "docs" / "cli.md").read_text() == gen.render(), (
+        "docs/cli.md is stale: python tools/gen_cli_docs.py > docs/cli.md"
+    )
+
+
+# A default stated in a page, in the one checkable form: `mtrr CMD --option` (default `VALUE`), or
+# `mtrr CMD --option`, default `VALUE`. Boolean flags are `on`/`off`.
+DEFAULT_RE = re.compile(r"`(mtrr(?: [a-z][a-z-]*)+) (--[a-z][a-z-]*)`(?: \(|, )default `([^`]+)`")
+
+
+def _command(path: str) -> click.Command:
+    cmd: click.Command = main
+    for word in path.split()[1:]:
+        assert isinstance(cmd, click.Group), f"{path}: {cmd.name} has no sub-commands"
+        found = cmd.commands.get(word)
+        assert found is not None, f"no command {path!r}"
+        cmd = found
+    return cmd
+
+
+def documented_default_errors(text: str, where: str) -> list[str]:
+    """Every default ``text`` states in the checkable form that differs from the command's own."""
+    errors = []
+    for match in DEFAULT_RE.finditer(text):
+        path, option, stated = match.groups()
+        cmd = _command(path)
+        params = [
+            p for p in cmd.params if isinstance(p, click.Option) and option in p.opts + p.secondary_opts
+        ]
+        if not params:
+            errors.append(f"{where}: {path} has no option {option}")
+            continue
+        param = params[0]
+        default = param.default
+        if param.is_flag and param.secondary_opts:
+            actual = "on" if bool(default) == (option in param.opts) else "off"
+        elif isinstance(default, float | int) and not isinstance(default, bool):
+            try:
+                actual = stated if float(stated) == float(default) else str(default)
+            except ValueError:
+                actual = str(default)
+        else:
+            actual = str(default)
+        if actual != stated:
+            errors.append(
+                f"{where}: `{path} {option}` documented default {stated!r}, the command's is {actual!r}"
+            )
+    return errors
+
+
+def test_documented_defaults_are_the_commands() -> None:
+    """Issue 13 item 16: docs/fleet.md said the availability check was off by default while
+    `serve --help` said on. Every default a page states in the checkable form is the CLI's."""
+    pages = [*sorted((REPO / "docs").glob("*.md")), REPO / "README.md"]
+    errors = [e for page in pages for e in documented_default_errors(page.read_text(), page.name)]
+    assert errors == []
+    stated = {m.group(2) for m in DEFAULT_RE.finditer((REPO / "docs" / "fleet.md").read_text())}
+    assert {"--check-availability", "--freshness", "--refresh-timeout", "--unavailable"} <= stated
+
+
+def test_the_defaults_check_catches_a_contradiction() -> None:
+    wrong = (
+        "Without `mtrr serve --check-availability` (default `off`), and `mtrr serve --freshness`, "
+        "default `30` s."
+    )
+    assert documented_default_errors(wrong, "x.md") == [
+        "x.md: `mtrr serve --check-availability` documented default 'off', the command's is 'on'",
+        "x.md: `mtrr serve --freshness` documented default '30', the command's is '60.0'",
+    ]
+    assert documented_default_errors("`mtrr serve --no-check-availability` (default `off`)", "y.md") == []
+    assert documented_default_errors("`mtrr demo --data` (default `mtrr-data`)", "z.md") == [
+        "z.md: `mtrr demo --data` documented default 'mtrr-data', the command's is 'mtrr-demo'"
+    ]
