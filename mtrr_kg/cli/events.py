@@ -29,6 +29,8 @@ from mtrr_kg.store.existing import require_graph_store, require_history
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 
+_CSV_COLUMNS = ["time", "source", "kind", "severity", "vehicle", "description", "cleared", "event"]
+
 
 def _load(
     source: str, mission: str, data: str | None, graph_url: str | None, history_url: str | None
@@ -84,7 +86,7 @@ def command(
     if output_format == "csv":
         dicts = [r.as_dict() for r in rows]
         buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, fieldnames=list(dicts[0]) if dicts else ["time"], lineterminator="\n")
+        writer = csv.DictWriter(buffer, fieldnames=_CSV_COLUMNS, lineterminator="\n")
         writer.writeheader()
         writer.writerows({k: "" if v is None else v for k, v in d.items()} for d in dicts)
         click.echo(buffer.getvalue().rstrip("\n"))
