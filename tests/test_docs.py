@@ -119,3 +119,50 @@ def test_the_defaults_check_catches_a_contradiction() -> None:
     assert documented_default_errors("`mtrr demo --data` (default `mtrr-data`)", "z.md") == [
         "z.md: `mtrr demo --data` documented default 'mtrr-data', the command's is 'mtrr-demo'"
     ]
+
+
+def _mtrr_lines(text: str) -> list[str]:
+    """Every `mtrr …` command a page shows: inline code spans and lines of code blocks."""
+    spans = re.findall(r"`(mtrr [^`\n]+)`", text)
+    lines = [
+        line.strip().removeprefix(".venv/bin/")
+        for line in text.splitlines()
+        if line.strip().startswith(("mtrr ", ".venv/bin/mtrr "))
+    ]
+    return spans + lines
+
+
+def documented_option_errors(text: str, where: str) -> list[str]:
+    """Options a page gives a `mtrr` command that the command does not have."""
+    errors = []
+    for line in _mtrr_lines(text):
+        words = line.split("#")[0].replace("[", " ").replace("]", " ").replace("|", " ").split()
+        cmd: click.Command = main
+        path = ["mtrr"]
+        for word in words[1:]:
+            if not isinstance(cmd, click.Group) or word not in cmd.commands:
+                break
+            cmd = cmd.commands[word]
+            path.append(word)
+        options = {o for p in cmd.params if isinstance(p, click.Option) for o in p.opts + p.secondary_opts}
+        for word in words:
+            option = word.split("=")[0].rstrip(".,;:)")
+            if option.startswith("--") and len(option) > 2 and option not in options | {"--help"}:
+                errors.append(f"{where}: `{' '.join(path)}` has no option {option} ({line})")
+    return errors
+
+
+def test_documented_options_exist() -> None:
+    """Every option the pages give a `mtrr` command is one of its options (re-read of issue 13 item
+    16, kept by a test)."""
+    pages = [*sorted((REPO / "docs").glob("*.md")), REPO / "README.md"]
+    errors = [
+        e
+        for page in pages
+        if page.name != "cli.md"
+        for e in documented_option_errors(page.read_text(), page.name)
+    ]
+    assert errors == []
+    assert documented_option_errors("`mtrr kg stats --json`", "x.md") == [
+        "x.md: `mtrr kg stats` has no option --json (mtrr kg stats --json)"
+    ]
