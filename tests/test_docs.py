@@ -53,7 +53,7 @@ def test_docs_cli_md_is_up_to_date() -> None:
 
 # A default stated in a page, in the one checkable form: `mtrr CMD --option` (default `VALUE`), or
 # `mtrr CMD --option`, default `VALUE`. Boolean flags are `on`/`off`.
-DEFAULT_RE = re.compile(r"`(mtrr(?: [a-z][a-z-]*)+) (--[a-z][a-z-]*)`(?: \(|, )default `([^`]+)`")
+DEFAULT_RE = re.compile(r"`(mtrr(?: [a-z][a-z-]*)+) (--[a-z][a-z-]*)`(?:\s+\(|,\s+)default\s+`([^`]+)`")
 
 
 def _command(path: str) -> click.Command:
