@@ -17,7 +17,7 @@ import io
 import shutil
 from collections.abc import Callable, Sequence
 from datetime import UTC, datetime
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeAlias, TypeVar
 
 import click
 from rich.console import Console, RenderableType
@@ -33,7 +33,13 @@ DEPRECATED_FORMATS = {"text": "table", "ttl": "turtle", "nt": "ntriples", "nq": 
 RDF_FORMATS = ("turtle", "ntriples", "nquads", "trig", "jsonld", "xml")
 
 
-class FormatChoice(click.Choice[str]):
+if TYPE_CHECKING:
+    _Choice: TypeAlias = click.Choice[str]
+else:  # click.Choice is generic only from click 8.2; pyproject allows 8.1
+    _Choice = click.Choice
+
+
+class FormatChoice(_Choice):
     """A ``click.Choice`` of format names that also accepts their deprecated spellings."""
 
     def __init__(self, choices: Sequence[str]) -> None:
