@@ -19,11 +19,12 @@ only from `MTRR_BROKER_PASSWORD`).
 
 Every command, the operator commands included (the manager's reply says which kind of error it is):
 
-| code | meaning |
-|---|---|
-| 0 | done: the plan conforms, the mission started, the query answered (ASK: true) |
-| 1 | refused or failed: the input was read and the answer is "no" (does not conform, refused, ASK false, nothing to abort), or a store, the broker or the manager failed while the command ran |
-| 2 | the command could not start: an unreadable or malformed input (file, option value, URL, query parameter), an unknown name (query, parameter, mission, vehicle, command, format), a store that does not exist, or a usage error |
+- **0** done: the plan conforms, the mission started, the query answered (ASK: true);
+- **1** refused or failed: the input was read and the answer is "no" (does not conform, refused, ASK
+  false, nothing to abort), or a store, the broker or the manager failed while the command ran;
+- **2** the command could not start: an unreadable or malformed input (file, option value, URL,
+  query parameter), an unknown name (query, parameter, mission, vehicle, command, format), a store
+  that does not exist, or a usage error.
 
 Every non-zero exit says why, on stderr (or, for a plan that does not conform, the problems on stdout).
 Commands that only read (`query`, `kg export`, `kg stats`, `events`, `report`) never create a store: a
@@ -44,21 +45,31 @@ tests/test_docs.py fails when it is out of date.
 """
 
 
-def walk(cmd: click.Command, path: list[str]) -> list[tuple[list[str], click.Command]]:
-    out = [(path, cmd)]
+def walk(
+    cmd: click.Command, path: list[str], ctx: click.Context
+) -> list[tuple[list[str], click.Command, click.Context]]:
+    out = [(path, cmd, ctx)]
     if isinstance(cmd, click.Group):
         for name in sorted(cmd.commands):
-            out += walk(cmd.commands[name], [*path, name])
+            sub = cmd.commands[name]
+            out += walk(sub, [*path, name], click.Context(sub, info_name=name, parent=ctx))
     return out
 
 
 def render() -> str:
+    # Contexts chained from the root, as a real invocation builds them (help option names, command
+    # paths), at a fixed width so that the page does not depend on the terminal it is generated in.
+    root = click.Context(
+        main,
+        info_name="mtrr",
+        terminal_width=80,
+        max_content_width=80,
+        **{k: v for k, v in main.context_settings.items() if k != "max_content_width"},
+    )
     parts = [INTRO]
-    for path, cmd in walk(main, ["mtrr"]):
+    for path, cmd, ctx in walk(main, ["mtrr"], root):
         if len(path) == 1:
             continue
-        # A fixed width, so that the page does not depend on the terminal it is generated in.
-        ctx = click.Context(cmd, info_name=" ".join(path), terminal_width=80, max_content_width=80)
         parts.append(f"\n## {' '.join(path)}\n\n```text\n{cmd.get_help(ctx)}\n```\n")
     return "".join(parts)
 
