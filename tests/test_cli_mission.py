@@ -104,3 +104,17 @@ def test_format_json_and_the_deprecated_json_flag(serve: Serve) -> None:
     assert new.returncode == old.returncode == 0
     assert json.loads(new.stdout)["result"] == json.loads(old.stdout)["result"]
     assert "--json is deprecated, use --format json" in old.stderr and new.stderr == ""
+
+
+def test_validate_against_the_registry_of_the_running_manager(serve: Serve) -> None:
+    """Issue 13 item 5: without a fleet file, `mtrr validate --registry` uses the running manager's
+    fleet registry (here the fleet the earlier 'relay' start registered)."""
+    plan = str(EXAMPLES / "plan-fig4.ttl")
+    ok = serve.mtrr("validate", plan, "--registry")
+    assert (ok.returncode, ok.stdout) == (0, "conforms: yes\n"), ok.stderr
+    both = serve.mtrr("validate", plan, "--registry", "--fleet", FLEET)
+    assert both.returncode == 2 and "exclude each other" in both.stderr
+    for codename in ("NTNU", "PORTO1", "PORTO2", "MAROB"):
+        assert serve.mtrr("fleet", "remove", codename).returncode == 0
+    empty = serve.mtrr("validate", plan, "--registry")
+    assert empty.returncode == 2 and "holds no vehicle" in empty.stderr

@@ -4,6 +4,9 @@ Exit codes: 0 the plan conforms; 1 it does not (the problems are printed on stdo
 could not be read (missing file, empty, not RDF, malformed Turtle: file, line and parser message on
 stderr), or no vehicle description is available (no ``--fleet`` and the plan describes none of the
 vehicles it assigns: one message, not one problem per action).
+
+``--registry`` validates against the fleet registry of a running ``mtrr serve`` instead of a file:
+the descriptions are fetched over the broker (``fleet_list``, then ``fleet_show`` per vehicle).
 """
 
 from __future__ import annotations
@@ -15,11 +18,51 @@ from dataclasses import asdict, fields
 from pathlib import Path
 
 import click
+from rdflib import Graph
 
-from mtrr_kg.cli.common import EXIT_FAILED, EXIT_INPUT, EXIT_OK, fail, handle_errors
+from mtrr_kg.cli.common import EXIT_FAILED, EXIT_INPUT, EXIT_OK, fail, handle_errors, reply_exit_code
+from mtrr_kg.cli.options import broker_options
 from mtrr_kg.cli.output import format_option
 from mtrr_kg.plan import read_rdf, undescribed_vehicles
 from mtrr_kg.validation import Problem, ValidationReport, validate_plan
+
+
+def registry_fleet(broker: str, username: str | None, timeout: float) -> Graph:
+    """The vehicle descriptions of a running manager's fleet registry, as one graph (exit 2 when it
+    holds none, 1 when the manager refuses)."""
+    import os
+
+    from mtrr_kg.config import BrokerSettings
+    from mtrr_kg.operator import OperatorClient
+    from mtrr_kg.transport.mqtt import MqttTransport
+
+    transport = MqttTransport(
+        BrokerSettings.from_env(broker, username),
+        client_id=f"mtrr-validate-{os.getpid()}",
+        clean_start=True,
+        session_expiry=0,
+    )
+    transport.connect(timeout=timeout)
+    try:
+        client = OperatorClient(transport, timeout=timeout)
+        listed = client.request("fleet_list", None)
+        if not listed.ok:
+            fail(str(listed.error), reply_exit_code(listed))
+        codenames = [str(v["codename"]) for v in listed.result.get("vehicles", [])]
+        if not codenames:
+            fail(
+                f"the fleet registry of the manager on {broker} holds no vehicle (mtrr fleet load FLEET.ttl)",
+                2,
+            )
+        fleet = Graph()
+        for codename in codenames:
+            shown = client.request("fleet_show", None, vehicle=codename)
+            if not shown.ok:
+                fail(str(shown.error), reply_exit_code(shown))
+            fleet += read_rdf(str(shown.result.get("description", "")), name=f"the registry's {codename}")
+        return fleet
+    finally:
+        transport.close()
 
 
 def _csv(report: ValidationReport) -> str:
@@ -41,6 +84,15 @@ def _csv(report: ValidationReport) -> str:
     envvar="MTRR_FLEET",
     help="Fleet description (Turtle) [MTRR_FLEET]. Without it, the plan must describe its vehicles.",
 )
+@click.option(
+    "--registry",
+    is_flag=True,
+    help="Validate against the fleet registry of a running `mtrr serve` (over --broker) instead of --fleet.",
+)
+@broker_options
+@click.option(
+    "--timeout", default=10.0, show_default=True, help="With --registry: seconds to wait for the manager."
+)
 @format_option(
     "table",
     "json",
@@ -49,7 +101,15 @@ def _csv(report: ValidationReport) -> str:
     help="table: one line per problem; json or csv: the problems; turtle: the SHACL validation report.",
 )
 @handle_errors
-def command(plan: Path, fleet_path: Path | None, output_format: str) -> None:
+def command(
+    plan: Path,
+    fleet_path: Path | None,
+    registry: bool,
+    broker: str,
+    username: str | None,
+    timeout: float,
+    output_format: str,
+) -> None:
     """Validate a mission PLAN against the shapes, the ontology and a fleet.
 
     Exit status: 0 conforms, 1 does not conform, 2 an input could not be read (or no fleet
@@ -58,14 +118,19 @@ def command(plan: Path, fleet_path: Path | None, output_format: str) -> None:
     # Paths are checked by read_rdf rather than by click, so that a missing file gets the same
     # one-line message and exit code 2 as every other unreadable input.
     plan_graph = read_rdf(plan)
+    if registry and fleet_path is not None:
+        raise click.UsageError("--fleet and --registry exclude each other")
     fleet_graph = read_rdf(fleet_path) if fleet_path is not None else None
+    if registry:
+        fleet_graph = registry_fleet(broker, username, timeout)
     if fleet_graph is None:
         assigned, missing = undescribed_vehicles(plan_graph)
         if assigned and len(missing) == len(assigned):
             names = ", ".join(m.rsplit("/", 1)[-1] for m in missing)
             fail(
                 f"{plan}: no description of its vehicles ({names}): give the fleet with --fleet "
-                "FLEET.ttl (e.g. examples/fleet.ttl) or MTRR_FLEET",
+                "FLEET.ttl (e.g. examples/fleet.ttl) or MTRR_FLEET, or use a running manager's "
+                "registry with --registry",
                 EXIT_INPUT,
             )
     report = validate_plan(plan_graph, fleet_graph)
