@@ -32,7 +32,7 @@ from typing import Any, Literal
 from rdflib import BNode, Graph, URIRef
 from rdflib.term import Node
 
-from mtrr_kg import protocol, recovery, vocab
+from mtrr_kg import protocol, recorded, recovery, vocab
 from mtrr_kg.adaptation import PlanChange, apply_to_graph, from_ntriples, sequence_key
 from mtrr_kg.clock import Clock, FutureStamps, utcnow
 from mtrr_kg.errors import (
@@ -45,6 +45,7 @@ from mtrr_kg.errors import (
     MtrrError,
     StoreError,
     UnknownMission,
+    UnknownVehicle,
 )
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
 from mtrr_kg.gate import ReportGate
@@ -386,7 +387,7 @@ class MissionManager:
                 if v.codename == codename:
                     return v
             known = ", ".join(sorted(v.codename for v in self.fleet.values())) or "none"
-            raise MissionError(f"no vehicle {codename!r} in the fleet registry (known: {known})")
+            raise UnknownVehicle(f"no vehicle {codename!r} in the fleet registry (known: {known})")
 
     def remove_vehicle(self, codename: str) -> Vehicle:
         """Remove a vehicle from the registry (fleet graph and memory); returns its record.
@@ -1188,7 +1189,7 @@ class MissionManager:
             if vehicle is not None:
                 vv = rt.by_codename(vehicle)
                 if vv is None:
-                    raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+                    raise UnknownVehicle(f"vehicle {vehicle} is not in mission {mission_id!r}")
                 if vv.finished:
                     raise MissionError(
                         f"the plan of {vehicle} in mission {mission_id!r} is already {vv.plan_state}"
@@ -1253,10 +1254,15 @@ class MissionManager:
 
     def status(self, mission_id: str | None = None) -> list[dict[str, Any]]:
         """Summaries of one mission or of every mission this manager runs or ran since it started,
-        each with its open proposals, waiting tasks and open events (mtrr_kg/mission_status.py)."""
+        each with its open proposals, waiting tasks and open events (mtrr_kg/mission_status.py); one
+        that ended before this manager started is summarized from the history (mtrr_kg/recorded.py)."""
         from mtrr_kg.mission_status import mission_status
 
         with self._lock:
+            if mission_id is not None and mission_id not in self.missions:
+                summary = recorded.recorded_summary(self.history, mission_id)
+                if summary is not None:
+                    return [summary]
             runtimes = [self._runtime(mission_id)] if mission_id is not None else list(self.missions.values())
             return [mission_status(rt, self.inference.open_events(rt.mission_id)) for rt in runtimes]
 
@@ -1283,7 +1289,7 @@ class MissionManager:
                 raise MissionError(f"mission {mission_id!r} is {rt.state.value}: nothing to reassign")
             source = rt.by_codename(vehicle)
             if source is None:
-                raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+                raise UnknownVehicle(f"vehicle {vehicle} is not in mission {mission_id!r}")
             proposal = rt.proposals.get(source.vehicle.iri)
             if (
                 proposal is None
@@ -1317,7 +1323,7 @@ class MissionManager:
             if to is not None:
                 target = rt.by_codename(to)
                 if target is None:
-                    raise MissionError(f"vehicle {to} is not in mission {mission_id!r}")
+                    raise UnknownVehicle(f"vehicle {to} is not in mission {mission_id!r}")
                 if (
                     target.plan_state in (PlanState.FAILED, PlanState.ABORTED)
                     or target.vehicle.iri in rt.proposals
@@ -1382,7 +1388,7 @@ class MissionManager:
                 )
             vv = rt.by_codename(vehicle)
             if vv is None:
-                raise MissionError(f"vehicle {vehicle} is not in mission {mission_id!r}")
+                raise UnknownVehicle(f"vehicle {vehicle} is not in mission {mission_id!r}")
             if vv.plan_state in (PlanState.FAILED, PlanState.ABORTED):
                 raise MissionError(
                     f"the plan of {vehicle} in mission {mission_id!r} is {vv.plan_state}: "
@@ -2138,6 +2144,9 @@ class MissionManager:
     def _runtime(self, mission_id: str) -> MissionRuntime:
         rt = self.missions.get(mission_id)
         if rt is None:
+            record = self.history.mission(mission_id)
+            if record is not None:  # ended under an earlier run: over, not unknown (mtrr_kg.recorded)
+                raise recorded.ended_error(record)
             raise UnknownMission(f"no mission {mission_id!r} in this manager")
         return rt
 

@@ -10,8 +10,9 @@ from typing import Any
 
 import click
 
-from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
+from mtrr_kg.cli.common import handle_errors, reply_exit_code
 from mtrr_kg.cli.options import broker_options
+from mtrr_kg.cli.output import format_option
 from mtrr_kg.cli.status_view import mission_lines
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
@@ -61,13 +62,13 @@ def _show(reply: Reply, as_json: bool) -> None:
     if not reply.ok:
         if not as_json:
             click.echo(f"mtrr: error: {reply.error}", err=True)
-        raise SystemExit(EXIT_FAILED)
+        raise SystemExit(reply_exit_code(reply))
 
 
 _timeout = click.option(
     "--timeout", default=10.0, show_default=True, help="Seconds to wait for the manager's reply."
 )
-_json = click.option("--json", "as_json", is_flag=True, help="Print the reply as JSON.")
+_json = format_option("table", "json", json_flag=True, help="table: lines for people; json: the whole reply.")
 
 
 @click.group("mission")
@@ -118,7 +119,7 @@ def start(
     broker: str,
     username: str | None,
     timeout: float,
-    as_json: bool,
+    output_format: str,
 ) -> None:
     """Validate PLAN (Turtle, or a QGroundControl .plan / Neptus .nmisz with --vehicle) and start it.
     Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
@@ -156,7 +157,7 @@ def start(
     if fleet:
         args["fleet"] = _read(fleet)
     reply = _send(broker, username, timeout, "start", None, **args)
-    _show(reply, as_json)
+    _show(reply, output_format == "json")
 
 
 @command.command("status")
@@ -165,11 +166,13 @@ def start(
 @_timeout
 @_json
 @handle_errors
-def status(mission: str | None, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def status(
+    mission: str | None, broker: str, username: str | None, timeout: float, output_format: str
+) -> None:
     """Show one mission, or every mission of the running manager: each vehicle's progress, the
     outcome once over, open reassignment proposals, tasks waiting on a dependency and open inferred
     events ("no missions" when it runs none)."""
-    _show(_send(broker, username, timeout, "status", mission), as_json)
+    _show(_send(broker, username, timeout, "status", mission), output_format == "json")
 
 
 @command.command("abort")
@@ -180,11 +183,11 @@ def status(mission: str | None, broker: str, username: str | None, timeout: floa
 @_json
 @handle_errors
 def abort(
-    mission: str, vehicle: str | None, broker: str, username: str | None, timeout: float, as_json: bool
+    mission: str, vehicle: str | None, broker: str, username: str | None, timeout: float, output_format: str
 ) -> None:
     """Abort MISSION, or one vehicle's plan in it."""
     args = {"vehicle": vehicle} if vehicle else {}
-    _show(_send(broker, username, timeout, "abort", mission, **args), as_json)
+    _show(_send(broker, username, timeout, "abort", mission, **args), output_format == "json")
 
 
 @command.command("pause")
@@ -193,9 +196,9 @@ def abort(
 @_timeout
 @_json
 @handle_errors
-def pause(mission: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def pause(mission: str, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Stop dispatching MISSION's next tasks (reports are still stored)."""
-    _show(_send(broker, username, timeout, "pause", mission), as_json)
+    _show(_send(broker, username, timeout, "pause", mission), output_format == "json")
 
 
 @command.command("resume")
@@ -204,9 +207,9 @@ def pause(mission: str, broker: str, username: str | None, timeout: float, as_js
 @_timeout
 @_json
 @handle_errors
-def resume(mission: str, broker: str, username: str | None, timeout: float, as_json: bool) -> None:
+def resume(mission: str, broker: str, username: str | None, timeout: float, output_format: str) -> None:
     """Continue a paused MISSION where it stopped."""
-    _show(_send(broker, username, timeout, "resume", mission), as_json)
+    _show(_send(broker, username, timeout, "resume", mission), output_format == "json")
 
 
 @command.command("reassign")
@@ -226,7 +229,7 @@ def reassign(
     broker: str,
     username: str | None,
     timeout: float,
-    as_json: bool,
+    output_format: str,
 ) -> None:
     """Give the remaining work of VEHICLE in MISSION (its plan failed, lost contact or was aborted)
     to another capable vehicle of the mission: accept a proposal (policy notify), or choose --to.
@@ -239,7 +242,7 @@ def reassign(
     if decline:
         args["decline"] = True
     reply = _send(broker, username, timeout, "reassign", mission, **args)
-    if reply.ok and not as_json:
+    if reply.ok and output_format != "json":
         for change in reply.result.get("changes", []):
             n = len(change.get("copies", {}))
             click.echo(f"change {change['number']}: {n} action(s) of {vehicle} reassigned to {change['to']}")
@@ -250,7 +253,7 @@ def reassign(
             click.echo(f"declined: the work of {vehicle} stays undone")
         if reply.result.get("pending"):
             click.echo(f"still proposed: {', '.join(reply.result['pending'])}")
-    _show(reply, as_json)
+    _show(reply, output_format == "json")
 
 
 @command.command("edit")
@@ -274,7 +277,7 @@ def edit(
     broker: str,
     username: str | None,
     timeout: float,
-    as_json: bool,
+    output_format: str,
 ) -> None:
     """Edit the plan of VEHICLE in running MISSION: --insert FILE [--after ACTION], --replace ACTION
     --insert FILE, or --skip ACTION. The plan after the edit must pass the plan shapes; work already
@@ -296,11 +299,11 @@ def edit(
     if insert:
         args["actions"] = _read(insert)
     reply = _send(broker, username, timeout, "edit", mission, **args)
-    if reply.ok and not as_json:
+    if reply.ok and output_format != "json":
         r = reply.result
         click.echo(
             f"change {r['number']}: {kind} on the plan of {vehicle}"
             + (f"; inserted {', '.join(r['inserted'])}" if r.get("inserted") else "")
             + (f"; withdrawn {', '.join(r['withdrawn'])}" if r.get("withdrawn") else "")
         )
-    _show(reply, as_json)
+    _show(reply, output_format == "json")

@@ -12,7 +12,8 @@ def mission_lines(m: Mapping[str, Any]) -> list[str]:
     """The lines for one mission summary (:func:`mtrr_kg.mission_status.mission_status`): its state,
     one line per vehicle, its outcome once over, then what is open — proposals for reassignment,
     tasks waiting on a dependency, inferred events not cleared (sections absent when empty)."""
-    lines = [f"mission {m['mission']}: {m['state']} ({m['mode']} mode)"]
+    ended = f", ended {m['ended']} (before this manager started)" if m.get("recorded") else ""
+    lines = [f"mission {m['mission']}: {m['state']} ({m['mode']} mode){ended}"]
     for codename, v in sorted(m["vehicles"].items()):
         line = f"  {codename:<10} {v['level']:<4} {v['plan']:<9} {v['done']}/{v['tasks']} done"
         if v.get("current"):
