@@ -8,6 +8,7 @@ Reading is the boundary where rdflib's parser errors become :class:`~mtrr_kg.err
 
 from __future__ import annotations
 
+import logging
 from decimal import Decimal
 from pathlib import Path
 
@@ -47,6 +48,18 @@ _FORMATS = {
     ".jsonld": "json-ld",
     ".json": "json-ld",
 }
+
+
+class _IllTypedLiteralFilter(logging.Filter):
+    """Drops rdflib's warning (with a traceback) for a literal whose text does not fit its datatype
+    (``"1x"^^xsd:integer``): the shapes report such a literal as a problem naming the node, so the
+    warning is only noise on stderr, and a traceback reads like a crash (issue 14, item 14)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("Failed to convert Literal lexical form to value")
+
+
+logging.getLogger("rdflib.term").addFilter(_IllTypedLiteralFilter())
 
 # The vehicle classes the ontology declares, most specific first; a vehicle's kind is the first match.
 _VEHICLE_KINDS = (V.AUV, V.USV, V.Vehicle)

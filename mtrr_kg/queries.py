@@ -35,7 +35,7 @@ from mtrr_kg import vocab
 from mtrr_kg.errors import QueryError
 from mtrr_kg.resources import queries_dir
 from mtrr_kg.store.base import GraphStore, Row
-from mtrr_kg.store.terms import check_iri, projected_variables, query_form
+from mtrr_kg.store.terms import check_iri, projected_variables, query_form, uses_service
 
 __all__ = [
     "PARAM_TYPES",
@@ -388,11 +388,21 @@ def run_query(
     /,
     *,
     allow_update: bool = False,
+    allow_service: bool = False,
     **params: object,
 ) -> list[Row] | bool | Graph | None:
     """Run any named query by its form: rows for SELECT, a bool for ASK, a graph for CONSTRUCT or
-    DESCRIBE. An update runs only with ``allow_update=True`` (returns None); otherwise QueryError."""
+    DESCRIBE. An update runs only with ``allow_update=True`` (returns None); otherwise QueryError.
+
+    A text with a ``SERVICE`` clause runs only with ``allow_service=True``: otherwise it is a
+    QueryError before anything runs, because the engine would send requests from the station to
+    whatever endpoint the text names (issue 14, item 15)."""
     query = _resolve(name_or_query)
+    if not allow_service and uses_service(query.text):
+        raise QueryError(
+            f"query {query.name!r} has a SERVICE clause: it would send requests from this station "
+            "to another SPARQL endpoint, which is refused here (pass --allow-service to allow it)"
+        )
     bindings = query.bind(**params)
     form = query.form
     if form == "UPDATE":

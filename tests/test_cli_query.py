@@ -5,6 +5,10 @@ from __future__ import annotations
 import csv
 import io
 import json
+import socket
+import threading
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -209,3 +213,72 @@ def test_query_a_real_oxigraph_server(oxigraph_server: Server) -> None:
     finally:
         with open_graph_store(oxigraph_server.url) as store:
             store.clear()
+
+
+class _Listener:
+    """A loopback TCP server that counts connections and closes each at once (a failing endpoint)."""
+
+    def __init__(self) -> None:
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.connections = 0
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            self.connections += 1
+            conn.close()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def endpoint() -> Iterator[_Listener]:
+    listener = _Listener()
+    yield listener
+    listener.close()
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "SELECT * WHERE { SERVICE <http://127.0.0.1:{port}/sparql> { ?s ?p ?o } }",
+        "ask { service silent <http://127.0.0.1:{port}/sparql> { ?s ?p ?o } }",
+        "CONSTRUCT { ?s ?p ?o } WHERE { ?s ?p ?o . SERVICE <http://127.0.0.1:{port}/q> { ?s ?p ?x } }",
+    ],
+    ids=["select", "ask-silent-lowercase", "construct"],
+)
+def test_service_is_refused_without_allow_service(
+    graph_url: str, tmp_path: Path, endpoint: _Listener, text: str
+) -> None:
+    # Issue 14 item 15: a read-only query must not make the station reach the network.
+    query = tmp_path / "federated.rq"
+    query.write_text(text.replace("{port}", str(endpoint.port)) + "\n")
+    code, out, err = mtrr("query", "--file", str(query), "--graph", graph_url)
+    assert code == 1 and out == ""
+    assert err.count("\n") == 1 and "SERVICE clause" in err and "--allow-service" in err
+    time.sleep(0.2)
+    assert endpoint.connections == 0
+
+
+def test_service_word_in_a_comment_or_string_is_not_a_service_clause(graph_url: str, tmp_path: Path) -> None:
+    query = tmp_path / "q.rq"
+    query.write_text('# SERVICE in a comment\nSELECT ?x WHERE { BIND("SERVICE <http://x/>" AS ?x) }\n')
+    code, out, _ = mtrr("query", "--file", str(query), "--graph", graph_url, "--format", "csv")
+    assert code == 0 and out.splitlines()[1] == "SERVICE <http://x/>"
+
+
+def test_allowed_service_that_fails_is_one_line(graph_url: str, tmp_path: Path, endpoint: _Listener) -> None:
+    query = tmp_path / "federated.rq"
+    url = f"http://127.0.0.1:{endpoint.port}/sparql"
+    query.write_text(f"SELECT * WHERE {{ SERVICE <{url}> {{ ?s ?p ?o }} }}\n")
+    code, out, err = mtrr("query", "--file", str(query), "--graph", graph_url, "--allow-service")
+    assert code == 1 and out == ""
+    assert err.startswith("mtrr: error: query failed") and err.count("\n") == 1, err
+    assert endpoint.connections >= 1

@@ -4,6 +4,8 @@ unreadable input."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -109,3 +111,31 @@ def test_help_documents_exit_codes() -> None:
     result = CliRunner().invoke(main, ["validate", "--help"])
     assert result.exit_code == 0
     assert "0 conforms, 1 does not conform, 2 an input could not be read" in result.output
+
+
+@pytest.mark.parametrize(
+    ("original", "bad", "problem"),
+    [
+        ("mtrr:sequence 1 ;", 'mtrr:sequence "1x"^^xsd:integer ;', "[value 1x]"),
+        ('mtrr:speed "1.5"^^xsd:decimal', 'mtrr:speed "12,0"^^xsd:decimal', "12,0"),
+    ],
+    ids=["integer", "decimal"],
+)
+def test_ill_typed_literal_gives_the_verdict_without_a_traceback(
+    tmp_path: Path, original: str, bad: str, problem: str
+) -> None:
+    # Issue 14 item 14. A real process: rdflib's warning reaches stderr through logging's last-resort
+    # handler, which the in-process runner does not show.
+    text = (EXAMPLES / "plan-fig4.ttl").read_text()
+    assert original in text
+    plan = tmp_path / "plan.ttl"
+    plan.write_text(text.replace(original, bad, 1))
+    done = subprocess.run(
+        [sys.executable, "-m", "mtrr_kg", "validate", str(plan), "--fleet", FLEET],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 1, done.stderr
+    assert problem in done.stdout
+    assert done.stderr == ""

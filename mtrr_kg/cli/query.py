@@ -201,6 +201,12 @@ def render_list(queries: list[NamedQuery], output: str) -> str:
     help="Output of SELECT results (CONSTRUCT prints Turtle, or JSON-LD with json).",
 )
 @click.option("--allow-update", is_flag=True, help="Allow a SPARQL Update to run (read-only otherwise).")
+@click.option(
+    "--allow-service",
+    is_flag=True,
+    help="Allow SERVICE clauses (federated queries: the station sends requests to the endpoints "
+    "they name). Refused otherwise.",
+)
 @graph_options
 @handle_errors
 def command(
@@ -210,13 +216,15 @@ def command(
     list_all: bool,
     output: str,
     allow_update: bool,
+    allow_service: bool,
     graph_url: str | None,
     data: Path | None,
 ) -> None:
     """Run the named query NAME (e.g. analyst/where-is-everyone) or --file Q.rq on the graph store.
 
     Parameters are given as --param NAME=VALUE and converted by the types the query declares;
-    they are bound, never pasted into the query text. Exit status: 0 done (ASK true), 1 the query or
+    they are bound, never pasted into the query text. A SERVICE clause is refused unless
+    --allow-service is given. Exit status: 0 done (ASK true), 1 the query or
     the store failed (ASK false), 2 an input could not be read.
     """
     if list_all:
@@ -235,7 +243,7 @@ def command(
         query = load_query(name)
     values = parse_params(params)
     with open_store(graph_url, data) as store:
-        result = run_query(store, query, allow_update=allow_update, **values)
+        result = run_query(store, query, allow_update=allow_update, allow_service=allow_service, **values)
         if query.is_update or query.form == "UPDATE":
             store.flush()
     if result is None:

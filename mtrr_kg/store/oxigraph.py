@@ -16,7 +16,8 @@ Only one process may open a folder at a time (RocksDB holds a lock on it).
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -158,13 +159,16 @@ class OxigraphStore(GraphStore):
         solutions = self._query(query, bindings, ("SELECT",))
         names = [v.value for v in solutions.variables]
         rows: list[Row] = []
-        for solution in solutions:
-            row: Row = {}
-            for index, name in enumerate(names):
-                value = solution[index]
-                if value is not None:
-                    row[name] = from_ox(value)
-            rows.append(row)
+        # Oxigraph evaluates lazily: a failure (a SERVICE endpoint that does not answer, a type
+        # error) surfaces while iterating, so the mapping to our errors must cover the loop too.
+        with self._evaluation():
+            for solution in solutions:
+                row: Row = {}
+                for index, name in enumerate(names):
+                    value = solution[index]
+                    if value is not None:
+                        row[name] = from_ox(value)
+                rows.append(row)
         return rows
 
     def ask(self, query: str, bindings: Bindings | None = None) -> bool:
@@ -173,9 +177,20 @@ class OxigraphStore(GraphStore):
     def construct(self, query: str, bindings: Bindings | None = None) -> Graph:
         triples = self._query(query, bindings, ("CONSTRUCT", "DESCRIBE"))
         graph = Graph()
-        for triple in triples:
-            graph.add((from_ox(triple.subject), from_ox(triple.predicate), from_ox(triple.object)))
+        with self._evaluation():
+            for triple in triples:
+                graph.add((from_ox(triple.subject), from_ox(triple.predicate), from_ox(triple.object)))
         return graph
+
+    @contextmanager
+    def _evaluation(self) -> Iterator[None]:
+        """Map errors raised while a lazy result is read to QueryError / StoreError."""
+        try:
+            yield
+        except (SyntaxError, RuntimeError) as exc:
+            raise QueryError(f"query failed: {exc}") from exc
+        except OSError as exc:
+            raise StoreError(f"query failed on {self.url}: {exc}") from exc
 
     def export(self, format: str = "nquads", graph: URIRef | None = None) -> bytes:
         info = rdf_format(format)

@@ -252,6 +252,13 @@ def query_form(text: str) -> str:
     return form or "UPDATE"
 
 
+def uses_service(text: str) -> bool:
+    """True when a SPARQL text has a ``SERVICE`` clause (a federated query: the engine would send a
+    request to the named endpoint). Found by lexing, so ``SERVICE`` in a comment, a string or an IRI
+    does not count, and no spelling (``service``, ``SERVICE SILENT``) slips through."""
+    return any(kind == "word" and value.upper() == "SERVICE" for kind, value, _ in _tokens(text))
+
+
 def _top_level(text: str) -> Iterable[tuple[str, str, int]]:
     """Tokens at brace depth 0, and each depth-0 ``{`` itself (as kind ``open``).
 
