@@ -1,4 +1,4 @@
-"""Input limits with safe defaults: message size, plan size, report rate per vehicle.
+"""Input limits with safe defaults: message size, plan size and work, report rate per vehicle.
 
 A message or plan over a limit is refused, the operator gets a ``limit_exceeded`` notification, and
 nothing is written; the manager goes on. Defaults suit the trial fleet (a few vehicles at a few Hz) with
@@ -13,13 +13,25 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from rdflib import Graph
+from rdflib.term import Node
+
 from mtrr_kg import protocol
-from mtrr_kg.errors import ConfigError
+from mtrr_kg import vocab as V
+from mtrr_kg.errors import ConfigError, InputError
 
 #: Largest vehicle report accepted (bytes of the MQTT payload); the protocol's own ceiling.
 DEFAULT_MAX_MESSAGE_BYTES = protocol.MAX_MESSAGE_BYTES
 #: Largest plan accepted by a start (bytes of Turtle text, plan and fleet together).
 DEFAULT_MAX_PLAN_BYTES = 4 * 1024 * 1024
+#: Most triples a plan (or fleet) may parse into; the parser stops there, which bounds its memory.
+#: The trial's largest plan has about 700 triples; 2,000 actions make about 20,000.
+DEFAULT_MAX_PLAN_TRIPLES = 50_000
+#: Longest RDF list (rdf:first/rdf:rest chain) in a plan; the plan vocabulary needs none longer than
+#: an ontology's enumeration, so a long list is an attack on the validator's time and memory.
+DEFAULT_MAX_LIST_ITEMS = 1_000
+#: Most actions (mtrr:hasAction) in one plan; a start at this size is checked in a few seconds.
+DEFAULT_MAX_PLAN_ACTIONS = 2_000
 #: Reports per second per vehicle (all kinds together), sustained; 0 = no limit.
 DEFAULT_MAX_REPORT_RATE = 500.0
 #: Reports a vehicle may send at once above the sustained rate (the bucket's size).
@@ -34,8 +46,14 @@ class Limits:
     max_plan_bytes: int = DEFAULT_MAX_PLAN_BYTES
     max_report_rate: float = DEFAULT_MAX_REPORT_RATE
     report_burst: int = DEFAULT_REPORT_BURST
+    max_plan_triples: int = DEFAULT_MAX_PLAN_TRIPLES
+    max_list_items: int = DEFAULT_MAX_LIST_ITEMS
+    max_plan_actions: int = DEFAULT_MAX_PLAN_ACTIONS
 
     def __post_init__(self) -> None:
+        for name in ("max_plan_triples", "max_list_items", "max_plan_actions"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name.replace('_', ' ')} {getattr(self, name)}: must be > 0")
         if not 0 < self.max_message_bytes <= protocol.MAX_COMMAND_BYTES:
             raise ConfigError(
                 f"max message size {self.max_message_bytes}: must be within 1..{protocol.MAX_COMMAND_BYTES}"
@@ -50,7 +68,8 @@ class Limits:
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: float | int | None) -> Limits:
         """Limits from ``MTRR_MAX_MESSAGE_BYTES``, ``MTRR_MAX_PLAN_BYTES``, ``MTRR_MAX_REPORT_RATE``,
-        ``MTRR_REPORT_BURST``; ``overrides`` that are not None win. ConfigError on a bad value."""
+        ``MTRR_REPORT_BURST``, ``MTRR_MAX_PLAN_TRIPLES``, ``MTRR_MAX_LIST_ITEMS``,
+        ``MTRR_MAX_PLAN_ACTIONS``; ``overrides`` that are not None win. ConfigError on a bad value."""
         env = os.environ if env is None else env
         values: dict[str, float | int] = {}
         for name, kind in (
@@ -58,6 +77,9 @@ class Limits:
             ("max_plan_bytes", int),
             ("max_report_rate", float),
             ("report_burst", int),
+            ("max_plan_triples", int),
+            ("max_list_items", int),
+            ("max_plan_actions", int),
         ):
             var = f"MTRR_{name.upper()}"
             given = overrides.get(name)
@@ -69,6 +91,59 @@ class Limits:
                 except ValueError:
                     raise ConfigError(f"{var}={env[var]!r}: expected a number") from None
         return cls(**values)  # type: ignore[arg-type]
+
+
+class LimitExceeded(InputError):
+    """An input over one of the :class:`Limits`; ``limit`` names it (``max_plan_triples``…)."""
+
+    def __init__(self, message: str, limit: str, *, hint: str | None = None) -> None:
+        super().__init__(message, hint=hint)
+        self.limit = limit
+
+
+def check_plan_work(graph: Graph, label: str, limits: Limits) -> None:
+    """Refuse a parsed plan (or fleet) whose validation would be too much work: more actions than
+    ``max_plan_actions`` or an RDF list longer than ``max_list_items``. The triple count is bounded
+    earlier, while parsing (:func:`mtrr_kg.plan.read_rdf`). Linear in the graph's size.
+
+    Raises:
+        LimitExceeded: naming ``label``, the limit and the size found.
+    """
+    actions = len(set(graph.objects(None, V.hasAction)))
+    if actions > limits.max_plan_actions:
+        raise LimitExceeded(
+            f"{label}: {actions} actions, over the limit of {limits.max_plan_actions} per plan",
+            "max_plan_actions",
+            hint="split the mission, or raise --max-plan-actions (MTRR_MAX_PLAN_ACTIONS)",
+        )
+    longest = _longest_list(graph)
+    if longest > limits.max_list_items:
+        raise LimitExceeded(
+            f"{label}: an RDF list of {longest} items, over the limit of {limits.max_list_items}",
+            "max_list_items",
+            hint="a plan needs no long lists; raise --max-list-items (MTRR_MAX_LIST_ITEMS) if intended",
+        )
+
+
+def _longest_list(graph: Graph) -> int:
+    """Items in the longest rdf:rest chain (a cycle counts each node once)."""
+    rest: dict[Node, Node] = {}
+    for s, _, o in graph.triples((None, V.RDF.rest, None)):
+        rest[s] = o  # a node with two rdf:rest is malformed anyway; one of them is enough to measure
+    length: dict[Node, int] = {}
+    for start in rest:
+        path: list[Node] = []
+        on_path: set[Node] = set()
+        node: Node | None = start
+        while node is not None and node in rest and node not in length and node not in on_path:
+            path.append(node)
+            on_path.add(node)
+            node = rest[node]
+        tail = length.get(node, 0) if node is not None else 0
+        for item in reversed(path):
+            tail += 1
+            length[item] = tail
+    return max(length.values(), default=0)
 
 
 class RateLimiter:

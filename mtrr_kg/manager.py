@@ -46,7 +46,7 @@ from mtrr_kg.errors import (
 )
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
 from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine, MissionScope
-from mtrr_kg.limits import Limits, RateLimiter
+from mtrr_kg.limits import LimitExceeded, Limits, RateLimiter
 from mtrr_kg.model import (
     EventReport,
     Mission,
@@ -72,6 +72,7 @@ from mtrr_kg.registry import (
     remove_description,
     vehicle_row,
 )
+from mtrr_kg.start_check import Precheck, input_size, precheck, read_plan_input, read_start_input
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
@@ -551,9 +552,22 @@ class MissionManager:
         thread) or when :meth:`tick` finds the request timeout passed: it starts (perhaps without the
         unavailable vehicles, under the ``drop`` policy) or is refused, and ``on_done`` is called with
         the final result. ``on_done`` is called only for a pending start.
+
+        Reading the input within :attr:`limits` (bytes, triples, actions, list lengths; over one, the
+        start is refused with a ``limit_exceeded`` notification) and validating it run before the
+        manager's lock is taken (mtrr_kg/start_check.py): reports are served meanwhile.
         """
+        try:
+            plan_graph, fleet_graph = read_start_input(plan, fleet, self.limits)
+        except LimitExceeded as exc:
+            with self._lock:
+                self.notify("limit_exceeded", None, None, {"limit": exc.limit, "reason": exc.message})
+                return self._refused(None, [exc.message], None)
         with self._lock:
-            return self._start(plan, fleet, mode or self.mode, on_done)
+            known, state = self._start_context(fleet_graph)
+        checked = precheck(plan_graph, known, state)
+        with self._lock:
+            return self._start(plan_graph, fleet_graph, mode or self.mode, on_done, prechecked=checked)
 
     def _start(
         self,
@@ -562,45 +576,22 @@ class MissionManager:
         mode: Mode,
         on_done: Callable[[StartResult], None] | None = None,
         waited_ms: float | None = None,
+        prechecked: Precheck | None = None,
     ) -> StartResult:
         watch = Stopwatch()
         now = self.clock()
-        size = sum(_text_size(x) for x in (plan_in, fleet_in))
-        if size > self.limits.max_plan_bytes:
-            reason = f"the plan is {size} bytes, over the limit of {self.limits.max_plan_bytes}"
-            self.notify("limit_exceeded", None, None, {"limit": "max_plan_bytes", "reason": reason})
-            return self._refused(None, [reason], None)
-        plan = _as_graph(plan_in, "plan")
-        fleet = _as_graph(fleet_in, "fleet") if fleet_in is not None else None
+        plan = _as_graph(plan_in, "plan", self.limits)
+        fleet = _as_graph(fleet_in, "fleet", self.limits) if fleet_in is not None else None
         # --- validate
         try:
             mission = parse_mission(plan)
         except InputError as exc:
             return self._refused(None, [str(exc)], None)
-        known = Graph()
-        for triple in self._fleet_graph:
-            known.add(triple)
-        if fleet is not None:
-            for triple in fleet:
-                known.add(triple)
-        state = PreconditionState(
-            used_mission_ids=frozenset(
-                {m.mission_id for m in self.history.missions()}
-                | set(self.missions)
-                | {w.mission_id for w in self._waits if w.mission_id}
-            ),
-            busy_vehicles={
-                **{iri: w.mission_id for w in self._waits if w.mission_id for iri in w.vehicle_iris},
-                **{
-                    iri: mid
-                    for mid, rt in self.missions.items()
-                    if rt.state.is_active
-                    for iri, vv in rt.vehicles.items()
-                    if not vv.finished
-                },
-            },
-        )
-        report = validate_plan(plan, known, state=state)
+        known, state = self._start_context(fleet)
+        if prechecked is not None and prechecked.holds(known, state):
+            report = prechecked.report  # validated before the lock was taken, against this very state
+        else:
+            report = validate_plan(plan, known, state=state)
         if not report.conforms:
             return self._refused(mission.mission_id, [p.message for p in report.problems], report)
         vehicles_all = parse_fleet(known)
@@ -724,6 +715,33 @@ class MissionManager:
         return StartResult(
             mission.mission_id, True, (), report, laps, first, dropped=dropped, availability=avail
         )
+
+    def _start_context(self, fleet: Graph | None) -> tuple[Graph, PreconditionState]:
+        """What a new plan is validated against: the known fleet (with ``fleet``) and the preconditions."""
+        known = Graph()
+        for triple in self._fleet_graph:
+            known.add(triple)
+        if fleet is not None:
+            for triple in fleet:
+                known.add(triple)
+        state = PreconditionState(
+            used_mission_ids=frozenset(
+                {m.mission_id for m in self.history.missions()}
+                | set(self.missions)
+                | {w.mission_id for w in self._waits if w.mission_id}
+            ),
+            busy_vehicles={
+                **{iri: w.mission_id for w in self._waits if w.mission_id for iri in w.vehicle_iris},
+                **{
+                    iri: mid
+                    for mid, rt in self.missions.items()
+                    if rt.state.is_active
+                    for iri, vv in rt.vehicles.items()
+                    if not vv.finished
+                },
+            },
+        )
+        return known, state
 
     def _check_availability(
         self,
@@ -1334,12 +1352,12 @@ class MissionManager:
                     f"{vehicle} has joined mission {self._vehicle_mission[vv.codename]!r} "
                     "since its plan here ended"
                 )
-            if actions is not None and _text_size(actions) > self.limits.max_plan_bytes:
+            if actions is not None and input_size(actions) > self.limits.max_plan_bytes:
                 raise MissionError(
-                    f"the actions to insert are {_text_size(actions)} bytes, over the plan limit of "
+                    f"the actions to insert are {input_size(actions)} bytes, over the plan limit of "
                     f"{self.limits.max_plan_bytes}"
                 )
-            insert = None if actions is None else _as_graph(actions, "edit actions")
+            insert = None if actions is None else _as_graph(actions, "edit actions", self.limits)
             if action is not None:
                 self._check_untouched(rt, vv, action)
             if after is not None:
@@ -1893,7 +1911,10 @@ class MissionManager:
             return restored
 
     def _restore_one(self, mission_id: str, plan_text: str, mode: str, state: MissionState) -> None:
-        record = read_rdf(plan_text, name=f"history of mission {mission_id!r}")
+        # The history's own text, written by a start within its limits of the time: not capped now
+        record = read_rdf(
+            plan_text, name=f"history of mission {mission_id!r}", max_bytes=None, max_triples=None
+        )
         mission = parse_mission(record)
         vehicles_all = parse_fleet(record)
         vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles if iri in vehicles_all}
@@ -2205,24 +2226,8 @@ def _add_vehicle_classes(descriptions: Graph, source: Graph) -> None:
         descriptions.add(triple)
 
 
-def _text_size(source: Graph | str | Path | None) -> int:
-    """Bytes of a plan given as text or file (a Graph given by a library caller is not limited)."""
-    if isinstance(source, str):
-        return len(source.encode("utf-8", "surrogatepass"))
-    if isinstance(source, Path):
-        try:
-            return source.stat().st_size
-        except OSError:
-            return 0  # read_rdf reports the missing file
-    return 0
-
-
-def _as_graph(source: Graph | str | Path, what: str) -> Graph:
-    if isinstance(source, Graph):
-        return source
-    if isinstance(source, Path):
-        return read_rdf(source)
-    return read_rdf(source, name=f"{what} text")
+def _as_graph(source: Graph | str | Path, what: str, limits: Limits) -> Graph:
+    return read_plan_input(source, what, limits)
 
 
 def _split_coordinates(

@@ -18,7 +18,17 @@ from rdflib.term import Node
 
 from mtrr_kg import vocab as V
 from mtrr_kg.errors import InputError, PlanError, RdfSyntaxError
+from mtrr_kg.limits import DEFAULT_MAX_PLAN_TRIPLES, LimitExceeded
 from mtrr_kg.model import Action, Level, Mission, Vehicle
+from mtrr_kg.rdf_input import (
+    JSON_LD_FORMATS,
+    XML_FORMATS,
+    CappedMemory,
+    TooManyTriples,
+    check_json_ld,
+    check_xml,
+    read_capped,
+)
 
 __all__ = [
     "DEFAULT_MAX_BYTES",
@@ -71,21 +81,31 @@ def read_rdf(
     format: str | None = None,
     name: str | None = None,
     max_bytes: int | None = DEFAULT_MAX_BYTES,
+    max_triples: int | None = DEFAULT_MAX_PLAN_TRIPLES,
+    allow_remote_context: bool = False,
 ) -> Graph:
-    """Read RDF from a file, or from text.
+    """Read RDF from a file, or from text, as untrusted input (:mod:`mtrr_kg.rdf_input`).
+
+    Nothing is fetched from the network (a JSON-LD remote ``@context`` is refused unless
+    ``allow_remote_context``), RDF/XML entity declarations are refused, a file is read at most to
+    ``max_bytes`` (counted while reading: pipes and ``/dev/stdin`` too), and the parser stops at
+    ``max_triples``, so time and memory stay proportional to the limits.
 
     Args:
         source: a file path; or, when ``name`` is given, the RDF text itself (a ``str``).
         format: an rdflib format name; by default guessed from the file suffix, else Turtle.
         name: the name used in messages for text input (e.g. ``"operator start request"``).
         max_bytes: refuse input larger than this (``None``: no limit).
+        max_triples: refuse input that parses into more triples (``None``: no limit).
+        allow_remote_context: let the JSON-LD parser fetch remote contexts (trusted files only).
 
     Returns:
         The parsed graph (at least one triple).
 
     Raises:
-        InputError: the file is missing, unreadable, too large, empty or holds no triples, or the
-            format is unknown.
+        InputError: the file is missing, unreadable, too large, empty, holds no triples or too many,
+            has a remote context or an entity declaration, or the format is unknown
+            (:class:`~mtrr_kg.limits.LimitExceeded` for a limit, naming it).
         RdfSyntaxError: the input does not parse; the message names the source, the line and
             the parser's own message.
     """
@@ -115,19 +135,36 @@ def read_rdf(
         raise InputError(
             f"{label}: unknown RDF format {fmt!r}", hint="use turtle, nt, xml, json-ld, n3 or trig"
         ) from None
-    graph = Graph()
+    if fmt in JSON_LD_FORMATS:
+        check_json_ld(text, label, allow_remote_context=allow_remote_context)
+    elif fmt in XML_FORMATS:
+        check_xml(text, label)
+    store = CappedMemory(max_triples)
+    graph = Graph(store=store)
     try:
         graph.parse(data=text, format=fmt)
+    except TooManyTriples:
+        raise LimitExceeded(
+            f"{label}: more than {max_triples} triples, over the limit for RDF input",
+            "max_plan_triples",
+            hint="a mission plan has a few thousand; raise --max-plan-triples (MTRR_MAX_PLAN_TRIPLES) "
+            "if this is intended",
+        ) from None
+    except RecursionError:
+        raise InputError(f"{label}: nested too deeply to be a plan") from None
     except Exception as exc:  # rdflib's parsers raise many unrelated types; all mean "does not parse"
         raise _syntax_error(label, fmt, exc) from None
+    store.max_triples = None  # the cap is for the parser; callers may add to the graph freely
     if len(graph) == 0:
         raise InputError(f"{label}: the input holds no triples (only comments or prefixes?)")
     return graph
 
 
-def _too_large(label: str, size: int, max_bytes: int) -> InputError:
+def _too_large(label: str, size: int, max_bytes: int, *, more: bool = False) -> InputError:
+    # ``more``: reading stopped at the limit, so the true size is unknown
+    amount = f"more than {max_bytes} bytes" if more else f"{size / 1e6:.1f} MB"
     return InputError(
-        f"{label}: {size / 1e6:.1f} MB is larger than the {max_bytes / 1e6:.1f} MB limit for RDF input",
+        f"{label}: {amount} is larger than the {max_bytes / 1e6:.1f} MB limit for RDF input",
         hint="a mission plan is a few kilobytes; pass a larger max_bytes if this is intended",
     )
 
@@ -137,7 +174,12 @@ def _read_file(path: Path, max_bytes: int | None) -> bytes:
         size = path.stat().st_size
         if max_bytes is not None and size > max_bytes:
             raise _too_large(str(path), size, max_bytes)
-        return path.read_bytes()
+        # The size above is only what the file claims: a pipe, /dev/stdin or a growing file says
+        # 0 (or less than it holds), so the limit is enforced again while reading.
+        data = read_capped(path, max_bytes)
+        if max_bytes is not None and len(data) > max_bytes:
+            raise _too_large(str(path), len(data), max_bytes, more=True)
+        return data
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except IsADirectoryError:

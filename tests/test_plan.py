@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from rdflib import Graph
 
 from mtrr_kg.errors import InputError, PlanError, RdfSyntaxError
+from mtrr_kg.limits import LimitExceeded
 from mtrr_kg.model import Action, Mission
 from mtrr_kg.plan import DEFAULT_MAX_BYTES, local_name, mission_to_graph, parse_fleet, parse_mission, read_rdf
 from tests.conftest import EXAMPLES
@@ -132,8 +133,19 @@ def test_a_50_mb_plan_is_refused_quickly_and_clearly(tmp_path: Path) -> None:
 def test_a_large_plan_within_the_limit_parses(tmp_path: Path) -> None:
     path = tmp_path / "large.ttl"
     _big_plan(path, 2)
-    g = read_rdf(path)
+    g = read_rdf(path, max_triples=None)
     assert len(parse_mission(g).actions) > 5000
+
+
+def test_the_parser_stops_at_the_triple_limit(tmp_path: Path) -> None:
+    # Issue 14 item 7: memory is bounded by the triple limit, not only by the bytes.
+    path = tmp_path / "large.ttl"
+    _big_plan(path, 2)
+    with pytest.raises(LimitExceeded, match=r"large\.ttl: more than 50000 triples") as info:
+        read_rdf(path)
+    assert info.value.limit == "max_plan_triples"
+    with pytest.raises(LimitExceeded, match="more than 10 triples"):
+        read_rdf(path, max_triples=10)
 
 
 def test_text_larger_than_the_limit() -> None:

@@ -1,0 +1,307 @@
+"""Reading an untrusted plan (issue 14, item 7): no network, no entity expansion, reads capped while
+reading, memory bounded by the limits; each refusal is exit 2 with one message naming the file.
+
+The CLI cases run ``mtrr validate`` as a real process (pipes, ``/dev/stdin``, wall time and memory
+measured with ``os.wait4``); the library cases call :func:`mtrr_kg.plan.read_rdf` directly.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from mtrr_kg.errors import InputError
+from mtrr_kg.limits import LimitExceeded, Limits, check_plan_work
+from mtrr_kg.plan import read_rdf
+from tests.conftest import EXAMPLES
+
+FLEET = str(EXAMPLES / "fleet.ttl")
+PLAN = (EXAMPLES / "plan-fig4.ttl").read_text()
+
+#: Generous bounds for one `mtrr validate` run on a shared 2-core machine (a clean run takes ~2 s,
+#: ~200 MB); the defects these tests keep closed took minutes and gigabytes.
+WALL_S = 60.0
+RSS_MB = 700
+
+
+class Listener:
+    """A loopback TCP server counting connections; each is held open, unanswered (a server that
+    never answers: a fetch from it would hang)."""
+
+    def __init__(self) -> None:
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.connections = 0
+        self._held: list[socket.socket] = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            self.connections += 1
+            self._held.append(conn)
+
+    def close(self) -> None:
+        self.sock.close()
+        for conn in self._held:
+            conn.close()
+
+
+@pytest.fixture
+def listener() -> Iterator[Listener]:
+    server = Listener()
+    yield server
+    server.close()
+
+
+def validate(*args: str, stdin: int | None = None) -> tuple[int, str, str, float, float]:
+    """Run ``mtrr validate ARGS``: (exit code, stdout, stderr, wall seconds, peak RSS in MB)."""
+    return run_measured([sys.executable, "-m", "mtrr_kg", "validate", *args], stdin=stdin)
+
+
+def run_measured(argv: list[str], *, stdin: int | None = None) -> tuple[int, str, str, float, float]:
+    """Run ``argv``: (exit code, stdout, stderr, wall seconds, peak RSS in MB of that process,
+    from ``os.wait4``). Killed after twice :data:`WALL_S`, so a regression cannot hang the suite."""
+    start = time.monotonic()
+    process = subprocess.Popen(
+        argv,
+        stdin=stdin if stdin is not None else subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    output: dict[str, bytes] = {}
+    readers = [
+        threading.Thread(target=lambda k=k, f=f: output.__setitem__(k, f.read()), daemon=True)
+        for k, f in (("out", process.stdout), ("err", process.stderr))
+    ]
+    for reader in readers:
+        reader.start()
+    timer = threading.Timer(WALL_S * 2, process.kill)
+    timer.start()
+    try:
+        _, status, usage = os.wait4(process.pid, 0)
+    finally:
+        timer.cancel()
+    process.returncode = os.waitstatus_to_exitcode(status)  # reaped here, so Popen must not wait
+    for reader in readers:
+        reader.join()
+    wall = time.monotonic() - start
+    return (
+        process.returncode,
+        output["out"].decode(),
+        output["err"].decode(),
+        wall,
+        usage.ru_maxrss / 1024,
+    )
+
+
+def assert_refused(code: int, err: str, *expected: str) -> None:
+    assert code == 2, err
+    assert err.startswith("mtrr: error: "), err
+    assert "Traceback" not in err
+    for text in expected:
+        assert text in err, err
+
+
+# --- no network while parsing ---------------------------------------------------------------------
+
+
+def test_json_ld_remote_context_is_refused_without_a_fetch(tmp_path: Path, listener: Listener) -> None:
+    plan = tmp_path / "plan.jsonld"
+    url = f"http://127.0.0.1:{listener.port}/context.jsonld"
+    plan.write_text(f'{{"@context": "{url}", "@id": "https://example.org/x", "name": "x"}}')
+    code, out, err, wall, _ = validate(str(plan))
+    assert_refused(code, err, str(plan), "remote context", url, "--allow-remote-context")
+    assert out == ""
+    time.sleep(0.2)
+    assert listener.connections == 0
+    assert wall < WALL_S
+
+
+@pytest.mark.parametrize(
+    "document",
+    [
+        '{{"@context": [{{"m": "https://example.org/"}}, "{url}"], "@id": "m:x", "m:p": "v"}}',
+        '{{"@context": {{"@import": "{url}"}}, "@id": "https://example.org/x"}}',
+        '{{"@graph": [{{"@context": "{url}", "@id": "https://example.org/x"}}]}}',
+        '{{"@context": {{"p": {{"@id": "https://example.org/p", "@context": "{url}"}}}}, "p": {{}}}}',
+    ],
+    ids=["in-a-list", "import", "nested-node", "scoped"],
+)
+def test_every_kind_of_remote_context_is_refused(tmp_path: Path, document: str) -> None:
+    path = tmp_path / "plan.jsonld"
+    path.write_text(document.format(url="http://127.0.0.1:9/ctx"))
+    with pytest.raises(InputError, match=re.escape("remote context 'http://127.0.0.1:9/ctx' refused")):
+        read_rdf(path)
+
+
+def test_inline_json_ld_context_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "plan.jsonld"
+    path.write_text('{"@context": {"m": "https://example.org/"}, "@id": "m:x", "m:p": "v"}')
+    assert len(read_rdf(path)) == 1
+
+
+def test_allowed_remote_context_is_fetched(tmp_path: Path, listener: Listener) -> None:
+    # The option does what it says (the listener sees the request); the read then fails on the
+    # server's silence... so the listener closes at once here: a clean exit 2, never a hang.
+    listener.close()
+    plan = tmp_path / "plan.jsonld"
+    plan.write_text(f'{{"@context": "http://127.0.0.1:{listener.port}/c", "@id": "https://example.org/x"}}')
+    code, _, err, wall, _ = validate(str(plan), "--allow-remote-context")
+    assert_refused(code, err, str(plan), "json-ld syntax error")
+    assert wall < WALL_S
+
+
+# --- no entity expansion --------------------------------------------------------------------------
+
+LAUGHS = """<?xml version="1.0"?>
+<!DOCTYPE rdf:RDF [
+ <!ENTITY a "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa">
+ <!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;">
+ <!ENTITY c "&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;&b;">
+ <!ENTITY d "&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;&c;">
+ <!ENTITY e "&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;&d;">
+ <!ENTITY f "&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;&e;">
+]>
+<rdf:RDF xmlns:rdf="http://www.w3.org/1999/02/22-rdf-syntax-ns#" xmlns:m="https://example.org/">
+ <rdf:Description rdf:about="https://example.org/x"><m:p>&f;</m:p></rdf:Description>
+</rdf:RDF>
+"""
+
+
+def test_rdf_xml_entities_are_refused(tmp_path: Path) -> None:
+    plan = tmp_path / "plan.rdf"
+    plan.write_text(LAUGHS)
+    assert len(LAUGHS) < 1000
+    code, _, err, wall, rss = validate(str(plan))
+    assert_refused(code, err, f"{plan}, line 3", "entity declarations are refused")
+    assert wall < WALL_S and rss < RSS_MB
+
+
+def test_external_entity_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "plan.owl"
+    path.write_text(
+        '<?xml version="1.0"?>\n<!DOCTYPE r [ <!ENTITY x SYSTEM "file:///etc/passwd"> ]>\n'
+        '<rdf:RDF xmlns:rdf="http://www.w3.org/1999/02/22-rdf-syntax-ns#"/>\n'
+    )
+    with pytest.raises(InputError, match="line 2: RDF/XML entity declarations are refused"):
+        read_rdf(path)
+
+
+def test_rdf_xml_without_entities_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "plan.rdf"
+    path.write_text(LAUGHS.split("]>\n", 1)[1].replace("&f;", "v"))
+    assert len(read_rdf(path)) == 1
+
+
+# --- reads capped while reading ---------------------------------------------------------------------
+
+
+def _feed(process_stdin: int, total: int) -> None:
+    chunk = b"# " + b"x" * (1 << 20) + b"\n"
+    sent = 0
+    with os.fdopen(process_stdin, "wb") as stream:
+        try:
+            while sent < total:
+                stream.write(chunk)
+                sent += len(chunk)
+        except BrokenPipeError:
+            pass  # the reader stopped at its limit and exited: what is tested
+
+
+@pytest.mark.parametrize("target", ["/dev/stdin", "pipe"])
+def test_a_pipe_is_read_only_up_to_the_limit(tmp_path: Path, target: str) -> None:
+    # 1 GB offered (before the fix all of it was read, 4.9 GB in 8 s, then a MemoryError); the reader
+    # must stop after 16 MiB.
+    read_end, write_end = os.pipe()
+    feeder = threading.Thread(target=_feed, args=(write_end, 1 << 30), daemon=True)
+    feeder.start()
+    if target == "pipe":
+        fifo = tmp_path / "plan.ttl"
+        os.mkfifo(fifo)
+        # The FIFO's writer is a shell `cat` from our pipe, so the reader sees a named pipe.
+        cat = subprocess.Popen(["sh", "-c", f"cat > {fifo}"], stdin=read_end)
+        os.close(read_end)
+        code, out, err, wall, rss = validate(str(fifo))
+        cat.kill()
+        cat.wait()
+    else:
+        code, out, err, wall, rss = validate("/dev/stdin", stdin=read_end)
+        os.close(read_end)
+    assert_refused(code, err, "more than 16777216 bytes", "limit for RDF input")
+    assert out == ""
+    assert wall < WALL_S and rss < RSS_MB
+
+
+def test_a_small_plan_on_stdin_is_validated() -> None:
+    read_end, write_end = os.pipe()
+    os.write(write_end, PLAN.encode())
+    os.close(write_end)
+    code, out, err, _, _ = validate("/dev/stdin", "--fleet", FLEET, stdin=read_end)
+    os.close(read_end)
+    assert (code, out, err) == (0, "conforms: yes\n", "")
+
+
+# --- memory bounded by the work limits --------------------------------------------------------------
+
+
+def _list_plan(items: int) -> str:
+    return PLAN + "\nm:mission mtrr:note (" + " ".join(str(i) for i in range(items)) + ") .\n"
+
+
+def test_list_heavy_plan_is_refused_within_bounded_memory(tmp_path: Path) -> None:
+    # 300,000 items (2.9 MB; before the fix: 50 s and 2.4 GB in the manager, 4 GB in validate).
+    plan = tmp_path / "plan.ttl"
+    plan.write_text(_list_plan(300_000))
+    code, _, err, wall, rss = validate(str(plan), "--fleet", FLEET)
+    assert_refused(code, err, str(plan), "more than 50000 triples", "MTRR_MAX_PLAN_TRIPLES")
+    assert wall < WALL_S and rss < RSS_MB
+
+
+def test_a_list_under_the_triple_limit_but_over_the_list_limit(tmp_path: Path) -> None:
+    plan = tmp_path / "plan.ttl"
+    plan.write_text(_list_plan(5_000))
+    code, _, err, _, _ = validate(str(plan), "--fleet", FLEET)
+    assert_refused(code, err, str(plan), "an RDF list of 5000 items, over the limit of 1000")
+
+
+def test_limits_come_from_the_environment(tmp_path: Path) -> None:
+    plan = tmp_path / "plan.ttl"
+    plan.write_text(_list_plan(5_000))
+    env = {**os.environ, "MTRR_MAX_LIST_ITEMS": "10000"}
+    done = subprocess.run(
+        [sys.executable, "-m", "mtrr_kg", "validate", str(plan), "--fleet", FLEET],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=WALL_S * 2,
+    )
+    assert (done.returncode, done.stdout, done.stderr) == (0, "conforms: yes\n", "")
+
+
+def test_check_plan_work_counts_actions_and_lists() -> None:
+    graph = read_rdf(PLAN, name="fig4")
+    check_plan_work(graph, "fig4", Limits())  # 33 actions, no list
+    with pytest.raises(LimitExceeded, match="fig4: 33 actions, over the limit of 32") as info:
+        check_plan_work(graph, "fig4", Limits(max_plan_actions=32))
+    assert info.value.limit == "max_plan_actions"
+    ring = read_rdf(
+        "@prefix rdf: <http://www.w3.org/1999/02/22-rdf-syntax-ns#> .\n"
+        "<urn:a> rdf:first 1 ; rdf:rest <urn:b> . <urn:b> rdf:first 2 ; rdf:rest <urn:a> .\n"
+        "<urn:x> rdf:first 0 ; rdf:rest <urn:a> .\n",
+        name="ring",
+    )
+    with pytest.raises(LimitExceeded, match="an RDF list of 3 items"):
+        check_plan_work(ring, "ring", Limits(max_list_items=2))
