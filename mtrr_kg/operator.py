@@ -14,6 +14,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from mtrr_kg import protocol
@@ -42,11 +43,29 @@ class CommandChannel:
     A start that waits for vehicles to answer a state request, and ``fleet_status`` with
     ``refresh``, are replied to later, when the manager decides them (on an answer or on its tick):
     the channel never blocks the transport's thread.
+
+    With ``background`` (``mtrr serve``), commands run one at a time, in arrival order, on a worker
+    thread of their own: the transport's thread only parses a command and queues it, so reports and
+    MQTT keepalives go on while a large start is read and validated (issue 14, item 6). At most
+    ``max_queued`` commands wait; beyond, a command is refused at once ("busy"). Without it (tests,
+    in-process runs) a command runs on the caller's thread and is replied to before it returns.
     """
 
-    def __init__(self, manager: MissionManager, transport: Transport) -> None:
+    def __init__(
+        self,
+        manager: MissionManager,
+        transport: Transport,
+        *,
+        background: bool = False,
+        max_queued: int = 16,
+    ) -> None:
         self.manager = manager
         self.transport = transport
+        self.background = background
+        self.max_queued = max_queued
+        self._executor: ThreadPoolExecutor | None = None
+        self._queued = 0
+        self._queue_lock = threading.Lock()
         self._sub: Subscription | None = None
         self._handlers: dict[str, Callable[[OperatorCommand], Mapping[str, Any]]] = {
             "start": self._start,
@@ -65,13 +84,19 @@ class CommandChannel:
         }
 
     def attach(self) -> None:
+        if self.background and self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mtrr-commands")
         if self._sub is None:
             self._sub = self.transport.subscribe(protocol.COMMANDS, self.on_command, qos=1)
 
     def detach(self) -> None:
+        """Stop taking commands; a command already queued or running is finished (and replied to)."""
         if self._sub is not None:
             self.transport.unsubscribe(self._sub)
             self._sub = None
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
 
     def on_command(self, topic: str, payload: bytes) -> None:
         """Transport handler; replies to every command that names a request id, never raises."""
@@ -85,9 +110,45 @@ class CommandChannel:
         except MessageError as exc:
             log.warning("refused operator command: %s", exc)
             return
-        if self._deferred(command):
+        executor = self._executor
+        if executor is None:
+            self._run(command)
             return
-        self._reply(command.request_id, *self.execute(command))
+        with self._queue_lock:
+            busy = self._queued >= self.max_queued
+            if not busy:
+                self._queued += 1
+        if busy:
+            log.warning("refused operator command %s: %d already queued", command.command, self.max_queued)
+            self._reply(
+                command.request_id,
+                False,
+                f"the manager is busy: {self.max_queued} operator commands are already waiting; try again",
+                {},
+            )
+            return
+        try:
+            executor.submit(self._run_queued, command)
+        except RuntimeError:  # shut down meanwhile (detach): the manager is stopping
+            with self._queue_lock:
+                self._queued -= 1
+            self._reply(command.request_id, False, "the manager is stopping", {})
+
+    def _run_queued(self, command: OperatorCommand) -> None:
+        try:
+            self._run(command)
+        finally:
+            with self._queue_lock:
+                self._queued -= 1
+
+    def _run(self, command: OperatorCommand) -> None:
+        """Execute one parsed command and reply (now, or later for a deferred one); never raises."""
+        try:
+            if self._deferred(command):
+                return
+            self._reply(command.request_id, *self.execute(command))
+        except Exception:  # a failed reply (transport closed) must not kill the worker
+            log.exception("operator command %s: no reply could be sent", command.command)
 
     def _deferred(self, command: OperatorCommand) -> bool:
         """Run a command whose reply may come later (a start, a refreshed fleet status); True when

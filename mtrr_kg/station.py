@@ -83,7 +83,8 @@ class Station:
         writer.max_delay = max_delay
         restored = manager.restore()
         manager.attach()
-        channel = CommandChannel(manager, transport)
+        # Commands on a worker thread: a large start must not hold the transport's thread (keepalives)
+        channel = CommandChannel(manager, transport, background=True)
         channel.attach()
         if threaded_writer:
             writer.start()

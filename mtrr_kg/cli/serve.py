@@ -121,6 +121,30 @@ def setup_logging(fmt: str, level: str) -> None:
     help="Largest plan (+ fleet) Turtle text a start accepts [MTRR_MAX_PLAN_BYTES].",
 )
 @click.option(
+    "--max-plan-triples",
+    type=click.IntRange(min=1),
+    default=limits.DEFAULT_MAX_PLAN_TRIPLES,
+    show_default=True,
+    envvar="MTRR_MAX_PLAN_TRIPLES",
+    help="Most triples a start's plan (or fleet) may hold; parsing stops there [MTRR_MAX_PLAN_TRIPLES].",
+)
+@click.option(
+    "--max-list-items",
+    type=click.IntRange(min=1),
+    default=limits.DEFAULT_MAX_LIST_ITEMS,
+    show_default=True,
+    envvar="MTRR_MAX_LIST_ITEMS",
+    help="Longest RDF list a plan may hold [MTRR_MAX_LIST_ITEMS].",
+)
+@click.option(
+    "--max-plan-actions",
+    type=click.IntRange(min=1),
+    default=limits.DEFAULT_MAX_PLAN_ACTIONS,
+    show_default=True,
+    envvar="MTRR_MAX_PLAN_ACTIONS",
+    help="Most actions in one plan [MTRR_MAX_PLAN_ACTIONS].",
+)
+@click.option(
     "--max-report-rate",
     type=click.FloatRange(min=0),
     default=limits.DEFAULT_MAX_REPORT_RATE,
@@ -183,6 +207,9 @@ def command(
     log_format: str,
     max_message_bytes: int,
     max_plan_bytes: int,
+    max_plan_triples: int,
+    max_list_items: int,
+    max_plan_actions: int,
     max_report_rate: float,
     report_burst: int,
     adaptation: str,
@@ -250,7 +277,15 @@ def command(
         transport.close()
         raise
     station.manager.set_limits(
-        limits.Limits(max_message_bytes, max_plan_bytes, max_report_rate, report_burst)
+        limits.Limits(
+            max_message_bytes,
+            max_plan_bytes,
+            max_report_rate,
+            report_burst,
+            max_plan_triples=max_plan_triples,
+            max_list_items=max_list_items,
+            max_plan_actions=max_plan_actions,
+        )
     )
     web = None
     if web_settings is not None:
