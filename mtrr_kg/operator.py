@@ -1,4 +1,5 @@
-"""The operator command channel: ``mtrr/operator/commands`` in, ``mtrr/operator/replies/{id}`` out.
+"""The operator command channel: ``mtrr/operator/{name}/commands`` (and the legacy shared
+``mtrr/operator/commands``) in, ``mtrr/operator/replies/{id}`` out.
 
 :class:`CommandChannel` is the manager side: it turns each command into one manager call and replies
 with the result or the error; it never raises into the transport. :class:`OperatorClient` is the
@@ -15,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 from mtrr_kg import protocol
@@ -66,7 +68,7 @@ class CommandChannel:
         self._executor: ThreadPoolExecutor | None = None
         self._queued = 0
         self._queue_lock = threading.Lock()
-        self._sub: Subscription | None = None
+        self._subs: list[Subscription] = []
         self._handlers: dict[str, Callable[[OperatorCommand], Mapping[str, Any]]] = {
             "start": self._start,
             "abort": self._abort,
@@ -86,30 +88,55 @@ class CommandChannel:
     def attach(self) -> None:
         if self.background and self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mtrr-commands")
-        if self._sub is None:
-            self._sub = self.transport.subscribe(protocol.COMMANDS, self.on_command, qos=1)
+        if not self._subs:
+            self._subs = [
+                self.transport.subscribe(topic, self.on_command, qos=1)
+                for topic in (protocol.COMMANDS, protocol.OPERATOR_COMMANDS)
+            ]
 
     def detach(self) -> None:
         """Stop taking commands; a command already queued or running is finished (and replied to)."""
-        if self._sub is not None:
-            self.transport.unsubscribe(self._sub)
-            self._sub = None
+        for sub in self._subs:
+            self.transport.unsubscribe(sub)
+        self._subs = []
         if self._executor is not None:
             self._executor.shutdown(wait=True)
             self._executor = None
 
     def on_command(self, topic: str, payload: bytes) -> None:
-        """Transport handler; replies to every command that names a request id, never raises."""
+        """Transport handler; replies to every command that names a request id, never raises.
+
+        The command's :attr:`~mtrr_kg.protocol.OperatorCommand.operator` is taken from ``topic``
+        (``mtrr/operator/{name}/commands``; ``anonymous`` on the legacy shared topic), logged with
+        the command and given back in the reply. A name that is a registered vehicle's codename is
+        refused: the broker ACL's ``%u`` pattern lets every account write its own operator topic,
+        and a vehicle's account must not command."""
         try:
-            command = protocol.parse_command(payload)
-        except CommandRejected as exc:
-            log.warning("refused operator command: %s", exc)
-            if exc.request_id is not None:
-                self._reply(exc.request_id, False, exc.message, {})
-            return
+            operator = protocol.operator_of(topic)
         except MessageError as exc:
             log.warning("refused operator command: %s", exc)
             return
+        try:
+            command = replace(protocol.parse_command(payload), operator=operator)
+        except CommandRejected as exc:
+            log.warning("refused operator command from %s: %s", operator, exc)
+            if exc.request_id is not None:
+                self._reply(exc.request_id, False, exc.message, {}, operator)
+            return
+        except MessageError as exc:
+            log.warning("refused operator command from %s: %s", operator, exc)
+            return
+        if operator in self.manager.codename_iris:
+            log.warning("refused operator command %s: %r is a vehicle's codename", command.command, operator)
+            self._reply(
+                command.request_id,
+                False,
+                f"operator {operator!r} is the codename of a vehicle: vehicles cannot send operator commands",
+                {},
+                operator,
+            )
+            return
+        log.info("operator command %s (request %s) from %s", command.command, command.request_id, operator)
         executor = self._executor
         if executor is None:
             self._run(command)
@@ -125,6 +152,7 @@ class CommandChannel:
                 False,
                 f"the manager is busy: {self.max_queued} operator commands are already waiting; try again",
                 {},
+                command.operator,
             )
             return
         try:
@@ -132,7 +160,7 @@ class CommandChannel:
         except RuntimeError:  # shut down meanwhile (detach): the manager is stopping
             with self._queue_lock:
                 self._queued -= 1
-            self._reply(command.request_id, False, "the manager is stopping", {})
+            self._reply(command.request_id, False, "the manager is stopping", {}, command.operator)
 
     def _run_queued(self, command: OperatorCommand) -> None:
         try:
@@ -146,36 +174,39 @@ class CommandChannel:
         try:
             if self._deferred(command):
                 return
-            self._reply(command.request_id, *self.execute(command))
+            self._reply(command.request_id, *self.execute(command), command.operator)
         except Exception:  # a failed reply (transport closed) must not kill the worker
             log.exception("operator command %s: no reply could be sent", command.command)
 
     def _deferred(self, command: OperatorCommand) -> bool:
         """Run a command whose reply may come later (a start, a refreshed fleet status); True when
         it was handled here (replied now, or to be replied by the manager's callback)."""
-        rid = command.request_id
+        rid, who = command.request_id, command.operator
         try:
             if command.command == "start":
                 plan, fleet, mode = _start_args(command, self.manager.mode)
                 result = self.manager.start_mission(
-                    plan, fleet, mode=mode, on_done=lambda r: self._reply(rid, *_outcome(_start_result(r)))
+                    plan,
+                    fleet,
+                    mode=mode,
+                    on_done=lambda r: self._reply(rid, *_outcome(_start_result(r)), who),
                 )
                 if not result.pending:
-                    self._reply(rid, *_outcome(_start_result(result)))
+                    self._reply(rid, *_outcome(_start_result(result)), who)
                 return True
             if command.command == "fleet_status" and command.args.get("refresh") is True:
                 rows = self.manager.fleet_status(
-                    refresh=True, on_done=lambda rows: self._reply(rid, True, None, {"vehicles": rows})
+                    refresh=True, on_done=lambda rows: self._reply(rid, True, None, {"vehicles": rows}, who)
                 )
                 if rows is not None:
-                    self._reply(rid, True, None, {"vehicles": rows})
+                    self._reply(rid, True, None, {"vehicles": rows}, who)
                 return True
         except MtrrError as exc:
-            self._reply(rid, False, str(exc), {})
+            self._reply(rid, False, str(exc), {}, who)
             return True
         except Exception as exc:  # the channel must outlive any bug in one command
             log.exception("operator command %s failed", command.command)
-            self._reply(rid, False, f"internal error: {exc}", {})
+            self._reply(rid, False, f"internal error: {exc}", {}, who)
             return True
         return False
 
@@ -197,9 +228,18 @@ class CommandChannel:
             return False, f"internal error: {exc}", {}
         return _outcome(result)
 
-    def _reply(self, request_id: str, ok: bool, error: str | None, result: Mapping[str, Any]) -> None:
+    def _reply(
+        self,
+        request_id: str,
+        ok: bool,
+        error: str | None,
+        result: Mapping[str, Any],
+        operator: str | None = None,
+    ) -> None:
         self.transport.publish(
-            protocol.reply_topic(request_id), protocol.reply_message(request_id, ok, error, result), qos=1
+            protocol.reply_topic(request_id),
+            protocol.reply_message(request_id, ok, error, result, operator),
+            qos=1,
         )
 
     def _start(self, c: OperatorCommand) -> Mapping[str, Any]:
@@ -304,9 +344,12 @@ def _need_mission(c: OperatorCommand) -> str:
 class OperatorClient:
     """Sends operator commands and waits for replies (for transports that deliver on their own thread)."""
 
-    def __init__(self, transport: Transport, *, timeout: float = 10.0) -> None:
+    def __init__(self, transport: Transport, *, timeout: float = 10.0, operator: str | None = None) -> None:
+        """``operator``: send on ``mtrr/operator/{operator}/commands`` (the broker user name, for an
+        ACL that proves identity); None: the legacy shared topic (the manager sees ``anonymous``)."""
         self.transport = transport
         self.timeout = timeout
+        self.topic = protocol.COMMANDS if operator is None else protocol.operator_commands_topic(operator)
 
     def request(self, command: str, mission: str | None = None, **args: Any) -> Reply:
         """Send ``command`` and return the manager's reply; TransportError when none comes in time."""
@@ -325,7 +368,7 @@ class OperatorClient:
         sub = self.transport.subscribe(protocol.reply_topic(request_id), on_reply, qos=1)
         try:
             self.transport.publish(
-                protocol.COMMANDS, protocol.command_message(request_id, command, mission, **args), qos=1
+                self.topic, protocol.command_message(request_id, command, mission, **args), qos=1
             )
             if not done.wait(self.timeout):
                 raise TransportError(

@@ -59,6 +59,14 @@ VEHICLES = f"{PREFIX}/vehicles"
 NOTIFICATIONS = f"{PREFIX}/operator/notifications"
 COMMANDS = f"{PREFIX}/operator/commands"
 REPLIES = f"{PREFIX}/operator/replies"
+#: Commands of one identified operator, ``mtrr/operator/{name}/commands``: with the broker ACL
+#: ``pattern write mtrr/operator/%u/commands`` only broker user ``name`` can publish there, so the
+#: topic proves who sent the command (docs/operations.md). :data:`COMMANDS` is the legacy shared
+#: topic, whose sender is :data:`ANONYMOUS_OPERATOR`.
+OPERATOR_COMMANDS = f"{PREFIX}/operator/+/commands"
+ANONYMOUS_OPERATOR = "anonymous"
+#: Levels of ``mtrr/operator/…`` that are not operator names (``replies/commands`` would be a reply).
+_RESERVED_OPERATOR_NAMES = frozenset({"replies", "notifications", ANONYMOUS_OPERATOR})
 
 #: The per-vehicle topic kinds, ``mtrr/vehicles/{v}/{kind}``.
 VEHICLE_TOPIC_KINDS = ("tasks", "control", "task_status", "state", "events")
@@ -110,6 +118,29 @@ def state_topic(v: str) -> str:
 def events_topic(v: str) -> str:
     """Vehicle → manager: events."""
     return f"{VEHICLES}/{_check_codename(v)}/events"
+
+
+def operator_commands_topic(name: str) -> str:
+    """Operator → manager: the commands of operator ``name`` (its broker user name)."""
+    return f"{PREFIX}/operator/{_check_operator(name)}/commands"
+
+
+def operator_of(topic: str) -> str:
+    """Who sent a command, from its topic: the name in ``mtrr/operator/{name}/commands``, or
+    :data:`ANONYMOUS_OPERATOR` for the legacy :data:`COMMANDS`. MessageError for any other topic or
+    a name that cannot be an operator's."""
+    if topic == COMMANDS:
+        return ANONYMOUS_OPERATOR
+    parts = topic.split("/")
+    if len(parts) != 4 or f"{parts[0]}/{parts[1]}" != f"{PREFIX}/operator" or parts[3] != "commands":
+        raise MessageError(f"{topic}: not an operator command topic")
+    return _check_operator(parts[2])
+
+
+def _check_operator(name: str) -> str:
+    if not name or any(c in name for c in "/+#") or len(name) > 128 or name in _RESERVED_OPERATOR_NAMES:
+        raise MessageError(f"operator name {name[:80]!r} is not allowed in mtrr/operator/{{name}}/commands")
+    return name
 
 
 def reply_topic(request_id: str) -> str:
@@ -306,6 +337,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "ok": {"type": "boolean"},
             "error": {"type": ["string", "null"], "maxLength": MAX_TEXT_LENGTH},
             "result": {"type": "object"},
+            "operator": {"type": "string", "minLength": 1, "maxLength": 128},
         },
     },
 }
@@ -639,6 +671,9 @@ class OperatorCommand:
     command: str
     mission: str | None
     args: Mapping[str, Any] = field(default_factory=dict)
+    #: Who sent it: the name in its topic ``mtrr/operator/{name}/commands`` (proved by the broker's
+    #: ACL), or ``anonymous`` on the legacy shared topic (see :func:`operator_of`).
+    operator: str = ANONYMOUS_OPERATOR
 
     @property
     def known(self) -> bool:
@@ -734,13 +769,15 @@ class Reply:
     ok: bool
     error: str | None
     result: Mapping[str, Any]
+    #: The operator the manager took the command from (None from a manager that does not say).
+    operator: str | None = None
 
 
 def parse_reply(topic: str, payload: bytes) -> Reply:
     """A reply from ``mtrr/operator/replies/{request_id}`` (the operator side)."""
     obj = decode(topic, payload, max_bytes=MAX_COMMAND_BYTES)
     _validate("reply", topic, obj)
-    return Reply(obj["request_id"], obj["ok"], obj["error"], obj["result"])
+    return Reply(obj["request_id"], obj["ok"], obj["error"], obj["result"], obj.get("operator"))
 
 
 # --- Encoding ---------------------------------------------------------------------------------------
@@ -782,10 +819,17 @@ def notification_message(n: Notification) -> dict[str, Any]:
 
 
 def reply_message(
-    request_id: str, ok: bool, error: str | None = None, result: Mapping[str, Any] | None = None
+    request_id: str,
+    ok: bool,
+    error: str | None = None,
+    result: Mapping[str, Any] | None = None,
+    operator: str | None = None,
 ) -> dict[str, Any]:
-    """A reply for ``reply_topic(request_id)``."""
-    return {"request_id": request_id, "ok": ok, "error": error, "result": dict(result or {})}
+    """A reply for ``reply_topic(request_id)``; ``operator`` names who the command was taken from."""
+    out: dict[str, Any] = {"request_id": request_id, "ok": ok, "error": error, "result": dict(result or {})}
+    if operator is not None:
+        out["operator"] = operator
+    return out
 
 
 def command_message(request_id: str, command: str, mission: str | None = None, **args: Any) -> dict[str, Any]:

@@ -133,12 +133,17 @@ def make_tls_files(folder: Path) -> TlsFiles:
 
 @contextmanager
 def running_mosquitto(
-    tmp_path: Path, *, password_file: Path | None = None, tls: TlsFiles | None = None
+    tmp_path: Path,
+    *,
+    password_file: Path | None = None,
+    tls: TlsFiles | None = None,
+    acl_file: Path | None = None,
 ) -> Iterator[Broker]:
     """Run a private Mosquitto on a free 127.0.0.1 port for the duration of the ``with`` block.
 
-    With ``tls`` the listener speaks TLS only (``broker.url`` is ``mqtts://…``). Raises RuntimeError
-    if the binary is missing or the broker does not start.
+    With ``tls`` the listener speaks TLS only (``broker.url`` is ``mqtts://…``); with ``acl_file``
+    the broker enforces that access control list. Raises RuntimeError if the binary is missing or
+    the broker does not start.
     """
     binary = mosquitto_binary()
     if binary is None:
@@ -165,6 +170,8 @@ def running_mosquitto(
         lines.append("allow_anonymous true")
     else:
         lines += ["allow_anonymous false", f"password_file {password_file}"]
+    if acl_file is not None:
+        lines.append(f"acl_file {acl_file}")
     conf = folder / "mosquitto.conf"
     conf.write_text("\n".join(lines) + "\n")
     broker = Broker("127.0.0.1", port, conf, binary, tls=tls is not None)

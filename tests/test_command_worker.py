@@ -143,13 +143,20 @@ def test_a_full_queue_is_refused_at_once(rig: Rig, gate: tuple[threading.Event, 
 
 
 def test_without_background_a_command_is_replied_before_on_command_returns(rig: Rig) -> None:
-    # The library default (tests, in-process runs): no worker, the reply is published synchronously.
-    published: list[str] = []
+    # The library default (tests, in-process runs): no worker, the reply is published synchronously;
+    # on the legacy shared topic the operator is "anonymous", on an operator's topic its name.
+    published: list[tuple[str, object]] = []
 
     class Recorder:
         def publish(self, topic: str, payload: object, qos: int = 1, on_sent: object = None) -> None:
-            published.append(topic)
+            published.append((topic, payload))
 
     channel = CommandChannel(rig.station.manager, Recorder())  # type: ignore[arg-type]
     channel.on_command(protocol.COMMANDS, json.dumps(protocol.command_message("r1", "list")).encode())
-    assert published == [protocol.reply_topic("r1")]
+    channel.on_command(
+        protocol.operator_commands_topic("alice"), json.dumps(protocol.command_message("r2", "list")).encode()
+    )
+    assert [(t, p["operator"]) for t, p in published] == [  # type: ignore[index]
+        (protocol.reply_topic("r1"), "anonymous"),
+        (protocol.reply_topic("r2"), "alice"),
+    ]

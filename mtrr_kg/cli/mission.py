@@ -30,7 +30,10 @@ def _send(
     )
     transport.connect(timeout=timeout)
     try:
-        return OperatorClient(transport, timeout=timeout).request(command, mission, **args)
+        # With a broker user, commands go to mtrr/operator/{user}/commands: the broker ACL lets only
+        # that user write there, so the manager knows (and audits) who sent them.
+        client = OperatorClient(transport, timeout=timeout, operator=settings.username or None)
+        return client.request(command, mission, **args)
     finally:
         transport.close()
 
