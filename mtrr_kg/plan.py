@@ -22,10 +22,12 @@ from mtrr_kg.limits import DEFAULT_MAX_PLAN_TRIPLES, LimitExceeded
 from mtrr_kg.model import Action, Level, Mission, Vehicle
 from mtrr_kg.rdf_input import (
     JSON_LD_FORMATS,
+    TURTLE_FORMATS,
     XML_FORMATS,
     CappedMemory,
     TooManyTriples,
     check_json_ld,
+    check_turtle_lists,
     check_xml,
     read_capped,
 )
@@ -82,6 +84,7 @@ def read_rdf(
     name: str | None = None,
     max_bytes: int | None = DEFAULT_MAX_BYTES,
     max_triples: int | None = DEFAULT_MAX_PLAN_TRIPLES,
+    max_list_items: int | None = None,
     allow_remote_context: bool = False,
 ) -> Graph:
     """Read RDF from a file, or from text, as untrusted input (:mod:`mtrr_kg.rdf_input`).
@@ -97,6 +100,8 @@ def read_rdf(
         name: the name used in messages for text input (e.g. ``"operator start request"``).
         max_bytes: refuse input larger than this (``None``: no limit).
         max_triples: refuse input that parses into more triples (``None``: no limit).
+        max_list_items: refuse a Turtle collection ``( … )`` with more items, before parsing it
+            (``None``: not checked here; :func:`~mtrr_kg.limits.check_plan_work` checks every list).
         allow_remote_context: let the JSON-LD parser fetch remote contexts (trusted files only).
 
     Returns:
@@ -139,6 +144,16 @@ def read_rdf(
         check_json_ld(text, label, allow_remote_context=allow_remote_context)
     elif fmt in XML_FORMATS:
         check_xml(text, label)
+    elif (
+        fmt in TURTLE_FORMATS
+        and max_list_items is not None
+        and check_turtle_lists(text, max_list_items) is not None
+    ):
+        raise LimitExceeded(
+            f"{label}: an RDF list of more than {max_list_items} items, over the limit",
+            "max_list_items",
+            hint="a plan needs no long lists; raise --max-list-items (MTRR_MAX_LIST_ITEMS) if intended",
+        )
     store = CappedMemory(max_triples)
     graph = Graph(store=store)
     try:

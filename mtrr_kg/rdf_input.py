@@ -10,6 +10,9 @@ expand entities, read without end or grow memory without bound. Each guard refus
   untrusted plan could make the station request any URL, and hang on a server that never answers;
 * :func:`check_xml` refuses DTD entity declarations (``<!ENTITY``): nested entities expand a few
   hundred bytes into gigabytes ("billion laughs"), and external ones name files or URLs to read;
+* :func:`check_turtle_lists` refuses a Turtle collection ``( … )`` longer than ``max_list_items``
+  before parsing: rdflib's Turtle parser reads a whole collection before it makes a triple of it, so
+  the triple cap comes too late (a 5.3 MB list took 25 s to reach it);
 * :class:`CappedMemory` is the parser's store: it refuses the triple past ``max_triples``, so the
   parser stops there and memory stays proportional to the limit.
 """
@@ -17,6 +20,7 @@ expand entities, read without end or grow memory without bound. Each guard refus
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -26,14 +30,42 @@ from rdflib.plugins.stores.memory import Memory
 
 from mtrr_kg.errors import InputError
 
-__all__ = ["CappedMemory", "TooManyTriples", "check_json_ld", "check_xml", "read_capped"]
+__all__ = [
+    "CappedMemory",
+    "TooManyTriples",
+    "check_json_ld",
+    "check_turtle_lists",
+    "check_xml",
+    "read_capped",
+]
 
 #: rdflib format names parsed by the RDF/XML parser (expat, which expands internal entities).
 XML_FORMATS = frozenset({"xml", "pretty-xml", "application/rdf+xml", "trix"})
 #: rdflib format names parsed by the JSON-LD parser (which fetches remote contexts).
 JSON_LD_FORMATS = frozenset({"json-ld", "application/ld+json"})
 
+#: rdflib format names parsed by the Turtle family's parser (collections written ``( … )``).
+TURTLE_FORMATS = frozenset({"turtle", "ttl", "n3", "trig", "text/turtle"})
+
 _CHUNK = 1 << 20
+
+# Turtle tokens, enough to find collections: strings (with a datatype or language), IRIs and
+# comments are single tokens, so a parenthesis inside them is not structure.
+_TURTLE_TOKEN = re.compile(
+    r"""
+      (?P<comment>\#[^\n]*)
+    | (?P<string>(?:'{3}(?:[^'\\]|\\.|'(?!''))*'{3}|"{3}(?:[^"\\]|\\.|"(?!""))*"{3}
+                 |'(?:[^'\\\n]|\\.)*'|"(?:[^"\\\n]|\\.)*")
+                 (?:\^\^(?:<[^>\s]*>|[^\s()\[\];,]+)|@[A-Za-z][A-Za-z0-9-]*)?)
+    | (?P<iri><[^>\s]*>)
+    | (?P<open>\()
+    | (?P<close>\))
+    | (?P<bopen>\[)
+    | (?P<bclose>\])
+    | (?P<word>[^\s()\[\]\#"'<;,]+)
+    """,
+    re.VERBOSE,
+)
 
 
 class TooManyTriples(Exception):
@@ -112,6 +144,33 @@ def check_xml(text: str, label: str) -> None:
             "turn a small file into gigabytes, and external entities read other files or URLs)",
             hint="write the IRIs out in full, or convert the file to Turtle",
         )
+
+
+def check_turtle_lists(text: str, max_items: int) -> int | None:
+    """The size of the first Turtle collection longer than ``max_items`` (None if there is none).
+
+    A lexical scan (linear, stopping at the first long collection): a blank node ``[ … ]`` in a
+    collection is one item; text that is not Turtle is left to the parser.
+    """
+    if "(" not in text:
+        return None
+    stack: list[int] = []  # items so far in each open collection; -1 for an open blank node
+    for match in _TURTLE_TOKEN.finditer(text):
+        kind = match.lastgroup
+        if kind == "comment":
+            continue
+        if kind in ("open", "bopen"):
+            if stack and stack[-1] >= 0:
+                stack[-1] += 1
+            stack.append(0 if kind == "open" else -1)
+        elif kind in ("close", "bclose"):
+            if stack:
+                stack.pop()
+        elif stack and stack[-1] >= 0:
+            stack[-1] += 1
+            if stack[-1] > max_items:
+                return stack[-1]
+    return None
 
 
 class CappedMemory(Memory):

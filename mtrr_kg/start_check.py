@@ -53,7 +53,12 @@ def read_plan_input(source: Graph | str | Path, what: str, limits: Limits) -> Gr
     if isinstance(source, Path):
         label = str(source)
         try:
-            graph = read_rdf(source, max_bytes=limits.max_plan_bytes, max_triples=limits.max_plan_triples)
+            graph = read_rdf(
+                source,
+                max_bytes=limits.max_plan_bytes,
+                max_triples=limits.max_plan_triples,
+                max_list_items=limits.max_list_items,
+            )
         except LimitExceeded:
             raise
         except InputError as exc:
@@ -62,7 +67,13 @@ def read_plan_input(source: Graph | str | Path, what: str, limits: Limits) -> Gr
             raise
     else:
         label = f"{what} text"
-        graph = read_rdf(source, name=label, max_bytes=None, max_triples=limits.max_plan_triples)
+        graph = read_rdf(
+            source,
+            name=label,
+            max_bytes=None,
+            max_triples=limits.max_plan_triples,
+            max_list_items=limits.max_list_items,
+        )
     check_plan_work(graph, label, limits)
     return graph
 

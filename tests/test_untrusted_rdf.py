@@ -7,6 +7,7 @@ measured with ``os.wait4``); the library cases call :func:`mtrr_kg.plan.read_rdf
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import socket
@@ -22,7 +23,7 @@ import pytest
 from mtrr_kg.errors import InputError
 from mtrr_kg.limits import LimitExceeded, Limits, check_plan_work
 from mtrr_kg.plan import read_rdf
-from tests.conftest import EXAMPLES
+from tests.conftest import EXAMPLES, free_port
 
 FLEET = str(EXAMPLES / "fleet.ttl")
 PLAN = (EXAMPLES / "plan-fig4.ttl").read_text()
@@ -54,6 +55,8 @@ class Listener:
             self._held.append(conn)
 
     def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)  # wakes the accept() (a bare close does not)
         self.sock.close()
         for conn in self._held:
             conn.close()
@@ -153,14 +156,13 @@ def test_inline_json_ld_context_is_read(tmp_path: Path) -> None:
     assert len(read_rdf(path)) == 1
 
 
-def test_allowed_remote_context_is_fetched(tmp_path: Path, listener: Listener) -> None:
-    # The option does what it says (the listener sees the request); the read then fails on the
-    # server's silence... so the listener closes at once here: a clean exit 2, never a hang.
-    listener.close()
+def test_allowed_remote_context_is_fetched(tmp_path: Path) -> None:
+    # The option does what it says: the parser fetches (here from a loopback port nobody listens on,
+    # so the fetch fails at once) and the failure is a clean exit 2.
     plan = tmp_path / "plan.jsonld"
-    plan.write_text(f'{{"@context": "http://127.0.0.1:{listener.port}/c", "@id": "https://example.org/x"}}')
+    plan.write_text(f'{{"@context": "http://127.0.0.1:{free_port()}/c", "@id": "https://example.org/x"}}')
     code, _, err, wall, _ = validate(str(plan), "--allow-remote-context")
-    assert_refused(code, err, str(plan), "json-ld syntax error")
+    assert_refused(code, err, str(plan), "json-ld syntax error", "Connection refused")
     assert wall < WALL_S
 
 
@@ -261,26 +263,51 @@ def _list_plan(items: int) -> str:
     return PLAN + "\nm:mission mtrr:note (" + " ".join(str(i) for i in range(items)) + ") .\n"
 
 
-def test_list_heavy_plan_is_refused_within_bounded_memory(tmp_path: Path) -> None:
-    # 300,000 items (2.9 MB; before the fix: 50 s and 2.4 GB in the manager, 4 GB in validate).
+@pytest.mark.parametrize("items", [300_000, 770_000], ids=["2.9MB", "5.3MB"])
+def test_list_heavy_plan_is_refused_within_bounded_time_and_memory(tmp_path: Path, items: int) -> None:
+    # fig4 plus one long list: 2.9 MB made the manager take 50 s and 2.4 GB, 5.3 MB exhausted 4 GB in
+    # validate; with the triple cap alone the 5.3 MB one still took 25 s (the parser reads a whole
+    # collection before it makes a triple), hence the list check before parsing.
     plan = tmp_path / "plan.ttl"
-    plan.write_text(_list_plan(300_000))
+    plan.write_text(_list_plan(items))
+    code, _, err, wall, rss = validate(str(plan), "--fleet", FLEET)
+    assert_refused(code, err, str(plan), "an RDF list of more than 1000 items", "MTRR_MAX_LIST_ITEMS")
+    assert wall < WALL_S and rss < RSS_MB
+
+
+def test_triple_heavy_plan_is_refused_within_bounded_time_and_memory(tmp_path: Path) -> None:
+    plan = tmp_path / "plan.ttl"
+    plan.write_text(PLAN + "".join(f"m:mission mtrr:note{i} {i} .\n" for i in range(200_000)))
     code, _, err, wall, rss = validate(str(plan), "--fleet", FLEET)
     assert_refused(code, err, str(plan), "more than 50000 triples", "MTRR_MAX_PLAN_TRIPLES")
     assert wall < WALL_S and rss < RSS_MB
 
 
-def test_a_list_under_the_triple_limit_but_over_the_list_limit(tmp_path: Path) -> None:
+def test_a_list_over_the_list_limit(tmp_path: Path) -> None:
     plan = tmp_path / "plan.ttl"
-    plan.write_text(_list_plan(5_000))
+    plan.write_text(_list_plan(1_001))
     code, _, err, _, _ = validate(str(plan), "--fleet", FLEET)
-    assert_refused(code, err, str(plan), "an RDF list of 5000 items, over the limit of 1000")
+    assert_refused(code, err, str(plan), "an RDF list of more than 1000 items")
+    plan.write_text(_list_plan(1_000))
+    code, out, err, _, _ = validate(str(plan), "--fleet", FLEET)
+    assert (code, out, err) == (0, "conforms: yes\n", "")
+
+
+def test_turtle_list_scan_ignores_parentheses_in_strings_iris_and_comments() -> None:
+    text = PLAN + (
+        '\nm:mission mtrr:note "( a b c d )" , <https://example.org/(x)> ;  # ( 1 2 3 4\n'
+        '    mtrr:other ( [ mtrr:p 1, 2, 3, 4 ] "x)"^^xsd:string 2 ) .\n'
+    )
+    assert len(read_rdf(text, name="plan", max_list_items=3)) > 0  # the one list has 3 items
+    with pytest.raises(LimitExceeded, match="more than 2 items") as info:
+        read_rdf(text, name="plan", max_list_items=2)
+    assert info.value.limit == "max_list_items"
 
 
 def test_limits_come_from_the_environment(tmp_path: Path) -> None:
     plan = tmp_path / "plan.ttl"
     plan.write_text(_list_plan(5_000))
-    env = {**os.environ, "MTRR_MAX_LIST_ITEMS": "10000"}
+    env = {**os.environ, "MTRR_MAX_LIST_ITEMS": "5000"}
     done = subprocess.run(
         [sys.executable, "-m", "mtrr_kg", "validate", str(plan), "--fleet", FLEET],
         capture_output=True,

@@ -55,7 +55,12 @@ def command(plan: Path, fleet_path: Path | None, output_format: str, allow_remot
     for path in (plan, fleet_path):
         if path is None:
             continue
-        graph = read_rdf(path, max_triples=limits.max_plan_triples, allow_remote_context=allow_remote_context)
+        graph = read_rdf(
+            path,
+            max_triples=limits.max_plan_triples,
+            max_list_items=limits.max_list_items,
+            allow_remote_context=allow_remote_context,
+        )
         check_plan_work(graph, str(path), limits)
         graphs.append(graph)
     plan_graph, fleet_graph = graphs[0], graphs[1] if len(graphs) > 1 else None
