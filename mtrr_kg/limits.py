@@ -102,14 +102,20 @@ class LimitExceeded(InputError):
 
 
 def check_plan_work(graph: Graph, label: str, limits: Limits) -> None:
-    """Refuse a parsed plan (or fleet) whose validation would be too much work: more actions than
-    ``max_plan_actions`` or an RDF list longer than ``max_list_items``. The triple count is bounded
-    earlier, while parsing (:func:`mtrr_kg.plan.read_rdf`). Linear in the graph's size.
+    """Refuse a parsed plan (or fleet, or an edit's actions) whose validation would be too much work:
+    more actions than ``max_plan_actions`` or an RDF list longer than ``max_list_items``. The triple
+    count is bounded earlier, while parsing (:func:`mtrr_kg.plan.read_rdf`). Linear in the graph's
+    size.
 
     Raises:
         LimitExceeded: naming ``label``, the limit and the size found.
     """
-    actions = len(set(graph.objects(None, V.hasAction)))
+    # Actions linked from a plan, and typed actions (an edit's inserted actions have no plan node)
+    actions = len(
+        set(graph.objects(None, V.hasAction))
+        | set(graph.subjects(V.RDF.type, V.HighLevelAction))
+        | set(graph.subjects(V.RDF.type, V.LowLevelAction))
+    )
     if actions > limits.max_plan_actions:
         raise LimitExceeded(
             f"{label}: {actions} actions, over the limit of {limits.max_plan_actions} per plan",
