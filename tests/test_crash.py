@@ -17,12 +17,16 @@ from pathlib import Path
 
 import pytest
 
+from mtrr_kg import protocol
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.operator import OperatorClient
+from mtrr_kg.station import Station
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.transport import InProcessBus
 from mtrr_kg.transport.mqtt import MqttTransport
+from tests.graph_compare import compare_with_crash_free
 from tests.mosquitto import Broker, mosquitto
 from tests.reliability import (
     FLEET,
@@ -133,6 +137,9 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
         finally:
             graph.close()
         recorded = {d.task.task for d in history.dispatches("crash")}
+    # The graph's *content* equals what a crash-free writer makes of the same accepted reports
+    # (issue 14, item 18): not only as many nodes, the same quads, modulo times.
+    missing, extra = compare_with_crash_free(sqlite, data / "graph", FLEET, tmp_path / "crash-free")
     received = {t for codename in sim.fleet.vehicles for t in sim.fleet.tasks_received(codename)}
     # Window (1) of docs/operations.md: recorded as dispatched, never delivered (a stall, not a skip).
     undelivered = len(recorded - received)
@@ -161,6 +168,29 @@ def test_sigkill_under_load_loses_nothing_and_dispatches_each_task_once(
     figure("crash.tasks_resent_after_restart", repeats)
     figure("crash.tasks_recorded_but_undelivered", undelivered)
     print(f"[reliability] crash: {rate:.0f} msgs/s sent by the simulator; serve log tail:\n{serve.tail(5)}")
+    figure("crash.graph_quads_differing", len(missing) + len(extra))
+    check_graph_content(missing, extra)
+
+
+def check_graph_content(missing: set[str], extra: set[str]) -> None:
+    """Fail on any difference between the crashed graph and a crash-free one; the one known defect
+    (issue 14 item 3, owned by hardening-a: the replay after a kill -9 runs before the fleet registry
+    is loaded, so replayed vectors are mtrr:reportedBy a minted .../id/vehicle/CODENAME instead of the
+    fleet IRI, which also gets a currentState pointer) is an expected failure until its fix is
+    merged, and only when it is all that differs."""
+    if not missing and not extra:
+        return
+    minted = {q for q in extra if "<https://w3id.org/mtrr/id/vehicle/" in q}  # the minted vehicle's links
+    relinked = {q for q in missing if "#reportedBy> " in q or "#currentState> " in q}  # the fleet IRI's
+    if extra == minted and missing <= relinked:
+        pytest.xfail(
+            f"issue 14 item 3: {len(minted)} quads name a minted vehicle IRI (reportedBy, currentState)"
+        )
+    raise AssertionError(
+        f"the graph differs from a crash-free run: {len(missing)} quads missing, e.g. "
+        f"{sorted(missing - relinked or missing)[:3]}; {len(extra)} extra, e.g. "
+        f"{sorted(extra - minted or extra)[:3]}"
+    )
 
 
 def test_station_takes_a_resumed_sessions_backlog_with_the_serve_settings(
@@ -191,3 +221,31 @@ def test_station_takes_a_resumed_sessions_backlog_with_the_serve_settings(
 def test_wait_until_reports_what_it_waited_for() -> None:
     with pytest.raises(AssertionError, match="the sky"):
         wait_until(lambda: False, 0.05, "the sky")
+
+
+def test_graph_comparison_is_empty_without_crashes_and_sees_a_lost_quad(tmp_path: Path) -> None:
+    # The comparator of the crash test: a clean run equals its crash-free reference; a quad the
+    # graph lost (as a kill -9 before a replay would leave it) is reported missing.
+    data = tmp_path / "data"
+    bus = InProcessBus()
+    station = Station.open(bus, data=data, threaded_writer=False)
+    try:
+        assert station.manager.start_mission(plan_text("clean"), FLEET.read_text()).accepted
+        for n in range(5):
+            vector = {"vehicle": "NTNU", "time": f"2026-12-12T10:00:0{n}Z", "lat": 63.44,
+                      "lon": 10.35, "depth": 5.0, "altitude": 20.0, "speed": 1.5, "heading": 90.0,
+                      "msg_id": f"v{n}"}  # fmt: skip
+            bus.publish(protocol.state_topic("NTNU"), vector, qos=0)
+        bus.pump()
+    finally:
+        station.close()
+    sqlite = data / "history.sqlite"
+    assert compare_with_crash_free(sqlite, data / "graph", FLEET, tmp_path / "ref1") == (set(), set())
+    graph = open_graph_store(f"oxigraph:{data / 'graph'}")
+    try:
+        graph.update("DELETE WHERE { GRAPH ?g { ?sv <https://w3id.org/mtrr#reportedBy> ?v } }")
+        graph.flush()
+    finally:
+        graph.close()
+    missing, extra = compare_with_crash_free(sqlite, data / "graph", FLEET, tmp_path / "ref2")
+    assert len(missing) == 5 and not extra
