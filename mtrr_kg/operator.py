@@ -22,8 +22,8 @@ from typing import Any
 from mtrr_kg import protocol
 from mtrr_kg.errors import MessageError, MtrrError, TransportError
 from mtrr_kg.manager import MissionManager, Mode, StartResult
-from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import CommandRejected, OperatorCommand, Reply
+from mtrr_kg.start_check import read_plan_input
 from mtrr_kg.transport.base import Subscription, Transport
 
 log = logging.getLogger(__name__)
@@ -251,7 +251,8 @@ class CommandChannel:
         text = c.args.get("fleet")
         if not isinstance(text, str):
             raise MessageError("operator command 'fleet_load': field 'fleet' (Turtle text) is required")
-        vehicles = self.manager.load_fleet(read_rdf(text, name="fleet text"))
+        # Within the manager's limits, like a start's fleet (bytes, triples, lists)
+        vehicles = self.manager.load_fleet(read_plan_input(text, "fleet", self.manager.limits))
         return {"loaded": sorted(v.codename for v in vehicles.values())}
 
     def _fleet_remove(self, c: OperatorCommand) -> Mapping[str, Any]:

@@ -104,6 +104,7 @@ def command(request_id: str, name: str, **args: object) -> bytes:
     return json.dumps(protocol.command_message(request_id, name, **args)).encode()
 
 
+@pytest.mark.real
 def test_the_acl_lets_only_the_manager_control_vehicles_and_only_operators_command(
     rig: Rig, caplog: pytest.LogCaptureFixture
 ) -> None:

@@ -100,6 +100,7 @@ def gate(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[threading.Event, thr
     release.set()
 
 
+@pytest.mark.real
 def test_state_vectors_are_stored_while_a_start_is_checked(
     rig: Rig, gate: tuple[threading.Event, threading.Event]
 ) -> None:
@@ -124,6 +125,7 @@ def test_state_vectors_are_stored_while_a_start_is_checked(
     assert [m["mission"] for m in status[0].result["missions"]] == ["while-checked"]
 
 
+@pytest.mark.real
 def test_a_full_queue_is_refused_at_once(rig: Rig, gate: tuple[threading.Event, threading.Event]) -> None:
     entered, release = gate
     channel = rig.station.channel
@@ -142,6 +144,7 @@ def test_a_full_queue_is_refused_at_once(rig: Rig, gate: tuple[threading.Event, 
     assert queued and queued[0].ok
 
 
+@pytest.mark.real
 def test_without_background_a_command_is_replied_before_on_command_returns(rig: Rig) -> None:
     # The library default (tests, in-process runs): no worker, the reply is published synchronously;
     # on the legacy shared topic the operator is "anonymous", on an operator's topic its name.

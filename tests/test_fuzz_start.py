@@ -210,6 +210,7 @@ def test_plans_that_pass_validation_start_and_survive_a_restart(case: tuple[str,
     STARTED.append(mission_id)
 
 
+@pytest.mark.slow
 def test_figures() -> None:
     # Recorded for `make reliability` (how many fuzzed plans were started and restarted).
     figure("fuzz.started_and_restarted", len(STARTED))
