@@ -1,4 +1,5 @@
-"""The operator command channel: ``mtrr/operator/commands`` in, ``mtrr/operator/replies/{id}`` out.
+"""The operator command channel: ``mtrr/operator/{name}/commands`` (and the legacy shared
+``mtrr/operator/commands``) in, ``mtrr/operator/replies/{id}`` out.
 
 :class:`CommandChannel` is the manager side: it turns each command into one manager call and replies
 with the result or the error; it never raises into the transport. :class:`OperatorClient` is the
@@ -14,13 +15,15 @@ import os
 import threading
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 from mtrr_kg import protocol
 from mtrr_kg.errors import InputError, MessageError, MtrrError, TransportError, UnknownName
 from mtrr_kg.manager import MissionManager, Mode, StartResult
-from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import CommandRejected, OperatorCommand, Reply
+from mtrr_kg.start_check import read_plan_input
 from mtrr_kg.transport.base import Subscription, Transport
 
 log = logging.getLogger(__name__)
@@ -42,12 +45,30 @@ class CommandChannel:
     A start that waits for vehicles to answer a state request, and ``fleet_status`` with
     ``refresh``, are replied to later, when the manager decides them (on an answer or on its tick):
     the channel never blocks the transport's thread.
+
+    With ``background`` (``mtrr serve``), commands run one at a time, in arrival order, on a worker
+    thread of their own: the transport's thread only parses a command and queues it, so reports and
+    MQTT keepalives go on while a large start is read and validated (issue 14, item 6). At most
+    ``max_queued`` commands wait; beyond, a command is refused at once ("busy"). Without it (tests,
+    in-process runs) a command runs on the caller's thread and is replied to before it returns.
     """
 
-    def __init__(self, manager: MissionManager, transport: Transport) -> None:
+    def __init__(
+        self,
+        manager: MissionManager,
+        transport: Transport,
+        *,
+        background: bool = False,
+        max_queued: int = 16,
+    ) -> None:
         self.manager = manager
         self.transport = transport
-        self._sub: Subscription | None = None
+        self.background = background
+        self.max_queued = max_queued
+        self._executor: ThreadPoolExecutor | None = None
+        self._queued = 0
+        self._queue_lock = threading.Lock()
+        self._subs: list[Subscription] = []
         self._handlers: dict[str, Callable[[OperatorCommand], Mapping[str, Any]]] = {
             "start": self._start,
             "abort": self._abort,
@@ -65,57 +86,128 @@ class CommandChannel:
         }
 
     def attach(self) -> None:
-        if self._sub is None:
-            self._sub = self.transport.subscribe(protocol.COMMANDS, self.on_command, qos=1)
+        if self.background and self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mtrr-commands")
+        if not self._subs:
+            self._subs = [
+                self.transport.subscribe(topic, self.on_command, qos=1)
+                for topic in (protocol.COMMANDS, protocol.OPERATOR_COMMANDS)
+            ]
 
     def detach(self, *, keep_session: bool = False) -> None:
-        """Stop serving commands; ``keep_session`` leaves the broker subscription in place (shutdown)."""
-        if self._sub is not None:
-            self.transport.unsubscribe(self._sub, keep_session=keep_session)
-            self._sub = None
+        """Stop taking commands; ``keep_session`` leaves the broker subscriptions in place (shutdown).
+        A command already queued or running is finished (and replied to)."""
+        for sub in self._subs:
+            self.transport.unsubscribe(sub, keep_session=keep_session)
+        self._subs = []
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
 
     def on_command(self, topic: str, payload: bytes) -> None:
-        """Transport handler; replies to every command that names a request id, never raises."""
+        """Transport handler; replies to every command that names a request id, never raises.
+
+        The command's :attr:`~mtrr_kg.protocol.OperatorCommand.operator` is taken from ``topic``
+        (``mtrr/operator/{name}/commands``; ``anonymous`` on the legacy shared topic), logged with
+        the command and given back in the reply. A name that is a registered vehicle's codename is
+        refused: the broker ACL's ``%u`` pattern lets every account write its own operator topic,
+        and a vehicle's account must not command."""
         try:
-            command = protocol.parse_command(payload)
-        except CommandRejected as exc:
-            log.warning("refused operator command: %s", exc)
-            if exc.request_id is not None:
-                self._reply(exc.request_id, False, exc.message, {})
-            return
+            operator = protocol.operator_of(topic)
         except MessageError as exc:
             log.warning("refused operator command: %s", exc)
             return
-        if self._deferred(command):
+        try:
+            command = replace(protocol.parse_command(payload), operator=operator)
+        except CommandRejected as exc:
+            log.warning("refused operator command from %s: %s", operator, exc)
+            if exc.request_id is not None:
+                self._reply(exc.request_id, False, exc.message, {}, operator)
             return
-        self._reply(command.request_id, *self.execute(command))
+        except MessageError as exc:
+            log.warning("refused operator command from %s: %s", operator, exc)
+            return
+        if operator in self.manager.codename_iris:
+            log.warning("refused operator command %s: %r is a vehicle's codename", command.command, operator)
+            self._reply(
+                command.request_id,
+                False,
+                f"operator {operator!r} is the codename of a vehicle: vehicles cannot send operator commands",
+                {},
+                operator,
+            )
+            return
+        log.info("operator command %s (request %s) from %s", command.command, command.request_id, operator)
+        executor = self._executor
+        if executor is None:
+            self._run(command)
+            return
+        with self._queue_lock:
+            busy = self._queued >= self.max_queued
+            if not busy:
+                self._queued += 1
+        if busy:
+            log.warning("refused operator command %s: %d already queued", command.command, self.max_queued)
+            self._reply(
+                command.request_id,
+                False,
+                f"the manager is busy: {self.max_queued} operator commands are already waiting; try again",
+                {},
+                command.operator,
+            )
+            return
+        try:
+            executor.submit(self._run_queued, command)
+        except RuntimeError:  # shut down meanwhile (detach): the manager is stopping
+            with self._queue_lock:
+                self._queued -= 1
+            self._reply(command.request_id, False, "the manager is stopping", {}, command.operator)
+
+    def _run_queued(self, command: OperatorCommand) -> None:
+        try:
+            self._run(command)
+        finally:
+            with self._queue_lock:
+                self._queued -= 1
+
+    def _run(self, command: OperatorCommand) -> None:
+        """Execute one parsed command and reply (now, or later for a deferred one); never raises."""
+        try:
+            if self._deferred(command):
+                return
+            self._reply(command.request_id, *self.execute(command), command.operator)
+        except Exception:  # a failed reply (transport closed) must not kill the worker
+            log.exception("operator command %s: no reply could be sent", command.command)
 
     def _deferred(self, command: OperatorCommand) -> bool:
         """Run a command whose reply may come later (a start, a refreshed fleet status); True when
         it was handled here (replied now, or to be replied by the manager's callback)."""
-        rid = command.request_id
+        rid, who = command.request_id, command.operator
         try:
             if command.command == "start":
                 plan, fleet, mode = _start_args(command, self.manager.mode)
                 result = self.manager.start_mission(
-                    plan, fleet, mode=mode, on_done=lambda r: self._reply(rid, *_outcome(_start_result(r)))
+                    plan,
+                    fleet,
+                    mode=mode,
+                    on_done=lambda r: self._reply(rid, *_outcome(_start_result(r)), who),
                 )
                 if not result.pending:
-                    self._reply(rid, *_outcome(_start_result(result)))
+                    self._reply(rid, *_outcome(_start_result(result)), who)
                 return True
             if command.command == "fleet_status" and command.args.get("refresh") is True:
                 rows = self.manager.fleet_status(
-                    refresh=True, on_done=lambda rows: self._reply(rid, True, None, {"vehicles": rows})
+                    refresh=True, on_done=lambda rows: self._reply(rid, True, None, {"vehicles": rows}, who)
                 )
                 if rows is not None:
-                    self._reply(rid, True, None, {"vehicles": rows})
+                    self._reply(rid, True, None, {"vehicles": rows}, who)
                 return True
         except MtrrError as exc:
-            self._reply(rid, False, str(exc), error_result(exc))
+            self._reply(rid, False, str(exc), error_result(exc), who)
             return True
         except Exception as exc:  # the channel must outlive any bug in one command
             log.exception("operator command %s failed", command.command)
-            self._reply(rid, False, f"internal error: {exc}", {})
+            self._reply(rid, False, f"internal error: {exc}", {}, who)
             return True
         return False
 
@@ -137,9 +229,18 @@ class CommandChannel:
             return False, f"internal error: {exc}", {}
         return _outcome(result)
 
-    def _reply(self, request_id: str, ok: bool, error: str | None, result: Mapping[str, Any]) -> None:
+    def _reply(
+        self,
+        request_id: str,
+        ok: bool,
+        error: str | None,
+        result: Mapping[str, Any],
+        operator: str | None = None,
+    ) -> None:
         self.transport.publish(
-            protocol.reply_topic(request_id), protocol.reply_message(request_id, ok, error, result), qos=1
+            protocol.reply_topic(request_id),
+            protocol.reply_message(request_id, ok, error, result, operator),
+            qos=1,
         )
 
     def _start(self, c: OperatorCommand) -> Mapping[str, Any]:
@@ -151,7 +252,8 @@ class CommandChannel:
         text = c.args.get("fleet")
         if not isinstance(text, str):
             raise MessageError("operator command 'fleet_load': field 'fleet' (Turtle text) is required")
-        vehicles = self.manager.load_fleet(read_rdf(text, name="fleet text"))
+        # Within the manager's limits, like a start's fleet (bytes, triples, lists)
+        vehicles = self.manager.load_fleet(read_plan_input(text, "fleet", self.manager.limits))
         return {"loaded": sorted(v.codename for v in vehicles.values())}
 
     def _fleet_remove(self, c: OperatorCommand) -> Mapping[str, Any]:
@@ -256,9 +358,12 @@ def _need_mission(c: OperatorCommand) -> str:
 class OperatorClient:
     """Sends operator commands and waits for replies (for transports that deliver on their own thread)."""
 
-    def __init__(self, transport: Transport, *, timeout: float = 10.0) -> None:
+    def __init__(self, transport: Transport, *, timeout: float = 10.0, operator: str | None = None) -> None:
+        """``operator``: send on ``mtrr/operator/{operator}/commands`` (the broker user name, for an
+        ACL that proves identity); None: the legacy shared topic (the manager sees ``anonymous``)."""
         self.transport = transport
         self.timeout = timeout
+        self.topic = protocol.COMMANDS if operator is None else protocol.operator_commands_topic(operator)
 
     def request(self, command: str, mission: str | None = None, **args: Any) -> Reply:
         """Send ``command`` and return the manager's reply; TransportError when none comes in time."""
@@ -277,7 +382,7 @@ class OperatorClient:
         sub = self.transport.subscribe(protocol.reply_topic(request_id), on_reply, qos=1)
         try:
             self.transport.publish(
-                protocol.COMMANDS, protocol.command_message(request_id, command, mission, **args), qos=1
+                self.topic, protocol.command_message(request_id, command, mission, **args), qos=1
             )
             if not done.wait(self.timeout):
                 raise TransportError(

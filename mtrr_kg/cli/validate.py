@@ -7,6 +7,9 @@ vehicles it assigns: one message, not one problem per action).
 
 ``--registry`` validates against the fleet registry of a running ``mtrr serve`` instead of a file:
 the descriptions are fetched over the broker (``fleet_list``, then ``fleet_show`` per vehicle).
+Each input is also held to the limits (bytes, triples, actions, list length: ``MTRR_MAX_*``,
+docs/operations.md), and refused when it asks for what reading a plan never does (a JSON-LD remote
+context, an RDF/XML entity).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from rdflib import Graph
 from mtrr_kg.cli.common import EXIT_FAILED, EXIT_INPUT, EXIT_OK, fail, handle_errors, reply_exit_code
 from mtrr_kg.cli.options import broker_options
 from mtrr_kg.cli.output import format_option
+from mtrr_kg.limits import Limits, check_plan_work
 from mtrr_kg.plan import read_rdf, undescribed_vehicles
 from mtrr_kg.validation import Problem, ValidationReport, validate_plan
 
@@ -100,6 +104,12 @@ def _csv(report: ValidationReport) -> str:
     "turtle",
     help="table: one line per problem; json or csv: the problems; turtle: the SHACL validation report.",
 )
+@click.option(
+    "--allow-remote-context",
+    is_flag=True,
+    help="Let a JSON-LD input fetch its remote @context (refused otherwise: reading a plan never "
+    "reaches the network). Only for files you trust.",
+)
 @handle_errors
 def command(
     plan: Path,
@@ -109,18 +119,31 @@ def command(
     username: str | None,
     timeout: float,
     output_format: str,
+    allow_remote_context: bool,
 ) -> None:
     """Validate a mission PLAN against the shapes, the ontology and a fleet.
 
     Exit status: 0 conforms, 1 does not conform, 2 an input could not be read (or no fleet
-    description: give --fleet).
+    description: give --fleet), or is over a limit.
     """
     # Paths are checked by read_rdf rather than by click, so that a missing file gets the same
     # one-line message and exit code 2 as every other unreadable input.
-    plan_graph = read_rdf(plan)
     if registry and fleet_path is not None:
         raise click.UsageError("--fleet and --registry exclude each other")
-    fleet_graph = read_rdf(fleet_path) if fleet_path is not None else None
+    limits = Limits.from_env()
+    graphs = []
+    for path in (plan, fleet_path):
+        if path is None:
+            continue
+        graph = read_rdf(
+            path,
+            max_triples=limits.max_plan_triples,
+            max_list_items=limits.max_list_items,
+            allow_remote_context=allow_remote_context,
+        )
+        check_plan_work(graph, str(path), limits)
+        graphs.append(graph)
+    plan_graph, fleet_graph = graphs[0], graphs[1] if len(graphs) > 1 else None
     if registry:
         fleet_graph = registry_fleet(broker, username, timeout)
     if fleet_graph is None:
