@@ -98,6 +98,7 @@ def test_a_nan_plan_is_refused_by_a_start_and_nothing_is_recorded(rig: Rig) -> N
 def _bypass_validation(monkeypatch: pytest.MonkeyPatch) -> None:
     """Let a plan the shapes refuse through (as an older mtrr-kg did), to reach the later failure."""
     import mtrr_kg.manager as manager_module
+    import mtrr_kg.start_check as start_check_module
 
     real = manager_module.validate_plan
 
@@ -107,7 +108,9 @@ def _bypass_validation(monkeypatch: pytest.MonkeyPatch) -> None:
         object.__setattr__(report, "conforms", True)
         return report
 
+    # Both the check before the lock (start_check) and the one under it (manager) are bypassed.
     monkeypatch.setattr(manager_module, "validate_plan", conforming)
+    monkeypatch.setattr(start_check_module, "validate_plan", conforming)
 
 
 def test_a_start_whose_dispatch_fails_is_marked_failed_and_releases_its_vehicles(

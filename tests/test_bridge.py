@@ -329,25 +329,27 @@ def test_the_cli_refuses_bad_options_with_one_line_and_no_traceback(tmp_path: Pa
 
     from mtrr_kg.cli import main
 
+    # Bad options and unusable links are input errors: exit 2 (docs/cli.md).
+
     runner = CliRunner()
     out = runner.invoke(main, ["bridge", "mavlink", "--codename", "BOAT"])
-    assert out.exit_code == 1 and "mtrr: error: --codename and --connect are needed" in out.output
+    assert out.exit_code == 2 and "mtrr: error: --codename and --connect are needed" in out.output
     bad = tmp_path / "b.toml"
     bad.write_text("[[vehicle]]\n")
     out = runner.invoke(main, ["bridge", "mavlink", "--config", str(bad)])
-    assert out.exit_code == 1 and "vehicle #1: codename: missing" in out.output
+    assert out.exit_code == 2 and "vehicle #1: codename: missing" in out.output
     assert "Traceback" not in out.output
     for url, why in (
         ("udpin:127.0.0.1:99999", "port must be 0-65535"),
         ("/dev/ttyNOPE", "could not open port"),
     ):
         out = runner.invoke(main, ["bridge", "mavlink", "--codename", "B", "--connect", url])
-        assert out.exit_code == 1 and f"MAVLink link '{url}': cannot open" in out.output and why in out.output
+        assert out.exit_code == 2 and f"MAVLink link '{url}': cannot open" in out.output and why in out.output
         assert "Traceback" not in out.output
     out = runner.invoke(main, ["sim", "--fleet", str(FLEET_MIXED), "--mavlink", "NOPE=udpout:127.0.0.1:1"])
-    assert out.exit_code == 1 and "no vehicle with codename 'NOPE'" in out.output
+    assert out.exit_code == 2 and "no vehicle with codename 'NOPE'" in out.output
     out = runner.invoke(main, ["sim", "--fleet", str(FLEET_MIXED), "--mavlink-reject-upload", "x:NO_SPACE"])
-    assert out.exit_code == 1 and "expected N[:RESULT]" in out.output
+    assert out.exit_code == 2 and "expected N[:RESULT]" in out.output
 
 
 def test_reject_upload_options_name_mission_results() -> None:

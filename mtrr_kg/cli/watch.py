@@ -14,6 +14,7 @@ import click
 from mtrr_kg import protocol
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options
+from mtrr_kg.cli.output import format_option
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import MessageError
 from mtrr_kg.model import Notification
@@ -23,13 +24,10 @@ from mtrr_kg.notifications import one_line
 @click.command("watch")
 @broker_options
 @click.option("--mission", help="Only the notifications about this mission.")
-@click.option(
-    "--format",
-    "output_format",
-    type=click.Choice(["text", "json"]),
-    default="text",
-    show_default=True,
-    help="text: one readable line per notification; json: one JSON object per line (JSON Lines).",
+@format_option(
+    "table",
+    "json",
+    help="table: one readable line per notification; json: one JSON object per line (JSON Lines).",
 )
 @click.option("--count", type=click.IntRange(min=1), default=None, help="Stop after this many lines.")
 @click.option(
