@@ -277,6 +277,9 @@ class MissionManager:
         self._lock = threading.RLock()
         self.ledger = TimingLedger()
         self._observers: list[Callable[[Notification], None]] = []
+        #: Faces fed without polling (the console): committed state vectors, changed task states.
+        self._vector_observers: list[Callable[[list[StateVector]], None]] = []
+        self._task_observers: list[Callable[[str], None]] = []
         #: When True, a store failure inside a transport handler propagates to the transport, so an
         #: MQTT message is left unacknowledged and redelivered (``mtrr serve``); otherwise it is logged.
         self.propagate_store_errors = False
@@ -320,6 +323,26 @@ class MissionManager:
     def observe(self, callback: Callable[[Notification], None]) -> None:
         """Call ``callback`` with every notification sent to the operator (displays, tests)."""
         self._observers.append(callback)
+
+    def observe_vectors(self, callback: Callable[[list[StateVector]], None]) -> None:
+        """Call ``callback`` with each group of state vectors once committed to history (under the
+        manager's lock, on the intake's thread: it must be quick and must not raise)."""
+        self._vector_observers.append(callback)
+
+    def observe_tasks(self, callback: Callable[[str], None]) -> None:
+        """Call ``callback(mission_id)`` after task states of that mission changed in memory (a task
+        report taken, a task dispatched), under the manager's lock; read the mission through
+        :meth:`inspect`. Other changes (start, abort, pause, plan changes) come as notifications."""
+        self._task_observers.append(callback)
+
+    def inspect(self, fn: Callable[[MissionManager], Any]) -> Any:
+        """Run ``fn(self)`` under the manager's lock: a consistent read of the missions in memory."""
+        with self._lock:
+            return fn(self)
+
+    def _tell_tasks(self, mission_id: str) -> None:
+        for cb in self._task_observers:
+            cb(mission_id)
 
     def close(self) -> None:
         """Persist timings and flush the graph writer (shutdown)."""
@@ -885,6 +908,8 @@ class MissionManager:
                 qos=1,
                 on_sent=functools.partial(self._record_dispatch, rt.mission_id, vv.vehicle.iri, tasks),
             )
+        if any(first.values()):
+            self._tell_tasks(rt.mission_id)
         return first
 
     def _record_dispatch(self, mission_id: str, vehicle_iri: str, tasks: list[Task]) -> None:
@@ -1024,6 +1049,7 @@ class MissionManager:
             # The last report of a mission also pays for its end (final flush, rules): kept apart so
             # it does not pass for the report's own "other".
             watch.lap("mission_end")
+        self._tell_tasks(rt.mission_id)
         self.ledger.add(rt.mission_id, "task_report", watch.finish())
         return "accepted"
 
@@ -1072,6 +1098,8 @@ class MissionManager:
         # a separate ontology call): nothing is spent on it here; the plume rules read it later.
         watch.lap("salinity")
         laps = watch.finish()
+        for observer in self._vector_observers:  # after the laps: the console's cost is not intake's
+            observer([v for v, _ in batch])
         per_mission: dict[str | None, int] = {}
         for _, mission_id in batch:
             per_mission[mission_id] = per_mission.get(mission_id, 0) + 1

@@ -27,6 +27,11 @@ log = logging.getLogger(__name__)
 
 _request_ids = itertools.count(1)
 
+#: ``answer(ok, error, result)``: how a command's outcome is delivered (an MQTT reply, an HTTP answer).
+Answer = Callable[[bool, "str | None", Mapping[str, Any]], None]
+#: ``hook(command, via, operator, ok, error, result)``, see :meth:`CommandChannel.audit`.
+AuditHook = Callable[[OperatorCommand, str, "str | None", bool, "str | None", Mapping[str, Any]], None]
+
 
 class CommandChannel:
     """Serves operator commands for one manager.
@@ -48,6 +53,7 @@ class CommandChannel:
         self.manager = manager
         self.transport = transport
         self._sub: Subscription | None = None
+        self._audit: list[AuditHook] = []
         self._handlers: dict[str, Callable[[OperatorCommand], Mapping[str, Any]]] = {
             "start": self._start,
             "abort": self._abort,
@@ -85,36 +91,64 @@ class CommandChannel:
         except MessageError as exc:
             log.warning("refused operator command: %s", exc)
             return
-        if self._deferred(command):
-            return
-        self._reply(command.request_id, *self.execute(command))
+        rid = command.request_id
+        self.run(command, lambda ok, error, result: self._reply(rid, ok, error, result))
 
-    def _deferred(self, command: OperatorCommand) -> bool:
+    def audit(self, hook: AuditHook) -> None:
+        """Call ``hook(command, via, operator, ok, error, result)`` with the outcome of every command
+        this channel runs, before it is answered (mtrr_kg/audit.py records them)."""
+        self._audit.append(hook)
+
+    def run(
+        self,
+        command: OperatorCommand,
+        answer: Answer,
+        *,
+        via: str = "mqtt",
+        operator: str | None = None,
+    ) -> None:
+        """Run one command and call ``answer(ok, error, result)`` exactly once: at once, or later for
+        a start that waits for vehicles (or a refreshed fleet status). ``operator`` names who sent it
+        (the console's token name; else the command's own ``operator``, else anonymous); every outcome
+        goes to the audit hooks first. Never raises."""
+        who = operator or getattr(command, "operator", None)
+
+        def done(ok: bool, error: str | None, result: Mapping[str, Any]) -> None:
+            for hook in self._audit:
+                try:
+                    hook(command, via, who, ok, error, result)
+                except Exception:  # an audit failure is logged, never a lost answer
+                    log.exception("audit of operator command %s failed", command.command)
+            answer(ok, error, result)
+
+        if not self._deferred(command, done):
+            done(*self.execute(command))
+
+    def _deferred(self, command: OperatorCommand, reply: Answer) -> bool:
         """Run a command whose reply may come later (a start, a refreshed fleet status); True when
         it was handled here (replied now, or to be replied by the manager's callback)."""
-        rid = command.request_id
         try:
             if command.command == "start":
                 plan, fleet, mode = _start_args(command, self.manager.mode)
                 result = self.manager.start_mission(
-                    plan, fleet, mode=mode, on_done=lambda r: self._reply(rid, *_outcome(_start_result(r)))
+                    plan, fleet, mode=mode, on_done=lambda r: reply(*_outcome(_start_result(r)))
                 )
                 if not result.pending:
-                    self._reply(rid, *_outcome(_start_result(result)))
+                    reply(*_outcome(_start_result(result)))
                 return True
             if command.command == "fleet_status" and command.args.get("refresh") is True:
                 rows = self.manager.fleet_status(
-                    refresh=True, on_done=lambda rows: self._reply(rid, True, None, {"vehicles": rows})
+                    refresh=True, on_done=lambda rows: reply(True, None, {"vehicles": rows})
                 )
                 if rows is not None:
-                    self._reply(rid, True, None, {"vehicles": rows})
+                    reply(True, None, {"vehicles": rows})
                 return True
         except MtrrError as exc:
-            self._reply(rid, False, str(exc), {})
+            reply(False, str(exc), {})
             return True
         except Exception as exc:  # the channel must outlive any bug in one command
             log.exception("operator command %s failed", command.command)
-            self._reply(rid, False, f"internal error: {exc}", {})
+            reply(False, f"internal error: {exc}", {})
             return True
         return False
 
@@ -203,6 +237,10 @@ def _start_result(result: StartResult) -> dict[str, Any]:
         "pending": list(result.pending),
         "mission": result.mission_id,
         "explanation": result.explain(),
+        # The SHACL report in the words of `mtrr validate` (the console shows it on a refusal).
+        "validation": result.report.text()
+        if result.report is not None and not result.report.conforms
+        else None,
         "reasons": list(result.reasons),
         "first_tasks": dict(result.first_tasks),
         "dropped": list(result.dropped),

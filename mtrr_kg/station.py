@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mtrr_kg import config
+from mtrr_kg.audit import AuditLog, channel_hook
 from mtrr_kg.manager import Adaptation, MissionManager, Mode
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.registry import AvailabilityPolicy
@@ -34,6 +35,8 @@ class Station:
     channel: CommandChannel
     transport: Transport
     restored: list[str]
+    #: The audit of operator commands (mtrr_kg/audit.py), fed by the channel and the console.
+    audit: AuditLog
 
     @classmethod
     def open(
@@ -84,11 +87,15 @@ class Station:
         restored = manager.restore()
         manager.attach()
         channel = CommandChannel(manager, transport)
+        audit = AuditLog(
+            history, graph, mission_iri=lambda m: rt.mission.iri if (rt := manager.missions.get(m)) else None
+        )
+        channel.audit(channel_hook(audit))
         channel.attach()
         if threaded_writer:
             writer.start()
         log.info("station open: graph %s, history %s, restored %s", g_url, h_url, restored or "nothing")
-        return cls(graph, history, writer, manager, channel, transport, restored)
+        return cls(graph, history, writer, manager, channel, transport, restored, audit)
 
     def close(self) -> None:
         """Stop intake, flush timings and the graph writer, close the stores."""

@@ -245,3 +245,10 @@ adaptationPolicy = MTRR.adaptationPolicy
 reason = MTRR.reason
 ManagerAgent = MTRR.Manager
 OperatorAgent = MTRR.Operator
+
+# --- Added with the operator console (issue 19): the audit of operator commands. Append-only block. ---
+OperatorCommand = MTRR.OperatorCommand
+commandName = MTRR.commandName
+commandVia = MTRR.commandVia
+commandSucceeded = MTRR.commandSucceeded
+commandResult = MTRR.commandResult

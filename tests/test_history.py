@@ -386,15 +386,15 @@ def test_an_older_schema_is_upgraded_to_head_and_reopening_is_idempotent(db_url:
         assert conn.execute(sa.text("SELECT version_num FROM alembic_version")).scalars().all() == ["0001"]
         assert "graph_journal" not in sa.inspect(conn).get_table_names()
     with History(db_url) as h:
-        assert h.revision() == "0003"
+        assert h.revision() == "0005"
         rec = h.mission("old")
         assert rec is not None and rec.created == T0
         h.set_mission_state("old", MissionState.COMPLETED, T0)
         assert [e.kind for e in h.journal_after(0, 10)] == ["mission"]
     with History(db_url) as h:
-        assert h.revision() == "0003" and h.count("graph_journal") == 1
+        assert h.revision() == "0005" and h.count("graph_journal") == 1
     with engine.connect() as conn:
-        assert conn.execute(sa.text("SELECT version_num FROM alembic_version")).scalars().all() == ["0003"]
+        assert conn.execute(sa.text("SELECT version_num FROM alembic_version")).scalars().all() == ["0005"]
     engine.dispose()
 
 

@@ -32,6 +32,9 @@ def test_wheel_contains_the_model_and_the_queries(wheel: Path) -> None:
     assert any(n.startswith("mtrr_kg/resources/shapes/") and n.endswith(".ttl") for n in names)
     assert "mtrr_kg/resources/queries/dispatch/vehicle-plans.rq" in names
     assert "mtrr_kg/resources/examples/fleet.ttl" in names
+    # The operator console's page and scripts (Leaflet itself comes from the xstatic-leaflet package).
+    for name in ("console.html", "console.js", "console.css"):
+        assert f"mtrr_kg/web/static/{name}" in names
 
 
 def test_installed_wheel_validates_from_another_directory(wheel: Path, tmp_path: Path) -> None:

@@ -119,7 +119,10 @@ class WebServer:
         self._sock.listen(128)
         self.host = host
         self.port: int = self._sock.getsockname()[1]
-        config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on")
+        # Open push streams (the console's) never end by themselves: at stop they get 1 s, then are cut.
+        config = uvicorn.Config(
+            app, log_level="warning", access_log=False, lifespan="on", timeout_graceful_shutdown=1
+        )
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._run, name="mtrr-http", daemon=True)
 

@@ -131,6 +131,11 @@ class HistoryBatch:
         self._journal_locked = False
         self.journaled = 0  #: journal entries appended in this batch
 
+    @property
+    def connection(self) -> Connection:
+        """The batch's connection, for a module that keeps its own table (mtrr_kg/audit.py)."""
+        return self._c
+
     # --- the journal ---
     def _journal(self, kind: str, mission_id: str | None, payloads: Sequence[list[Any]]) -> None:
         if payloads:
