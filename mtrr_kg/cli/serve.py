@@ -161,6 +161,15 @@ def setup_logging(fmt: str, level: str) -> None:
     default=None,
     help="File of NAME:TOKEN lines: the operators allowed to command over HTTP (else MTRR_OPERATOR_TOKENS).",
 )
+@click.option(
+    "--tiles",
+    default=None,
+    envvar="MTRR_TILES",
+    metavar="URL",
+    help="Tile server for the console's map, e.g. https://tiles.example/{z}/{x}/{y}.png; without it the "
+    "map draws areas and tracks on a plain background and the page needs nothing beyond the station "
+    "[MTRR_TILES].",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -189,6 +198,7 @@ def command(
     http: str,
     no_http: bool,
     operator_token_file: str | None,
+    tiles: str | None,
     log_level: str,
 ) -> None:
     """Run the mission manager: vehicles and operator talk to it over the broker.
@@ -212,6 +222,10 @@ def command(
         host, port = parse_address(http)
         web_settings = WebSettings(host, port, OperatorTokens.load(operator_token_file))
         web_settings.check()
+        if tiles:
+            from mtrr_kg.web.console import OPT_TILES, check_tiles
+
+            web_settings.options[OPT_TILES] = check_tiles(tiles)
     setup_logging(log_format, log_level)
     log = logging.getLogger("mtrr.serve")
     stop = threading.Event()
@@ -267,7 +281,7 @@ def command(
             raise
         web.start(config.data_dir(data) / URL_FILE)
         log.info("HTTP server on %s", web.url)
-        click.echo(f"mtrr serve: HTTP on {web.url}", err=True)
+        click.echo(f"mtrr serve: HTTP on {web.url} (operator console: {web.url}/console/)", err=True)
     log.info("serving on %s (restored: %s)", broker, ", ".join(station.restored) or "none")
     click.echo(f"mtrr serve: ready on {broker}", err=True)
     try:

@@ -37,6 +37,22 @@ OPT_TILES = "console_tiles"  # a tile URL template ({z}/{x}/{y}); None: no tiles
 OPT_TRAIL = "console_trail_seconds"
 
 
+def check_tiles(url: str) -> str:
+    """A ``--tiles`` URL template, checked: http(s) with ``{z}``, ``{x}`` and ``{y}``; InputError
+    otherwise (the browser, not the station, fetches the tiles)."""
+    from urllib.parse import urlsplit
+
+    from mtrr_kg.errors import InputError
+
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.netloc:
+        raise InputError(f"--tiles {url!r}: expected an http(s) URL template")
+    missing = [p for p in ("{z}", "{x}", "{y}") if p not in url]
+    if missing:
+        raise InputError(f"--tiles {url!r}: the template lacks {', '.join(missing)}")
+    return url
+
+
 def leaflet_dir() -> Path:
     """Leaflet's files, as installed by the ``xstatic-leaflet`` package."""
     import xstatic.pkg.leaflet
@@ -166,6 +182,7 @@ class Console:
     def routes(self) -> list[BaseRoute]:
         return [
             Route("/", lambda r: RedirectResponse("/console/", 307)),
+            Route("/favicon.ico", lambda r: Response(status_code=204)),
             Route("/console", lambda r: RedirectResponse("/console/", 307)),
             Route("/console/", self.page),
             Route("/console/api/state", self.state_json),

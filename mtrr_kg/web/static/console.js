@@ -128,7 +128,7 @@
       for (const x of bounds) b = b ? b.extend(x) : L.latLngBounds(x.getSouthWest(), x.getNorthEast());
       if (!b && view.positions.size) b = L.latLngBounds([...view.positions.values()].map((p) => [p.lat, p.lon]));
       if (b && b.isValid()) {
-        map.fitBounds(b.pad(0.1));
+        map.fitBounds(b, { padding: [24, 24] });
         fitted = true;
       }
     }
