@@ -63,6 +63,9 @@ def run_demo(
     seed: int = 7,
     faults: Faults | None = None,
     adaptation: Adaptation = "auto",
+    http: str | None = None,
+    pace: float | None = None,
+    on_http: Callable[[str], None] | None = None,
 ) -> DemoSummary:
     """Run each plan to its end with simulated vehicles; returns what happened.
 
@@ -70,6 +73,10 @@ def run_demo(
     A plan that is refused is reported as such and the demo goes on with the next one. ``faults``
     are injected into the simulated fleet (a vehicle going silent, failing tasks); ``adaptation`` is
     the manager's reassignment policy (``auto`` here: nobody is there to accept a proposal).
+
+    With ``http`` (``HOST:PORT``) the operator console is served during the demo (its URL is given to
+    ``on_http`` and written to ``DATA/http.url``); ``pace`` runs the simulation at that many simulated
+    seconds per real second, so a person can watch it (None: as fast as it goes).
     """
     fleet_file = fleet_path or resources.examples_dir() / "fleet.ttl"
     fleet_graph = read_rdf(fleet_file)
@@ -84,10 +91,19 @@ def run_demo(
     # are then judged on the clock the vehicles report in.
     station.manager.clock = lambda: sim.now
     outcomes: list[MissionOutcome] = []
+    web = None
     try:
         station.manager.load_fleet(fleet_graph)
+        if http is not None:
+            from mtrr_kg.web.server import URL_FILE, WebSettings, parse_address, serve_station
+
+            host, port = parse_address(http)
+            web = serve_station(station, WebSettings(host, port), data / URL_FILE)
+            if on_http is not None:
+                on_http(web.url + "/console/")
+        paced = on_step if pace is None else _paced(on_step, step_seconds / pace)
         for plan_path in plans or default_plans():
-            outcomes.append(_run_one(station, sim, bus, plan_path, step_seconds, max_sim_seconds, on_step))
+            outcomes.append(_run_one(station, sim, bus, plan_path, step_seconds, max_sim_seconds, paced))
         station.writer.flush()
         history = station.history
         return DemoSummary(
@@ -100,8 +116,27 @@ def run_demo(
             graph_quads=station.graph.count(),
         )
     finally:
+        if web is not None:
+            web.stop()
         sim.close()
         station.close()
+
+
+def _paced(
+    on_step: Callable[[Station, SimFleet, str], None] | None, wall_seconds: float
+) -> Callable[[Station, SimFleet, str], None]:
+    """``on_step`` that also waits so each simulation step lasts ``wall_seconds`` of real time."""
+    last = [time.monotonic()]
+
+    def step(station: Station, sim: SimFleet, mission_id: str) -> None:
+        if on_step is not None:
+            on_step(station, sim, mission_id)
+        delay = wall_seconds - (time.monotonic() - last[0])
+        if delay > 0:
+            time.sleep(delay)
+        last[0] = time.monotonic()
+
+    return step
 
 
 def _run_one(

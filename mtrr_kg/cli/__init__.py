@@ -31,6 +31,7 @@ _COMMAND_MODULES = (
     "events",
     "report",
     "serve",
+    "console",
     "sim",
     "demo",
 )

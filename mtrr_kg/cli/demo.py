@@ -101,6 +101,21 @@ def _timings(summary: DemoSummary) -> Table:
     show_default=True,
     help="Reassignment policy for a vehicle that fails or goes silent (docs/adaptation.md).",
 )
+@click.option(
+    "--http",
+    "http",
+    default=None,
+    metavar="HOST:PORT",
+    help="Serve the operator console during the demo (e.g. 127.0.0.1:8080; port 0 picks a free one) and "
+    "run the simulation at --pace so that it can be watched.",
+)
+@click.option(
+    "--pace",
+    type=click.FloatRange(min=0, min_open=True),
+    default=30.0,
+    show_default=True,
+    help="With --http: simulated seconds per real second.",
+)
 @handle_errors
 def command(
     data: Path,
@@ -110,6 +125,8 @@ def command(
     no_live: bool,
     silence: tuple[str, ...],
     adaptation: str,
+    http: str | None,
+    pace: float,
 ) -> None:
     """Run the example plans end to end: embedded graph, SQLite history, in-process bus, and the four
     trial vehicles simulated (AUVs NTNU, PORTO1, PORTO2; USV MAROB)."""
@@ -139,6 +156,9 @@ def command(
             on_step=on_step,
             faults=Faults(silence=parse_silence(silence)) if silence else None,
             adaptation="notify" if adaptation == "notify" else "off" if adaptation == "off" else "auto",
+            http=http,
+            pace=pace if http else None,
+            on_http=lambda url: console.print(f"operator console: {url}  (open it in a browser)"),
         )
     finally:
         if live is not None:

@@ -153,6 +153,15 @@ class WebServer:
             self._url_file.unlink(missing_ok=True)  # type: ignore[union-attr]
 
 
+def serve_station(station: Station, settings: WebSettings, url_file: Path | None = None) -> WebServer:
+    """Check ``settings``, build the application over ``station`` and start serving it (``mtrr serve``,
+    ``mtrr demo --http``); the caller stops the returned server before closing the station."""
+    settings.check()
+    server = WebServer(create_app(WebContext(station, settings)), settings.host, settings.port)
+    server.start(url_file)
+    return server
+
+
 def running_url(data: Path) -> str | None:
     """The URL a running ``mtrr serve`` on ``data`` wrote, or None."""
     try:
