@@ -69,11 +69,13 @@ def severity(n: Notification) -> str:
 
 @dataclass(frozen=True)
 class Event:
-    """One numbered change; ``data`` is the JSON text pushed to every client (serialized once)."""
+    """One numbered change; ``data`` is its JSON text and ``wire`` the whole SSE message (``id``,
+    ``event``, ``data`` lines), both made once and sent as they are to every client."""
 
     seq: int
     type: str
     data: str
+    wire: bytes
 
 
 class ConsoleState:
@@ -121,9 +123,20 @@ class ConsoleState:
         # Called with the lock held: numbering and buffering are one step, so no event is numbered
         # out of order or lost between the two.
         self._seq += 1
-        event = Event(self._seq, type_, json.dumps(data, separators=(",", ":"), default=str))
+        text = json.dumps(data, separators=(",", ":"), default=str)  # one line: JSON escapes newlines
+        wire = f"id: {self.epoch}:{self._seq}\nevent: {type_}\ndata: {text}\n\n".encode()
+        event = Event(self._seq, type_, text, wire)
         self._ring.append(event)
         return event
+
+    def _after(self, seq: int) -> list[Event] | None:
+        # The ring holds consecutive numbers ending at self._seq: the events after seq are its tail.
+        count = self._seq - seq
+        if count <= 0:
+            return []
+        if count > len(self._ring):
+            return None
+        return list(itertools.islice(reversed(self._ring), count))[::-1]
 
     def _tell(self) -> None:
         for callback in self._listeners:
@@ -244,18 +257,15 @@ class ConsoleState:
         with self._lock:
             after = _parse_id(last_id, self.epoch)
             if after is not None and after <= self._seq:
-                first = self._ring[0].seq if self._ring else self._seq + 1
-                if after + 1 >= first:
-                    return None, [e for e in self._ring if e.seq > after]
+                events = self._after(after)
+                if events is not None:
+                    return None, events
             return self._snapshot(), []
 
     def events_after(self, seq: int) -> list[Event] | None:
         """Events numbered after ``seq``, or None when some of them left the ring already."""
         with self._lock:
-            first = self._ring[0].seq if self._ring else self._seq + 1
-            if seq + 1 < first:
-                return None
-            return [e for e in self._ring if e.seq > seq]
+            return self._after(seq)
 
     def event_id(self, seq: int) -> str:
         return f"{self.epoch}:{seq}"

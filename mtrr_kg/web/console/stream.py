@@ -22,7 +22,7 @@ from typing import Any
 from starlette.requests import Request
 from starlette.responses import Response
 
-from mtrr_kg.web.console.state import ConsoleState, Event
+from mtrr_kg.web.console.state import ConsoleState
 
 #: Milliseconds a browser waits before reconnecting (the SSE ``retry`` field).
 RETRY_MS = 1000
@@ -78,43 +78,38 @@ class Hub:
         self.closed = True
 
 
-def _message(state: ConsoleState, event: Event) -> dict[str, Any]:
-    return {"id": state.event_id(event.seq), "event": event.type, "data": event.data, "retry": RETRY_MS}
+def _snapshot_message(state: ConsoleState, snapshot: dict[str, Any], first: bool) -> bytes:
+    text = json.dumps(snapshot, separators=(",", ":"), default=str)
+    retry = f"retry: {RETRY_MS}\n" if first else ""
+    return f"{retry}id: {state.event_id(int(snapshot['seq']))}\nevent: snapshot\ndata: {text}\n\n".encode()
 
 
-async def events(hub: Hub, last_id: str | None) -> AsyncIterator[dict[str, Any]]:
-    """The messages of one client, from ``last_id`` on, until the client goes or the server stops."""
+async def events(hub: Hub, last_id: str | None) -> AsyncIterator[bytes]:
+    """The SSE messages of one client, from ``last_id`` on, until the client goes or the server stops.
+
+    Each yield is one write: every event pending for this client at once (encoded once for all
+    clients, see :class:`~mtrr_kg.web.console.state.Event`), so a burst costs one send, not one each.
+    """
     state = hub.state
     hub._bind()
     snapshot, backlog = state.since(last_id)
     if snapshot is not None:
         cursor = int(snapshot["seq"])
-        yield {
-            "id": state.event_id(cursor),
-            "event": "snapshot",
-            "data": json.dumps(snapshot, separators=(",", ":"), default=str),
-            "retry": RETRY_MS,
-        }
+        yield _snapshot_message(state, snapshot, True)
     else:
         cursor = backlog[-1].seq if backlog else int((last_id or ":0").rpartition(":")[2])
-        for event in backlog:
-            yield _message(state, event)
+        yield f"retry: {RETRY_MS}\n\n".encode() + b"".join(e.wire for e in backlog)
     while not hub.closed:
         await hub.wait(cursor, PING_SECONDS)
         fresh = state.events_after(cursor)
         if fresh is None:  # the ring moved past this client: start it over from a snapshot
             snap = state.snapshot()
             cursor = int(snap["seq"])
-            yield {
-                "id": state.event_id(cursor),
-                "event": "snapshot",
-                "data": json.dumps(snap, separators=(",", ":"), default=str),
-                "retry": RETRY_MS,
-            }
+            yield _snapshot_message(state, snap, False)
             continue
-        for event in fresh:
-            yield _message(state, event)
-            cursor = event.seq
+        if fresh:
+            cursor = fresh[-1].seq
+            yield b"".join(e.wire for e in fresh)
 
 
 def response(hub: Hub, request: Request) -> Response:

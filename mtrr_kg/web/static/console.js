@@ -74,30 +74,43 @@
     const label = el("span", { class: "name" }, codename).outerHTML; // escaped by the DOM
     return L.divIcon({ className: "vehicle-icon", html: svg + label, iconSize: [18, 18], iconAnchor: [9, 9] });
   }
-  function drawVehicle(pos) {
+  function drawVehicle(pos, full) {
+    // A position update moves the marker and turns its arrow in place; the icon is rebuilt only when
+    // the vehicle appears or its availability (colour) changes, so 100 vehicles at 1 Hz stay cheap.
     const latlng = [pos.lat, pos.lon];
+    const colour = availability(pos.vehicle);
     let marker = markers.get(pos.vehicle);
     if (!marker) {
       marker = L.marker(latlng, { icon: icon(pos.vehicle, pos.heading), keyboard: false, title: pos.vehicle });
       marker.on("click", () => select(pos.vehicle, true));
       marker.addTo(vehicleLayer);
+      marker.colour = colour;
       markers.set(pos.vehicle, marker);
     } else {
       marker.setLatLng(latlng);
-      marker.setIcon(icon(pos.vehicle, pos.heading));
+      if (marker.colour !== colour) {
+        marker.setIcon(icon(pos.vehicle, pos.heading));
+        marker.colour = colour;
+      }
     }
     const node = marker.getElement();
     if (node) {
+      const arrow = node.querySelector("svg");
+      if (arrow) arrow.style.transform = `rotate(${Number(pos.heading) || 0}deg)`;
       node.dataset.vehicle = pos.vehicle;
       node.dataset.lat = pos.lat;
       node.dataset.lon = pos.lon;
     }
     let line = trails.get(pos.vehicle);
-    const points = view.trails.get(pos.vehicle) || [];
-    if (!line) {
-      line = L.polyline(points, { color: "#37474f", weight: 2, opacity: 0.6 }).addTo(trailLayer);
+    if (!line || full) {
+      if (line) line.remove();
+      line = L.polyline(view.trails.get(pos.vehicle) || [], { color: "#37474f", weight: 2, opacity: 0.6 }).addTo(trailLayer);
       trails.set(pos.vehicle, line);
-    } else line.setLatLngs(points);
+    } else {
+      line.addLatLng(latlng);
+      const points = line.getLatLngs();
+      if (points.length > TRAIL_POINTS + 100) line.setLatLngs(points.slice(-TRAIL_POINTS));
+    }
   }
   function drawMissionsOnMap() {
     areaLayer.clearLayers();
@@ -297,27 +310,31 @@
     view.missions = new Map(s.missions.map((m) => [m.mission, m]));
     view.alerts = s.alerts.slice();
     vehicleLayer.clearLayers(); trailLayer.clearLayers(); markers.clear(); trails.clear();
-    for (const p of view.positions.values()) drawVehicle(p);
+    for (const p of view.positions.values()) drawVehicle(p, true);
     $("notes").replaceChildren();
     for (const a of view.alerts) addNote(a);
     schedule({ fleet: true, missions: true, banner: true });
   }
   function applyEvent(type, data) {
     switch (type) {
-      case "vehicle": {
+      case "vehicle":
+        // The fleet table's figures follow once a second (its timer); the map follows at once.
         view.positions.set(data.vehicle, data);
-        const trail = view.trails.get(data.vehicle) || [];
-        trail.push([data.lat, data.lon]);
-        if (trail.length > TRAIL_POINTS) trail.splice(0, trail.length - TRAIL_POINTS);
-        view.trails.set(data.vehicle, trail);
-        drawVehicle(data);
+        drawVehicle(data, false);
         drawn.push(data.t);
-        schedule({ fleet: true });
+        schedule({});
         break;
-      }
       case "fleet":
         view.fleet = new Map(data.vehicles.map((r) => [r.codename, r]));
-        for (const p of view.positions.values()) drawVehicle(p);
+        for (const [codename, marker] of markers) {
+          const p = view.positions.get(codename);
+          if (p && marker.colour !== availability(codename)) {
+            marker.setIcon(icon(codename, p.heading));
+            marker.colour = availability(codename);
+            const node = marker.getElement();
+            if (node) Object.assign(node.dataset, { vehicle: codename, lat: p.lat, lon: p.lon });
+          }
+        }
         schedule({ fleet: true });
         break;
       case "mission":
