@@ -224,6 +224,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     return out
 
 
+def _runs(rates: list[float]) -> str:
+    return ", ".join(f"{x:,.0f}" for x in rates)
+
+
 def _report(out: dict[str, Any], args: argparse.Namespace) -> str:
     lines = [
         "# Operator console: update-to-screen latency and cost to the intake",
@@ -247,8 +251,8 @@ def _report(out: dict[str, Any], args: argparse.Namespace) -> str:
         "",
         "| console clients | runs (vectors/s) | median |",
         "|---|---|---|",
-        f"| 0 | {', '.join(f'{x:,.0f}' for x in i['runs']['0 clients'])} | {i['median_0']:,.0f} |",
-        f"| 5 push streams | {', '.join(f'{x:,.0f}' for x in i['runs']['5 clients'])} | {i['median_5']:,.0f} |",
+        f"| 0 | {_runs(i['runs']['0 clients'])} | {i['median_0']:,.0f} |",
+        f"| 5 push streams | {_runs(i['runs']['5 clients'])} | {i['median_5']:,.0f} |",
         "",
         f"Slowdown with 5 clients: {100 * i['slowdown']:+.1f} % (target ≤ 10 %).",
         "",
