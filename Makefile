@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# `make demo DEMO_ARGS="--http 127.0.0.1:8080"` serves the operator console during the demo.
 demo: $(STAMP)
-	$(BIN)/mtrr demo
+	$(BIN)/mtrr demo $(DEMO_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check mtrr_kg tests benchmarks tools
