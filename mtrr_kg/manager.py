@@ -331,8 +331,8 @@ class MissionManager:
 
     def observe_tasks(self, callback: Callable[[str], None]) -> None:
         """Call ``callback(mission_id)`` after task states of that mission changed in memory (a task
-        report taken, a task dispatched), under the manager's lock; read the mission through
-        :meth:`inspect`. Other changes (start, abort, pause, plan changes) come as notifications."""
+        report taken, a task dispatched, a reassignment applied), under the manager's lock; read the
+        mission through :meth:`inspect`. Other changes (start, abort, pause) come as notifications."""
         self._task_observers.append(callback)
 
     def inspect(self, fn: Callable[[MissionManager], Any]) -> Any:
@@ -1672,6 +1672,8 @@ class MissionManager:
                 break
         if not proposal.units:
             rt.proposals.pop(proposal.source, None)
+        if done:
+            self._tell_tasks(rt.mission_id)  # after the proposal went: its change was notified before
         return done
 
     def _apply_change(self, rt: MissionRuntime, change: PlanChange) -> None:

@@ -277,3 +277,42 @@ def test_push_stream_replays_what_a_reconnecting_client_missed_without_gap_or_du
         ((_, kind, snap),) = _read_events(response.iter_lines(), 1)
         assert kind == "snapshot" and snap["epoch"] == epoch
         assert [m["mission"] for m in snap["missions"]] == ["trial"]
+
+
+def test_a_proposal_is_shown_with_its_candidates_and_accepted_from_the_console(rig: Rig) -> None:
+    rig.start()
+    rig.fleet.report("PORTO1", "FAILED")
+    state = httpx.get(rig.url + "/console/api/state", timeout=5).json()
+    (mission,) = state["missions"]
+    (proposal,) = mission["proposals"]
+    assert proposal["vehicle"] == "PORTO1" and proposal["actions"]
+    candidates = [c["vehicle"] for c in proposal["candidates"]]
+    assert candidates, proposal
+    assert any(a["kind"] == "reassignment_proposed" and a["severity"] == "warning" for a in state["alerts"])
+    chosen = candidates[0]
+    reply = rig.command({"command": "reassign", "mission": "trial", "vehicle": "PORTO1", "to": chosen})
+    assert reply.status_code == 200 and reply.json()["ok"], reply.text
+    rig.bus.pump()
+    pending = reply.json()["result"]["pending"]  # what the chosen vehicle could not take
+    (mission,) = httpx.get(rig.url + "/console/api/state", timeout=5).json()["missions"]
+    assert mission["changes"] == 1
+    assert [a for p in mission["proposals"] for a in p["actions"]] == [a.rsplit("/", 1)[-1] for a in pending]
+    target = next(v for v in mission["vehicles"] if v["vehicle"] == chosen)
+    assert any(t["copy_of"] for t in target["tasks"])  # the reassigned copies, named as such
+    declined = rig.command({"command": "reassign", "mission": "trial", "vehicle": "PORTO1", "decline": True})
+    assert declined.status_code == 200 and declined.json()["ok"] is bool(pending)
+    (mission,) = httpx.get(rig.url + "/console/api/state", timeout=5).json()["missions"]
+    assert mission["proposals"] == []
+
+
+def test_tiles_are_an_opt_in_url_template_allowed_by_the_page_policy() -> None:
+    from mtrr_kg.errors import InputError
+    from mtrr_kg.web.console import _security_headers, check_tiles
+
+    url = "https://tiles.example/{z}/{x}/{y}.png"
+    assert check_tiles(url) == url
+    for bad in ("ftp://x/{z}/{x}/{y}", "https://tiles.example/{z}/{x}.png", "tiles/{z}/{x}/{y}"):
+        with pytest.raises(InputError, match="--tiles"):
+            check_tiles(bad)
+    assert "img-src 'self' data:;" in _security_headers(None)["Content-Security-Policy"]
+    assert "img-src 'self' data: https://tiles.example;" in _security_headers(url)["Content-Security-Policy"]
