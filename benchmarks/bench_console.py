@@ -109,7 +109,8 @@ def _stream_clients(url: str, n: int, stop_file: str, counts: Any) -> None:
 
 def _stored(db: Path) -> int:
     with sqlite3.connect(db, timeout=30) as conn:
-        return int(conn.execute("SELECT count(*) FROM state_vectors").fetchone()[0])
+        # max(id), not count(*): an index look-up, so polling does not slow the writer it measures
+        return int(conn.execute("SELECT coalesce(max(id), 0) FROM state_vectors").fetchone()[0])
 
 
 def latency(broker: Any, serve: Any, n: int, seconds: float) -> dict[str, float]:
@@ -178,7 +179,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_console", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="smoke run: short phases")
     parser.add_argument("--seconds", type=float, default=30.0, help="seconds of each latency phase")
-    parser.add_argument("--flood", type=int, default=20000, help="state vectors of each intake phase")
+    parser.add_argument("--flood", type=int, default=10000, help="state vectors of each intake phase")
     parser.add_argument("--rounds", type=int, default=3, help="intake phases with and without clients")
     args = parser.parse_args(argv)
     if args.quick:

@@ -107,8 +107,8 @@ def test_the_console_follows_the_trial_mission_live_in_two_browsers(
         )
         # A COMPLETED reported by a vehicle appears in the mission's task list.
         wait_for(lambda: first.execute_script(COMPLETED_TASKS), 60, "a COMPLETED task in the task list")
-        if SCREENSHOT:
-            time.sleep(1.0)
+        if SCREENSHOT:  # a little further into the mission: a few tasks done, trails drawn
+            wait_for(lambda: first.execute_script(COMPLETED_TASKS) >= 4, 60, "four COMPLETED tasks")
             first.save_screenshot(SCREENSHOT)
 
         # Without logging in, the second browser is read-only: a command is refused by the server.

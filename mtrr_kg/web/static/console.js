@@ -50,7 +50,7 @@
   }
 
   // ------------------------------------------------------------------ map
-  const map = L.map("map", { zoomControl: true, attributionControl: !!config.tiles, preferCanvas: false });
+  const map = L.map("map", { zoomControl: true, zoomSnap: 0.25, attributionControl: !!config.tiles });
   if (config.tiles) L.tileLayer(config.tiles, { maxZoom: 19 }).addTo(map);
   map.setView([0, 0], 2);
   const areaLayer = L.layerGroup().addTo(map);
@@ -59,7 +59,7 @@
   const vehicleLayer = L.layerGroup().addTo(map);
   const markers = new Map();
   const trails = new Map();
-  let fitted = false;
+  const fitted = { area: false, vehicles: false };
   const COLORS = { available: "#2e7d32", stale: "#ef6c00", unreachable: "#c62828", unknown: "#607d8b" };
 
   function availability(codename) {
@@ -136,13 +136,17 @@
         }
       }
     }
-    if (!fitted) {
+    // Fit the view once to the active missions' areas; until there is one, to the vehicles (not
+    // closer than a few kilometres across, so four vehicles at one spot do not fill the screen).
+    if (!fitted.area) {
       let b = null;
       for (const x of bounds) b = b ? b.extend(x) : L.latLngBounds(x.getSouthWest(), x.getNorthEast());
-      if (!b && view.positions.size) b = L.latLngBounds([...view.positions.values()].map((p) => [p.lat, p.lon]));
       if (b && b.isValid()) {
         map.fitBounds(b, { padding: [24, 24] });
-        fitted = true;
+        fitted.area = true;
+      } else if (!fitted.vehicles && view.positions.size) {
+        map.fitBounds(L.latLngBounds([...view.positions.values()].map((p) => [p.lat, p.lon])), { padding: [24, 24], maxZoom: 13 });
+        fitted.vehicles = true;
       }
     }
   }
