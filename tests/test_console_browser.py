@@ -7,7 +7,6 @@ Mandatory in CI (``real``): ``.ci/run`` installs chromium and chromium-driver.
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
