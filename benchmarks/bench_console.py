@@ -117,17 +117,39 @@ def latency(broker: Any, serve: Any, n: int, seconds: float) -> dict[str, float]
     from tests.browser import chrome, marker_positions, wait_for
 
     ctx = multiprocessing.get_context("spawn")
+    stream: list[float] = []  # the same path up to the push stream, read here (no browser)
+    stop = threading.Event()
+
+    def listen() -> None:
+        import httpx
+
+        with httpx.stream("GET", serve.url + "/console/api/events", timeout=None) as response:
+            kind = ""
+            for line in response.iter_lines():
+                if line.startswith("event:"):
+                    kind = line[6:].strip()
+                elif line.startswith("data:") and kind == "vehicle":
+                    stream.append(1000 * (time.time() - json.loads(line[5:])["t"]))
+                if stop.is_set():
+                    return
+
+    listener = threading.Thread(target=listen, daemon=True)
+    listener.start()
     with chrome() as web:
         web.get(serve.url + "/console/")
         wait_for(lambda: web.execute_script("return window.mtrrConsole.stats.snapshots"), 30, "the page")
         web.execute_script("window.mtrrConsole.latencies.length = 0")
+        stream.clear()
         proc = ctx.Process(target=_vehicles, args=(broker.url, n, seconds, 1.0, 0, f"bench-lat-{n}"))
         proc.start()
         proc.join(seconds + 60)
         time.sleep(1.0)
         samples = [float(x) for x in web.execute_script("return window.mtrrConsole.latencies")]
         shown = len([c for c in marker_positions(web) if c.startswith("V")])
+    stop.set()
     return {
+        "stream_p50_ms": _percentile(stream, 0.50),
+        "stream_p95_ms": _percentile(stream, 0.95),
         "vehicles": n,
         "seconds": seconds,
         "samples": len(samples),
@@ -197,7 +219,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 row = latency(broker, serve, n, args.seconds)
                 print(
                     f"latency, {n} vehicles x 1 Hz: p50 {row['p50_ms']:.0f} ms, p95 {row['p95_ms']:.0f} ms, "
-                    f"max {row['max_ms']:.0f} ms ({row['samples']} samples, {row['on_map']} on the map)",
+                    f"max {row['max_ms']:.0f} ms ({row['samples']} samples, {row['on_map']} on the map); "
+                    f"push stream p50 {row['stream_p50_ms']:.0f} ms, p95 {row['stream_p95_ms']:.0f} ms",
                     flush=True,
                 )
                 out["latency"].append(row)
@@ -236,13 +259,17 @@ def _report(out: dict[str, Any], args: argparse.Namespace) -> str:
         f"`python -m benchmarks.bench_console` on {datetime.now(UTC):%Y-%m-%d} (shared 2-core machine; "
         "mtrr serve, Mosquitto, the vehicles and headless Chromium on the same cores).",
         "",
-        "| vehicles × 1 Hz | samples | on the map | p50 ms | p95 ms | max ms |",
-        "|---|---|---|---|---|---|",
+        "Latency from a vehicle publishing a state vector to the browser's map drawing it (and, for",
+        "comparison, to a Python client of the push stream receiving it):",
+        "",
+        "| vehicles × 1 Hz | samples | on map | p50 ms | p95 ms | max ms | stream p50 ms | stream p95 ms |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for row in out["latency"]:
         lines.append(
             f"| {row['vehicles']} | {row['samples']} | {row['on_map']} | {row['p50_ms']:.0f} | "
-            f"{row['p95_ms']:.0f} | {row['max_ms']:.0f} |"
+            f"{row['p95_ms']:.0f} | {row['max_ms']:.0f} | "
+            f"{row['stream_p50_ms']:.0f} | {row['stream_p95_ms']:.0f} |"
         )
     i = out["intake"]
     lines += [
