@@ -13,8 +13,14 @@ the vehicles with :class:`~mtrr_kg.transport.mqtt.MqttTransport`.
 2. **Intake with and without clients**: the vehicles flood ``--flood`` state vectors as fast as they
    can; the intake rate is the number stored in the history over the time it took (from the first
    publish to the last one committed). Measured alternately with no console client and with 5 open
-   push-stream clients (another process that reads and parses every event, as a page does), in the
-   same ``mtrr serve``, ``--rounds`` times each; the medians are compared.
+   push-stream clients (another process), in the
+   same ``mtrr serve``, ``--rounds`` times each; the medians are compared. The clients read every
+   byte of every event at the lowest CPU priority (on a station the browsers run elsewhere: the cost
+   measured is the server's, of feeding them).
+
+3. **The console's CPU per vector**, in process (no broker, no browser; immune to a busy machine's
+   scheduling): the console state taking committed vectors in batches of 200 (the hook's work), and
+   the push stream's work per client (the batch's events picked and joined into one write).
 
 Results go to ``benchmarks/results/console.md`` (and ``console.json``).
 """
@@ -88,15 +94,20 @@ def _vehicles(url: str, n: int, seconds: float, rate: float, flood: int, client:
 
 
 def _stream_clients(url: str, n: int, stop_file: str, counts: Any) -> None:
-    """Client process: ``n`` push-stream readers (threads) that parse every event, until ``stop_file``."""
+    """Client process: ``n`` push-stream readers (threads) that read every event, until ``stop_file``.
+
+    They run at the lowest priority and only count what they read: on a station the browsers are on
+    other machines, and what is measured is the server's cost of feeding them, not the clients' own."""
+    import os
+
     import httpx
+
+    os.nice(19)
 
     def read(k: int) -> None:
         with httpx.stream("GET", url + "/console/api/events", timeout=None) as response:
-            for line in response.iter_lines():
-                if line.startswith("data:"):
-                    json.loads(line[5:])
-                    counts[k] += 1
+            for chunk in response.iter_raw():
+                counts[k] += chunk.count(b"\ndata: ")
                 if Path(stop_file).exists():
                     return
 
@@ -197,6 +208,30 @@ def intake(broker: Any, serve: Any, flood: int, clients: int, tag: str) -> float
     return stored / (end - start)
 
 
+def feed_cost(n: int = 20000, batch: int = 200) -> dict[str, float]:
+    """CPU microseconds per state vector: the console state's hook, and each client's stream."""
+    from mtrr_kg.model import StateVector
+    from mtrr_kg.web.console.state import ConsoleState
+
+    t0 = datetime.now(UTC)
+    vectors = [
+        StateVector(f"V{i % 100:03d}", t0, 63.4, 10.3, 5.0, 20.0,
+                    1.5, 90.0, f"m{i}", battery=80.0)
+        for i in range(n)
+    ]  # fmt: skip
+    state = ConsoleState()
+    hook = stream = 0.0
+    for start in range(0, n, batch):
+        seq = state.seq
+        c0 = time.process_time()
+        state.add_vectors(vectors[start : start + batch])
+        c1 = time.process_time()
+        b"".join(e.wire for e in state.events_after(seq) or [])
+        c2 = time.process_time()
+        hook, stream = hook + c1 - c0, stream + c2 - c1
+    return {"hook_us": 1e6 * hook / n, "stream_us_per_client": 1e6 * stream / n}
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_console", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="smoke run: short phases")
@@ -211,7 +246,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     from tests.conftest import free_port
     from tests.mosquitto import running_mosquitto
 
-    out: dict[str, Any] = {"latency": [], "intake": {}}
+    out: dict[str, Any] = {"latency": [], "intake": {}, "cpu": feed_cost(2000 if args.quick else 20000)}
+    print(
+        f"console CPU per vector: {out['cpu']['hook_us']:.1f} µs in the hook, "
+        f"{out['cpu']['stream_us_per_client']:.2f} µs per stream client",
+        flush=True,
+    )
     with tempfile.TemporaryDirectory() as tmp, running_mosquitto(Path(tmp)) as broker:
         serve = ServeProcess(broker, Path(tmp) / "data", f"127.0.0.1:{free_port()}")
         try:
@@ -283,6 +323,10 @@ def _report(out: dict[str, Any], args: argparse.Namespace) -> str:
         f"| 5 push streams | {_runs(i['runs']['5 clients'])} | {i['median_5']:,.0f} |",
         "",
         f"Slowdown with 5 clients: {100 * i['slowdown']:+.1f} % (target ≤ 10 %).",
+        "",
+        "CPU per state vector, in process (the console's own work, without scheduling noise): "
+        f"{out['cpu']['hook_us']:.1f} µs in the hook (console state), "
+        f"{out['cpu']['stream_us_per_client']:.2f} µs per push-stream client.",
         "",
     ]
     return "\n".join(lines)

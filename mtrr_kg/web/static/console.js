@@ -253,7 +253,7 @@
     $("banner").replaceChildren(
       ...open.map((a) =>
         el("div", { class: "alert " + a.severity, "data-alert": a.id }, el("span", { class: "text" }, a.time.slice(11, 19) + " " + describe(a)),
-          button("Acknowledge", () => send({ command: "acknowledge", alert: a.id })))
+          button("Acknowledge", () => ask("Acknowledge: " + describe(a) + "?", { command: "acknowledge", alert: a.id })))
       )
     );
   }
