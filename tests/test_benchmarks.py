@@ -79,3 +79,23 @@ def test_runner_lists_and_refuses_unknown_names(capsys: pytest.CaptureFixture[st
     assert "replay" in capsys.readouterr().out.split()
     with pytest.raises(SystemExit):
         bench_main.main(["no-such-benchmark"])
+
+
+def test_console_benchmark_cpu_part_and_report() -> None:
+    import argparse
+
+    from benchmarks import bench_console
+
+    cpu = bench_console.feed_cost(400, 100)
+    assert cpu["hook_us"] > 0 and cpu["stream_us_per_client"] > 0
+    out = {
+        "latency": [
+            {"vehicles": 4, "samples": 8, "on_map": 4, "p50_ms": 40.0, "p95_ms": 60.0, "max_ms": 70.0,
+             "stream_p50_ms": 30.0, "stream_p95_ms": 50.0},
+        ],
+        "intake": {"runs": {"0 clients": [1000.0], "5 clients": [950.0]}, "median_0": 1000.0,
+                   "median_5": 950.0, "slowdown": 0.05},
+        "cpu": cpu,
+    }  # fmt: skip
+    text = bench_console._report(out, argparse.Namespace(flood=100, rounds=1))
+    assert "| 4 | 8 | 4 | 40 | 60 | 70 | 30 | 50 |" in text and "+5.0 %" in text
