@@ -144,6 +144,11 @@ def test_the_console_follows_the_trial_mission_live_in_two_browsers(
         for web in (first, second):
             stats = console_stats(web)
             assert stats["gaps"] == 0 and stats["duplicates"] == 0, stats
+            errors = [e["message"] for e in web.get_log("browser") if e["level"] == "SEVERE"]
+            expected = (
+                "/console/api/command - Failed to load resource: the server responded with a status of 401"
+            )
+            assert [e for e in errors if expected not in e] == [], errors  # no script error, no other failure
 
 
 def test_a_page_reconnects_after_a_server_restart_and_shows_the_true_state(

@@ -146,7 +146,7 @@ def test_feed_follows_a_mission_task_by_task_and_vehicle_by_vehicle(
     result = manager.start_mission(EXAMPLES / "plan-trial.ttl", EXAMPLES / "fleet.ttl")
     bus.pump()
     assert result.accepted, result.explain()
-    view = _mission(state, "trial")
+    view = view_started = _mission(state, "trial")
     assert view["state"] == "ACTIVE" and view["area"]["type"] == "Polygon"  # type: ignore[index]
     places = _places(view, "NTNU")
     assert places[0] == "current" and set(places[1:]) == {"queued"}
@@ -160,10 +160,18 @@ def test_feed_follows_a_mission_task_by_task_and_vehicle_by_vehicle(
     assert (pos["lat"], pos["lon"]) == (63.441, 10.351)
     manager.pause("trial")
     assert _mission(state, "trial")["state"] == "PAUSED"
+    ntnu = next(v for v in _mission(state, "trial")["vehicles"] if v["vehicle"] == "NTNU")  # type: ignore[attr-defined]
+    first, current = ntnu["tasks"][:2]
+    assert first["since"] > view_started["timings"]["started"]  # completed after the start
+    assert current["since"] >= first["since"]
+    assert _mission(state, "trial")["timings"]["ended"] is None  # type: ignore[index]
     kinds = [a["kind"] for a in state.snapshot()["alerts"]]
     assert "mission_started" in kinds and "mission_paused" in kinds
     rows = {r["codename"]: r for r in state.snapshot()["fleet"]}
     assert rows["NTNU"]["availability"] == "available" and rows["NTNU"]["mission"] == "trial"
+    manager.abort("trial")
+    assert _mission(state, "trial")["timings"]["ended"] is not None  # type: ignore[index]
+    assert {r["codename"]: r for r in state.snapshot()["fleet"]}["NTNU"]["mission"] is None
 
 
 def test_after_a_restart_the_console_shows_restored_missions_in_their_true_state(
@@ -172,11 +180,15 @@ def test_after_a_restart_the_console_shows_restored_missions_in_their_true_state
     bus = InProcessBus()
     fleet = ScriptedFleet(bus)
     manager = _manager(stores, bus)
+    state0 = ConsoleState(epoch="e1")
+    ConsoleFeed(manager, state0).attach()
     assert manager.start_mission(EXAMPLES / "plan-trial.ttl", EXAMPLES / "fleet.ttl").accepted
     bus.pump()
     fleet.report("NTNU", "COMPLETED")
     manager.pause("trial")
     manager.writer.flush()
+    started = _mission(state0, "trial")["timings"]["started"]  # type: ignore[index]
+    assert started is not None
     manager.detach()
     # A new manager on the same stores: the console built after its restore sees the truth.
     restarted = _manager(stores, bus)
@@ -186,7 +198,16 @@ def test_after_a_restart_the_console_shows_restored_missions_in_their_true_state
     view = _mission(state, "trial")
     assert view["state"] == MissionState.PAUSED.value
     assert _places(view, "NTNU")[:2] == ["done", "current"]
-    assert view == mission_view(restarted.missions["trial"]) | {"proposals": []}
+    fresh = mission_view(restarted.missions["trial"])
+    assert [[t["state"] for t in v["tasks"]] for v in view["vehicles"]] == [  # type: ignore[union-attr]
+        [t["state"] for t in v["tasks"]] for v in fresh["vehicles"]
+    ]
+    # The timings summary survives too: the start as the history recorded it (during the start,
+    # just before the live console saw its notification).
+    record = stores[1].mission("trial")
+    assert record is not None
+    assert view["timings"] == {"started": record.created.isoformat().replace("+00:00", "Z"), "ended": None}
+    assert view["timings"]["started"] <= started  # type: ignore[index]
 
 
 def test_a_failing_console_never_fails_a_report(stores: tuple[object, History]) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from datetime import datetime
 from functools import lru_cache
 from typing import Any
 
@@ -29,6 +30,10 @@ log = logging.getLogger(__name__)
 
 #: Notifications after which the registry rows (availability, current mission) are read again.
 _FLEET_KINDS = ("fleet_", "vehicle_", "mission_")
+
+
+def _iso(t: datetime) -> str:
+    return t.isoformat().replace("+00:00", "Z")
 
 
 def local_name(iri: str) -> str:
@@ -141,12 +146,41 @@ def mission_view(rt: MissionRuntime) -> dict[str, Any]:
     }
 
 
+#: Notifications that end a mission (its duration stops there).
+_ENDS = ("mission_completed", "mission_aborted", "mission_failed")
+
+
 class ConsoleFeed:
-    """Keeps a :class:`ConsoleState` current with one manager (see the module docstring)."""
+    """Keeps a :class:`ConsoleState` current with one manager (see the module docstring).
+
+    It also keeps the missions' timings summary: when each started and ended (from the notifications;
+    for a mission restored after a restart, its start as the history recorded it, read once), and
+    when each task entered its current state as the console saw it change."""
 
     def __init__(self, manager: MissionManager, state: ConsoleState) -> None:
         self.manager = manager
         self.state = state
+        self._started: dict[str, str] = {}
+        self._ended: dict[str, str] = {}
+        self._since: dict[tuple[str, str], tuple[str, str]] = {}  # (mission, task) → (state, time)
+
+    def _view(self, rt: MissionRuntime) -> dict[str, Any]:
+        view = mission_view(rt)
+        now = _iso(self.manager.clock())
+        for vehicle in view["vehicles"]:
+            for task in vehicle["tasks"]:
+                key = (rt.mission_id, task["task"])
+                seen = self._since.get(key)
+                if seen is None or seen[0] != task["state"]:
+                    # First sight (at start or after a restart: no earlier time is known) or a change.
+                    seen = (task["state"], now)
+                    self._since[key] = seen
+                task["since"] = seen[1]
+        view["timings"] = {
+            "started": self._started.get(rt.mission_id),
+            "ended": self._ended.get(rt.mission_id),
+        }
+        return view
 
     def attach(self) -> None:
         """Register the observers, then take the manager's current missions and fleet (under its
@@ -158,7 +192,10 @@ class ConsoleFeed:
             m.observe_tasks(self.on_tasks)
             self.state.set_fleet(m.fleet_list())
             for rt in m.missions.values():
-                self.state.set_mission(mission_view(rt))
+                record = m.history.mission(rt.mission_id)  # once, at start: when it was started
+                if record is not None:
+                    self._started[rt.mission_id] = _iso(record.created)
+                self.state.set_mission(self._view(rt))
 
         self.manager.inspect(initial)
 
@@ -166,8 +203,12 @@ class ConsoleFeed:
     def on_notification(self, n: Notification) -> None:
         try:
             self.state.add_notification(n)
+            if n.mission is not None and n.kind == "mission_started":
+                self._started[n.mission] = _iso(n.time)
+            elif n.mission is not None and n.kind in _ENDS:
+                self._ended[n.mission] = _iso(n.time)
             if n.mission is not None and (rt := self.manager.missions.get(n.mission)) is not None:
-                self.state.set_mission(mission_view(rt))
+                self.state.set_mission(self._view(rt))
             if n.kind.startswith(_FLEET_KINDS):
                 self.state.set_fleet(self.manager.fleet_list())
         except Exception:
@@ -183,6 +224,6 @@ class ConsoleFeed:
         try:
             rt = self.manager.missions.get(mission_id)
             if rt is not None:
-                self.state.set_mission(mission_view(rt))
+                self.state.set_mission(self._view(rt))
         except Exception:
             log.exception("console: tasks of mission %s not shown", mission_id)

@@ -185,6 +185,17 @@
   function button(label, action, attrs) {
     return el("button", { type: "button", disabled: !session.operator, title: session.operator ? null : "log in to command", ...(attrs || {}), onclick: action }, label);
   }
+  function span(ms) {
+    const s = Math.max(0, ms / 1000);
+    return s < 90 ? s.toFixed(0) + " s" : s < 5400 ? (s / 60).toFixed(0) + " min" : (s / 3600).toFixed(1) + " h";
+  }
+  function timings(m) {
+    const t = m.timings || {};
+    if (!t.started) return "";
+    const start = Date.parse(t.started);
+    const end = t.ended ? Date.parse(t.ended) : Date.now();
+    return `started ${t.started.slice(11, 19)} UTC, ` + (t.ended ? `ended ${t.ended.slice(11, 19)}, took ` : "running for ") + span(end - start);
+  }
   function renderMissions() {
     const box = $("missions");
     const list = [...view.missions.values()].sort((a, b) => a.mission.localeCompare(b.mission));
@@ -213,7 +224,7 @@
               v.tasks.map((t) =>
                 el(
                   "li",
-                  { class: "place-" + t.place + (t.copy_of ? " copy" : ""), "data-task": t.label, "data-state": t.state, title: `${t.type || ""} ${t.state}` + (t.copy_of ? ", copy of " + t.copy_of : "") + (t.depends_on.length ? ", waits for " + t.depends_on.join(", ") : "") },
+                  { class: "place-" + t.place + (t.copy_of ? " copy" : ""), "data-task": t.label, "data-state": t.state, title: `${t.type || ""} ${t.state}` + (t.since ? " since " + t.since.slice(11, 19) : "") + (t.copy_of ? ", copy of " + t.copy_of : "") + (t.depends_on.length ? ", waits for " + t.depends_on.join(", ") : "") },
                   t.label + " " + t.state
                 )
               )
@@ -242,6 +253,7 @@
           "div",
           { class: "mission", "data-mission": m.mission, "data-state": m.state },
           el("h3", {}, "Mission " + m.mission, el("span", { class: "badge state-" + m.state }, m.state), ` ${done}/${total} tasks, ${m.mode} mode` + (m.changes ? `, ${m.changes} plan changes` : ""), buttons),
+          el("div", { class: "timings" }, timings(m)),
           proposals,
           vehicles
         );
