@@ -226,3 +226,45 @@ def test_a_failing_console_never_fails_a_report(stores: tuple[object, History]) 
     assert manager.handle_task_status is not None
     fleet.report("NTNU", "COMPLETED")
     assert manager.missions["trial"].by_codename("NTNU").cursor == 1  # type: ignore[union-attr]
+
+
+# ---------------------------------------------------------------------- the push stream, no sockets
+def _messages(chunk: bytes) -> list[tuple[str, str]]:
+    """(id, event) of every SSE message in one write."""
+    out = []
+    for block in chunk.decode().split("\n\n"):
+        fields = dict(line.split(": ", 1) for line in block.splitlines() if ": " in line)
+        if "event" in fields:
+            out.append((fields["id"], fields["event"]))
+    return out
+
+
+def test_stream_replays_then_follows_and_restarts_a_client_the_ring_left_behind() -> None:
+    import asyncio
+
+    from mtrr_kg.web.console.stream import Hub, events
+
+    async def scenario() -> None:
+        state = ConsoleState(buffer=4, epoch="e")
+        hub = Hub(state)
+        for i in range(3):
+            state.add_vectors([vector("A", i)])
+        stream = events(hub, "e:1")  # saw event 1: gets 2 and 3 in one write
+        assert _messages(await anext(stream)) == [("e:2", "vehicle"), ("e:3", "vehicle")]
+        waiting = asyncio.ensure_future(anext(stream))
+        await asyncio.sleep(0.1)
+        assert not waiting.done()  # nothing new: it waits (up to the 15 s keep-alive)
+        # Vectors committed on another thread (the intake's): the hub wakes the stream at once.
+        await asyncio.to_thread(state.add_vectors, [vector("A", 10), vector("A", 11)])
+        assert _messages(await asyncio.wait_for(waiting, 5)) == [("e:4", "vehicle"), ("e:5", "vehicle")]
+        for i in range(20, 30):  # more than the ring holds, while this client is not reading
+            state.add_vectors([vector("A", i)])
+        assert _messages(await asyncio.wait_for(anext(stream), 5)) == [("e:15", "snapshot")]
+        state.add_vectors([vector("A", 40)])
+        assert _messages(await asyncio.wait_for(anext(stream), 5)) == [("e:16", "vehicle")]
+        fresh = events(hub, None)
+        assert _messages(await anext(fresh)) == [("e:16", "snapshot")]
+        await stream.aclose()
+        await fresh.aclose()
+
+    asyncio.run(scenario())
