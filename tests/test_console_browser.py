@@ -7,6 +7,8 @@ Mandatory in CI (``real``): ``.ci/run`` installs chromium and chromium-driver.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -27,7 +29,7 @@ from tests.browser import (
     wait_for,
     write_tokens,
 )
-from tests.conftest import EXAMPLES, free_port
+from tests.conftest import DATA, EXAMPLES, free_port
 from tests.mosquitto import Broker, mosquitto  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.real
@@ -136,6 +138,26 @@ def test_the_console_follows_the_trial_mission_live_in_two_browsers(
         print(f"second browser saw the pause {paused_at - clicked} ms after the click in the first")
         wait_for(lambda: "Done" in first.find_element("id", "result").text, 5, "the manager's answer")
         assert "PAUSED" in first.find_element("id", "result").text
+
+        # A start from the page with a plan that does not conform: refused, with `mtrr validate`'s words.
+        bad = DATA / "plans" / "target-outside-area.ttl"
+        first.find_element("css selector", "#start").find_element("xpath", "..").click()  # open <details>
+        first.find_element("id", "plan-file").send_keys(str(bad))
+        first.find_element("id", "fleet-file").send_keys(str(EXAMPLES / "fleet.ttl"))
+        first.find_element("css selector", "#start button").click()
+        first.find_element("id", "confirm-yes").click()
+        wait_for(lambda: "Refused" in first.find_element("id", "result").text, 30, "the refusal")
+        validate = subprocess.run(
+            [sys.executable, "-m", "mtrr_kg", "validate", str(bad), "--fleet", str(EXAMPLES / "fleet.ttl")],
+            capture_output=True,
+            text=True,
+        )
+        shown = first.find_element("css selector", "#result pre").text.splitlines()
+        # Every problem `mtrr validate` names, in its words; the running manager adds its own (here: the
+        # vehicles are busy in mission trial).
+        problems = [line for line in validate.stdout.splitlines() if line.startswith("- ")]
+        assert validate.returncode == 1 and problems and set(problems) <= set(shown), shown
+        assert any("trial" in line for line in shown if line.startswith("- "))
 
         # Every request of both pages went to the station, none beyond 127.0.0.1.
         urls = requested_urls(first) + requested_urls(second)
