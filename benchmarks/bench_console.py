@@ -129,6 +129,7 @@ def latency(broker: Any, serve: Any, n: int, seconds: float) -> dict[str, float]
 
     ctx = multiprocessing.get_context("spawn")
     stream: list[float] = []  # the same path up to the push stream, read here (no browser)
+    intake: list[float] = []  # up to the console taking the committed vector (its "seen" stamp)
     stop = threading.Event()
 
     def listen() -> None:
@@ -140,7 +141,9 @@ def latency(broker: Any, serve: Any, n: int, seconds: float) -> dict[str, float]
                 if line.startswith("event:"):
                     kind = line[6:].strip()
                 elif line.startswith("data:") and kind == "vehicle":
-                    stream.append(1000 * (time.time() - json.loads(line[5:])["t"]))
+                    data = json.loads(line[5:])
+                    stream.append(1000 * (time.time() - data["t"]))
+                    intake.append(1000 * (data["seen"] - data["t"]))
                 if stop.is_set():
                     return
 
@@ -151,6 +154,7 @@ def latency(broker: Any, serve: Any, n: int, seconds: float) -> dict[str, float]
         wait_for(lambda: web.execute_script("return window.mtrrConsole.stats.snapshots"), 30, "the page")
         web.execute_script("window.mtrrConsole.latencies.length = 0")
         stream.clear()
+        intake.clear()
         proc = ctx.Process(target=_vehicles, args=(broker.url, n, seconds, 1.0, 0, f"bench-lat-{n}"))
         proc.start()
         proc.join(seconds + 60)
@@ -159,6 +163,8 @@ def latency(broker: Any, serve: Any, n: int, seconds: float) -> dict[str, float]
         shown = len([c for c in marker_positions(web) if c.startswith("V")])
     stop.set()
     return {
+        "intake_p50_ms": _percentile(intake, 0.50),
+        "intake_p95_ms": _percentile(intake, 0.95),
         "stream_p50_ms": _percentile(stream, 0.50),
         "stream_p95_ms": _percentile(stream, 0.95),
         "vehicles": n,
@@ -260,7 +266,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 print(
                     f"latency, {n} vehicles x 1 Hz: p50 {row['p50_ms']:.0f} ms, p95 {row['p95_ms']:.0f} ms, "
                     f"max {row['max_ms']:.0f} ms ({row['samples']} samples, {row['on_map']} on the map); "
-                    f"push stream p50 {row['stream_p50_ms']:.0f} ms, p95 {row['stream_p95_ms']:.0f} ms",
+                    f"push stream p50 {row['stream_p50_ms']:.0f} ms, p95 {row['stream_p95_ms']:.0f} ms; "
+                    f"console hook p50 {row['intake_p50_ms']:.0f} ms, p95 {row['intake_p95_ms']:.0f} ms",
                     flush=True,
                 )
                 out["latency"].append(row)
@@ -299,17 +306,19 @@ def _report(out: dict[str, Any], args: argparse.Namespace) -> str:
         f"`python -m benchmarks.bench_console` on {datetime.now(UTC):%Y-%m-%d} (shared 2-core machine; "
         "mtrr serve, Mosquitto, the vehicles and headless Chromium on the same cores).",
         "",
-        "Latency from a vehicle publishing a state vector to the browser's map drawing it (and, for",
-        "comparison, to a Python client of the push stream receiving it):",
+        "Latency from a vehicle publishing a state vector to the browser's map drawing it, and, to tell",
+        "the shares apart, to a Python client of the push stream receiving it and to the console's hook",
+        "taking it once committed by the manager's intake (the event's `seen` stamp):",
         "",
-        "| vehicles × 1 Hz | samples | on map | p50 ms | p95 ms | max ms | stream p50 ms | stream p95 ms |",
+        "| vehicles × 1 Hz | samples | on map | p50 ms | p95 ms | max ms | stream p50/p95 | hook p50/p95 |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in out["latency"]:
         lines.append(
             f"| {row['vehicles']} | {row['samples']} | {row['on_map']} | {row['p50_ms']:.0f} | "
             f"{row['p95_ms']:.0f} | {row['max_ms']:.0f} | "
-            f"{row['stream_p50_ms']:.0f} | {row['stream_p95_ms']:.0f} |"
+            f"{row['stream_p50_ms']:.0f} / {row['stream_p95_ms']:.0f} | "
+            f"{row['intake_p50_ms']:.0f} / {row['intake_p95_ms']:.0f} |"
         )
     i = out["intake"]
     lines += [

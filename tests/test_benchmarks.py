@@ -91,11 +91,11 @@ def test_console_benchmark_cpu_part_and_report() -> None:
     out = {
         "latency": [
             {"vehicles": 4, "samples": 8, "on_map": 4, "p50_ms": 40.0, "p95_ms": 60.0, "max_ms": 70.0,
-             "stream_p50_ms": 30.0, "stream_p95_ms": 50.0},
+             "stream_p50_ms": 30.0, "stream_p95_ms": 50.0, "intake_p50_ms": 20.0, "intake_p95_ms": 45.0},
         ],
         "intake": {"runs": {"0 clients": [1000.0], "5 clients": [950.0]}, "median_0": 1000.0,
                    "median_5": 950.0, "slowdown": 0.05},
         "cpu": cpu,
     }  # fmt: skip
     text = bench_console._report(out, argparse.Namespace(flood=100, rounds=1))
-    assert "| 4 | 8 | 4 | 40 | 60 | 70 | 30 | 50 |" in text and "+5.0 %" in text
+    assert "| 4 | 8 | 4 | 40 | 60 | 70 | 30 / 50 | 20 / 45 |" in text and "+5.0 %" in text

@@ -71,3 +71,13 @@ def test_demo_pace_stretches_each_step_to_real_time() -> None:
     for _ in range(4):
         step(None, None, "m")  # type: ignore[arg-type]
     assert calls == ["m"] * 4 and time.monotonic() - t0 >= 0.15
+
+
+def test_serve_refuses_a_bad_tiles_url_before_connecting() -> None:
+    result = CliRunner().invoke(
+        main, ["serve", "--broker", "mqtt://127.0.0.1:9", "--http", "127.0.0.1:0", "--tiles", "ftp://x/{z}"]
+    )
+    assert (
+        result.exit_code != 0 and "--tiles 'ftp://x/{z}': expected an http(s) URL template" in result.stderr
+    )
+    assert "Traceback" not in result.output

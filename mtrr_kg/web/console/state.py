@@ -18,6 +18,7 @@ import itertools
 import json
 import secrets
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -87,6 +88,8 @@ class ConsoleState:
         trail_points: at most this many points per vehicle's trail.
         alerts: notifications kept (the newest; acknowledged or not).
         epoch: names this run of the server; event ids are ``EPOCH:SEQ`` (random when not given).
+        clock: wall-clock seconds; stamps when the console took each vector (``seen``), so a client
+            can tell the intake's share of the delay from the push's.
     """
 
     def __init__(
@@ -97,8 +100,10 @@ class ConsoleState:
         trail_points: int = 600,
         alerts: int = 500,
         epoch: str | None = None,
+        clock: Callable[[], float] = time.time,
     ) -> None:
         self.epoch = epoch or secrets.token_hex(4)
+        self._clock = clock
         self.buffer = buffer
         self.trail_seconds = trail_seconds
         self.trail_points = trail_points
@@ -173,12 +178,13 @@ class ConsoleState:
         """Committed state vectors: each moves its vehicle (one ``vehicle`` event each)."""
         if not vectors:
             return
+        seen = self._clock()
         with self._lock:
             for v in vectors:
                 last = self._positions.get(v.vehicle)
                 if last is not None and last["t"] > v.time.timestamp():
                     continue  # a late vector does not move the vehicle back
-                pos = _position(v)
+                pos = _position(v, seen)
                 self._positions[v.vehicle] = pos
                 trail = self._trails.setdefault(v.vehicle, deque(maxlen=self.trail_points))
                 trail.append((pos["t"], v.lat, v.lon))
@@ -285,10 +291,11 @@ def _iso(t: datetime) -> str:
     return t.isoformat().replace("+00:00", "Z")
 
 
-def _position(v: StateVector) -> dict[str, Any]:
+def _position(v: StateVector, seen: float) -> dict[str, Any]:
     return {
         "vehicle": v.vehicle,
         "t": v.time.timestamp(),
+        "seen": round(seen, 4),
         "time": _iso(v.time),
         "lat": v.lat,
         "lon": v.lon,
