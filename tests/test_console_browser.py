@@ -219,3 +219,41 @@ def test_a_page_reconnects_after_a_server_restart_and_shows_the_true_state(
             assert stats["seq"] > after["seq"] - 1
         finally:
             restarted.stop()
+
+
+def test_text_from_a_plan_is_never_run_as_html(mosquitto: Broker, tmp_path: Path) -> None:  # noqa: F811
+    chrome_paths()
+    tokens = write_tokens(tmp_path / "tokens", {"alice": ALICE})
+    serve = ServeProcess(
+        mosquitto, tmp_path / "data", "127.0.0.1:0", "--operator-token-file", str(tokens),
+        "--no-check-availability",
+    )  # fmt: skip
+    hostile = '<img src=x onerror="window.pwned=1">'
+    plan = (
+        (EXAMPLES / "plan-trial.ttl")
+        .read_text()
+        .replace('mtrr:missionId "trial"', f"mtrr:missionId '{hostile}'")
+    )
+    try:
+        reply = httpx.post(
+            serve.url + "/console/api/command",
+            json={"command": "start", "plan": plan, "fleet": (EXAMPLES / "fleet.ttl").read_text()},
+            headers={"Authorization": f"Bearer {ALICE}"},
+            timeout=60,
+        )
+        assert reply.json()["ok"], reply.text
+        with chrome() as web:
+            web.get(serve.url + "/console/")
+            wait_for(lambda: mission_state(web, hostile) == "ACTIVE", 20, "the mission")
+            # Every tooltip of the map opened (areas and targets), every panel drawn.
+            web.execute_script(
+                "const l = window.mtrrConsole.layers;"
+                "l.area.eachLayer(g => g.openTooltip()); l.targets.eachLayer(m => m.openTooltip());"
+            )
+            tip = web.execute_script("return document.querySelector('.leaflet-tooltip').textContent")
+            assert hostile in tip
+            assert web.execute_script("return document.querySelectorAll('img[src=x]').length") == 0
+            assert web.execute_script("return window.pwned === undefined")
+            assert hostile in web.find_element("id", "missions").text
+    finally:
+        serve.stop()

@@ -120,7 +120,8 @@
       const active = m.state === "ACTIVE" || m.state === "PAUSED";
       if (m.area) {
         const layer = L.geoJSON(m.area, { style: { color: active ? "#1565c0" : "#90a4ae", weight: 2, fillOpacity: 0.05 } });
-        layer.bindTooltip("mission " + m.mission + " (" + m.state + ")");
+        // Leaflet puts a string tooltip in as HTML: give it an element holding text (ids come from plans).
+        layer.bindTooltip(el("span", {}, "mission " + m.mission + " (" + m.state + ")"));
         layer.addTo(areaLayer);
         if (active) bounds.push(layer.getBounds());
       }
@@ -131,7 +132,7 @@
           const [lon, lat] = t.target.coordinates;
           const color = t.place === "current" ? "#2e7d32" : t.place === "done" ? "#90a4ae" : "#1565c0";
           L.circleMarker([lat, lon], { radius: t.place === "current" ? 6 : 4, color, weight: 2, fillOpacity: 0.3 })
-            .bindTooltip(v.vehicle + ": " + t.label + " (" + t.place + ")")
+            .bindTooltip(el("span", {}, v.vehicle + ": " + t.label + " (" + t.place + ")"))
             .addTo(targetLayer);
         }
       }
@@ -500,7 +501,7 @@
   }
 
   setInterval(renderFleet, 1000); // the "last heard" ages
-  window.mtrrConsole = { stats, latencies, view, send, map, markers };
+  window.mtrrConsole = { stats, latencies, view, send, map, markers, layers: { area: areaLayer, targets: targetLayer } };
   loadSession();
   loadAudit();
   connect();
