@@ -81,3 +81,13 @@ def test_serve_refuses_a_bad_tiles_url_before_connecting() -> None:
         result.exit_code != 0 and "--tiles 'ftp://x/{z}': expected an http(s) URL template" in result.stderr
     )
     assert "Traceback" not in result.output
+
+
+def test_mtrr_demo_with_http_prints_the_console_url(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        main,
+        ["demo", "--data", str(tmp_path), "--no-live", "--plan", str(EXAMPLES / "plan-relay.ttl"),
+         "--http", "127.0.0.1:0", "--pace", "1000000"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "operator console: http://127.0.0.1:" in result.stdout and "/console/" in result.stdout
