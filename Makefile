@@ -17,9 +17,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 	@echo "make: $(VENV) is ready"
 
+# `make demo DEMO_ARGS="--http 127.0.0.1:8080"` serves the operator console during the demo.
 demo: $(STAMP)
 	@echo "make: running the demo (mtrr demo): stores in ./mtrr-demo"
-	$(BIN)/mtrr demo
+	$(BIN)/mtrr demo $(DEMO_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check mtrr_kg tests benchmarks tools

@@ -80,6 +80,9 @@ def run_demo(
     on_progress: Callable[[str], None] | None = None,
     progress_seconds: float = 600.0,
     stall_seconds: float = 3600.0,
+    http: str | None = None,
+    pace: float | None = None,
+    on_http: Callable[[str], None] | None = None,
 ) -> DemoSummary:
     """Run each plan to its end with simulated vehicles; returns what happened.
 
@@ -89,6 +92,10 @@ def run_demo(
     the manager's reassignment policy (``auto`` here: nobody is there to accept a proposal).
     ``on_progress(line)`` gets one line per phase (stores open, each start, every
     ``progress_seconds`` of simulated time, each end), for output that is not a live display.
+
+    With ``http`` (``HOST:PORT``) the operator console is served during the demo (its URL is given to
+    ``on_http`` and written to ``DATA/http.url``); ``pace`` runs the simulation at that many simulated
+    seconds per real second, so a person can watch it (None: as fast as it goes).
     """
     say = on_progress or (lambda line: None)
     fleet_file = fleet_path or resources.examples_dir() / "fleet.ttl"
@@ -105,12 +112,21 @@ def run_demo(
     # are then judged on the clock the vehicles report in.
     station.manager.clock = lambda: sim.now
     outcomes: list[MissionOutcome] = []
+    web = None
     try:
         station.manager.load_fleet(fleet_graph)
         say(f"fleet {fleet_file.name}: {', '.join(v.codename for v in vehicles)} simulated")
-        pace = _Pace(step_seconds, max_sim_seconds, progress_seconds, stall_seconds)
+        if http is not None:
+            from mtrr_kg.web.server import URL_FILE, WebSettings, parse_address, serve_station
+
+            host, port = parse_address(http)
+            web = serve_station(station, WebSettings(host, port), data / URL_FILE)
+            if on_http is not None:
+                on_http(web.url + "/console/")
+        paced = on_step if pace is None else _paced(on_step, step_seconds / pace)
+        timing = _Pace(step_seconds, max_sim_seconds, progress_seconds, stall_seconds)
         for plan_path in plans or default_plans():
-            outcome = _run_one(station, sim, bus, plan_path, pace, on_step, say)
+            outcome = _run_one(station, sim, bus, plan_path, timing, paced, say)
             say(
                 outcome.why()
                 if not outcome.accepted
@@ -130,6 +146,8 @@ def run_demo(
             graph_quads=station.graph.count(),
         )
     finally:
+        if web is not None:
+            web.stop()
         sim.close()
         station.close()
 
@@ -167,6 +185,23 @@ def _stalled(rt: MissionRuntime, sim: SimFleet, seconds: float) -> str:
         if not vv.finished
     ]
     return f"nothing changed for {seconds:,.0f} simulated seconds ({', '.join(waiting) or 'no vehicle'})"
+
+
+def _paced(
+    on_step: Callable[[Station, SimFleet, str], None] | None, wall_seconds: float
+) -> Callable[[Station, SimFleet, str], None]:
+    """``on_step`` that also waits so each simulation step lasts ``wall_seconds`` of real time."""
+    last = [time.monotonic()]
+
+    def step(station: Station, sim: SimFleet, mission_id: str) -> None:
+        if on_step is not None:
+            on_step(station, sim, mission_id)
+        delay = wall_seconds - (time.monotonic() - last[0])
+        if delay > 0:
+            time.sleep(delay)
+        last[0] = time.monotonic()
+
+    return step
 
 
 def _run_one(

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mtrr_kg import config, redaction
+from mtrr_kg.audit import AuditLog, channel_hook
 from mtrr_kg.errors import MtrrError
 from mtrr_kg.manager import Adaptation, MissionManager, Mode
 from mtrr_kg.operator import CommandChannel
@@ -36,6 +37,8 @@ class Station:
     channel: CommandChannel
     transport: Transport
     restored: list[str]
+    #: The audit of operator commands (mtrr_kg/audit.py), fed by the channel and the console.
+    audit: AuditLog
 
     @classmethod
     def open(
@@ -96,6 +99,10 @@ class Station:
         manager.attach()
         # Commands on a worker thread: a large start must not hold the transport's thread (keepalives)
         channel = CommandChannel(manager, transport, background=True)
+        audit = AuditLog(
+            history, graph, mission_iri=lambda m: rt.mission.iri if (rt := manager.missions.get(m)) else None
+        )
+        channel.audit(channel_hook(audit))
         channel.attach()
         if threaded_writer:
             writer.start()
@@ -105,7 +112,7 @@ class Station:
             redaction.url(h_url),
             restored or "nothing",
         )
-        return cls(graph, history, writer, manager, channel, transport, restored)
+        return cls(graph, history, writer, manager, channel, transport, restored, audit)
 
     def step(self, ticks: int) -> None:
         """One turn of the serve loop (``mtrr serve`` calls it every 50 ms, ``ticks`` counting them):

@@ -271,3 +271,10 @@ needsCapability = MTRR.needsCapability
 PlanImport = MTRR.PlanImport
 fileName = MTRR.fileName
 sha256 = MTRR.sha256
+
+# --- Added with the operator console (issue 19): the audit of operator commands. Append-only block. ---
+OperatorCommand = MTRR.OperatorCommand
+commandName = MTRR.commandName
+commandVia = MTRR.commandVia
+commandSucceeded = MTRR.commandSucceeded
+commandResult = MTRR.commandResult

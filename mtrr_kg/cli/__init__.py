@@ -33,6 +33,7 @@ _COMMAND_MODULES = (
     "watch",
     "report",
     "serve",
+    "console",
     "sim",
     "bridge",
     "demo",

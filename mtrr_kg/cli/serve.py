@@ -233,6 +233,15 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     "[MTRR_ACCEPT_UNREGISTERED].",
 )
 @click.option(
+    "--tiles",
+    default=None,
+    envvar="MTRR_TILES",
+    metavar="URL",
+    help="Tile server for the console's map, e.g. https://tiles.example/{z}/{x}/{y}.png; without it the "
+    "map draws areas and tracks on a plain background and the page needs nothing beyond the station "
+    "[MTRR_TILES].",
+)
+@click.option(
     "--log-format",
     type=click.Choice(["text", "json"]),
     default="text",
@@ -284,6 +293,7 @@ def command(
     no_http: bool,
     operator_token_file: str | None,
     accept_unregistered: bool,
+    tiles: str | None,
     log_level: str,
     library_log_level: str,
 ) -> None:
@@ -308,6 +318,10 @@ def command(
         host, port = parse_address(http)
         web_settings = WebSettings(host, port, OperatorTokens.load(operator_token_file))
         web_settings.check()
+        if tiles:
+            from mtrr_kg.web.console import OPT_TILES, check_tiles
+
+            web_settings.options[OPT_TILES] = check_tiles(tiles)
     setup_logging(log_format, log_level, library_log_level)
     log = logging.getLogger("mtrr.serve")
     stop = threading.Event()
@@ -378,7 +392,7 @@ def command(
             raise
         web.start(config.data_dir(data) / URL_FILE)
         log.info("HTTP server on %s", web.url)
-        click.echo(f"mtrr serve: HTTP on {web.url}", err=True)
+        click.echo(f"mtrr serve: HTTP on {web.url} (operator console: {web.url}/console/)", err=True)
     shown = redaction.url(broker)
     log.info("serving on %s (restored: %s)", shown, ", ".join(station.restored) or "none")
     click.echo(f"mtrr serve: ready on {shown}", err=True)

@@ -119,7 +119,10 @@ class WebServer:
         self._sock.listen(128)
         self.host = host
         self.port: int = self._sock.getsockname()[1]
-        config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on")
+        # Open push streams (the console's) never end by themselves: at stop they get 1 s, then are cut.
+        config = uvicorn.Config(
+            app, log_level="warning", access_log=False, lifespan="on", timeout_graceful_shutdown=1
+        )
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._run, name="mtrr-http", daemon=True)
 
@@ -148,6 +151,15 @@ class WebServer:
         self._sock.close()
         if getattr(self, "_url_file", None) is not None:
             self._url_file.unlink(missing_ok=True)  # type: ignore[union-attr]
+
+
+def serve_station(station: Station, settings: WebSettings, url_file: Path | None = None) -> WebServer:
+    """Check ``settings``, build the application over ``station`` and start serving it (``mtrr serve``,
+    ``mtrr demo --http``); the caller stops the returned server before closing the station."""
+    settings.check()
+    server = WebServer(create_app(WebContext(station, settings)), settings.host, settings.port)
+    server.start(url_file)
+    return server
 
 
 def running_url(data: Path) -> str | None:
