@@ -22,8 +22,21 @@ def history(db_url: str) -> Iterator[History]:  # noqa: F811
     h.close()
 
 
-def test_the_schema_is_at_revision_0004(history: History) -> None:
-    assert history.revision() == "0004"
+def test_the_schema_is_at_revision_0004_or_later(history: History) -> None:
+    assert history.revision() >= "0004"
+
+
+def test_every_table_compares_bytes_on_mariadb(history: History) -> None:
+    """Revision 0004 converted the tables before it; a later revision's tables (0005's
+    operator_commands) must be created with the same binary collation."""
+    if history.dialect not in ("mysql", "mariadb"):
+        return  # SQLite and PostgreSQL compare bytes already
+    with history._engine.connect() as conn:
+        rows = conn.exec_driver_sql(
+            "SELECT TABLE_NAME, TABLE_COLLATION FROM information_schema.TABLES "
+            "WHERE TABLE_SCHEMA = DATABASE() AND TABLE_NAME <> 'alembic_version'"
+        ).all()
+    assert rows and all(str(collation).endswith("_bin") for _, collation in rows), rows
 
 
 def test_msg_ids_differing_in_case_or_trailing_space_are_different_status_reports(history: History) -> None:

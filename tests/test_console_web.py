@@ -18,6 +18,7 @@ from starlette.requests import Request
 
 from mtrr_kg import protocol, vocab
 from mtrr_kg.cli import main
+from mtrr_kg.plan import read_rdf
 from mtrr_kg.queries import run_select
 from mtrr_kg.station import Station
 from mtrr_kg.transport import InProcessBus
@@ -64,6 +65,8 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
     bus = InProcessBus()
     fleet = ScriptedFleet(bus)
     station = Station.open(bus, data=tmp_path / "data", threaded_writer=False)
+    # The trial's vehicles are registered: reports from unregistered codenames are refused (issue 14.11).
+    station.manager.load_fleet(read_rdf(FLEET, name="fleet"))
     tokens = OperatorTokens({"alice": ALICE, "bob": BOB})
     server = WebServer(create_app(WebContext(station, WebSettings("127.0.0.1", 0, tokens))), "127.0.0.1", 0)
     server.start()
@@ -249,7 +252,7 @@ def test_push_stream_replays_what_a_reconnecting_client_missed_without_gap_or_du
         assert kind == "snapshot" and snap_id == f"{snapshot['epoch']}:{snapshot['seq']}"
         rig.fleet.state("NTNU", lat=63.4401)
         ((seen_id, kind, data),) = _read_events(first, 1)
-        assert kind == "vehicle" and data["lat"] == 63.4401
+        assert kind == "vehicle" and data["lat"] == 63.4401, data
     # While disconnected: three more positions and a mission start.
     for lat in (63.4402, 63.4403, 63.4404):
         rig.fleet.state("NTNU", lat=lat)
