@@ -8,7 +8,9 @@ Each file starts with a header comment (docs/queries.md)::
     # param: vehicle iri? Only this vehicle (optional: a trailing ? on the type)
     # kind: update        (only for SPARQL Update texts)
 
-Parameter types: ``iri``, ``string``, ``integer``, ``decimal``, ``double``, ``dateTime``, ``boolean``.
+Parameter types: ``iri``, ``string``, ``integer``, ``decimal``, ``double``, ``dateTime``, ``boolean``,
+and the named kinds ``vehicle``, ``mission`` and ``action``: IRIs that may also be given as a codename,
+mission id or local name, resolved against the store by :mod:`mtrr_kg.resolve` when the query runs.
 Values given as Python objects or strings are converted to RDF terms by declared type and handed to
 the store as bindings: they are never formatted into the query text.
 
@@ -22,6 +24,7 @@ from __future__ import annotations
 import datetime as dt
 import difflib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
 from functools import cache
@@ -44,13 +47,25 @@ __all__ = [
     "list_queries",
     "load_query",
     "parse_query",
+    "resolve_params",
     "run_query",
     "run_select",
     "run_update",
 ]
 
 #: Declared parameter types and what they become.
-PARAM_TYPES = ("iri", "string", "integer", "decimal", "double", "dateTime", "boolean")
+PARAM_TYPES = (
+    "iri",
+    "string",
+    "integer",
+    "decimal",
+    "double",
+    "dateTime",
+    "boolean",
+    "vehicle",
+    "mission",
+    "action",
+)
 
 #: Prefixes accepted in ``iri`` parameter values (``mtrr:AUV``), besides full IRIs.
 PREFIXES = {
@@ -240,8 +255,26 @@ def _boolean(value: object) -> Node:
     raise ValueError(value)
 
 
+def _named(kind: str) -> Callable[[object], Node]:
+    def convert(value: object) -> Node:
+        if isinstance(value, str) and not isinstance(value, URIRef):
+            from mtrr_kg.resolve import is_written_iri
+
+            if not is_written_iri(value.strip()):
+                raise QueryError(
+                    f"{value!r} is a {kind} name, not an IRI",
+                    hint="run the query through run_query/run_select (they resolve names), or give the IRI",
+                )
+        return _iri(value)
+
+    return convert
+
+
 _CONVERTERS = {
     "iri": _iri,
+    "vehicle": _named("vehicle"),
+    "mission": _named("mission"),
+    "action": _named("action"),
     "string": _string,
     "integer": _integer,
     "decimal": _decimal,
@@ -365,13 +398,27 @@ def _resolve(name_or_query: str | NamedQuery) -> NamedQuery:
     return name_or_query if isinstance(name_or_query, NamedQuery) else load_query(name_or_query)
 
 
+def resolve_params(store: GraphStore, query: NamedQuery, params: dict[str, object]) -> dict[str, Node]:
+    """Bind ``params`` for ``query`` on ``store``: names given to vehicle, mission and action parameters
+    are resolved to IRIs first (:func:`mtrr_kg.resolve.resolve_values`), then every value is converted
+    by its declared type (:meth:`NamedQuery.bind`). Raises QueryError naming the parameter."""
+    kinds = {p.name: p.type for p in query.params}
+    if any(kinds.get(name) in ("vehicle", "mission", "action") for name in params):
+        from mtrr_kg.resolve import resolve_values
+
+        for name in params:
+            query.param(name)  # an unknown parameter is named before any lookup
+        params = resolve_values(store, kinds, params)
+    return query.bind(**params)
+
+
 # --- running
 def run_select(store: GraphStore, name_or_query: str | NamedQuery, /, **params: object) -> list[Row]:
     """Run a named SELECT with ``params`` bound; rows map variable names to rdflib terms."""
     query = _resolve(name_or_query)
     if query.form != "SELECT":
         raise QueryError(f"query {query.name!r} is {_article(query.form)}, not a SELECT")
-    return store.select(query.text, query.bind(**params))
+    return store.select(query.text, resolve_params(store, query, params))
 
 
 def run_update(store: GraphStore, name_or_query: str | NamedQuery, /, **params: object) -> None:
@@ -379,7 +426,7 @@ def run_update(store: GraphStore, name_or_query: str | NamedQuery, /, **params: 
     query = _resolve(name_or_query)
     if not query.is_update:
         raise QueryError(f"query {query.name!r} is not an update (its header has no '# kind: update')")
-    store.update(query.text, query.bind(**params))
+    store.update(query.text, resolve_params(store, query, params))
 
 
 def run_query(
@@ -393,7 +440,7 @@ def run_query(
     """Run any named query by its form: rows for SELECT, a bool for ASK, a graph for CONSTRUCT or
     DESCRIBE. An update runs only with ``allow_update=True`` (returns None); otherwise QueryError."""
     query = _resolve(name_or_query)
-    bindings = query.bind(**params)
+    bindings = resolve_params(store, query, params)
     form = query.form
     if form == "UPDATE":
         if not allow_update:

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mtrr_kg import config
+from mtrr_kg.errors import StoreError
 from mtrr_kg.manager import Adaptation, MissionManager, Mode
+from mtrr_kg.ontology_graph import ensure_ontology_graph
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.registry import AvailabilityPolicy
 from mtrr_kg.store.base import GraphStore
@@ -67,6 +69,10 @@ class Station:
         if g_url.startswith("oxigraph:") or h_url.startswith("sqlite:///"):
             folder.mkdir(parents=True, exist_ok=True)
         graph = open_graph_store(g_url)
+        try:
+            ensure_ontology_graph(graph)  # for analysts' queries (docs/queries.md)
+        except StoreError as exc:  # the manager decides from the ontology in memory: it can run without
+            log.warning("ontology graph not loaded (competency queries will not answer): %s", exc)
         try:
             history = History(h_url)
         except Exception:

@@ -18,6 +18,7 @@ __all__ = [
     "GEO",
     "GRAPH",
     "MTRR",
+    "ONTOLOGY_GRAPH",
     "OWL",
     "PROV",
     "RDF",
@@ -42,6 +43,8 @@ DATA = Namespace("https://w3id.org/mtrr/id/")
 #: Base of the named graphs: one per mission, one for the fleet.
 GRAPH = Namespace("https://w3id.org/mtrr/graph/")
 FLEET_GRAPH = URIRef(GRAPH["fleet"])
+#: The ontology (mtrr.ttl and its alignments), loaded by every station at start for queries to read.
+ONTOLOGY_GRAPH = URIRef(GRAPH["ontology"])
 
 
 def _part(value: str) -> str:

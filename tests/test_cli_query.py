@@ -165,7 +165,12 @@ def test_update_text_without_kind_is_refused(graph_url: str, tmp_path: Path) -> 
         (["query", "analyst/nope"], 1, "no query named 'analyst/nope'"),
         (["query", "analyst/vehicle-track", "-p", "vehicle"], 2, "--param 'vehicle': write NAME=VALUE"),
         (["query", "analyst/vehicle-track", "-p", "a=1", "-p", "a=2"], 2, "given twice"),
-        (["query", "analyst/vehicle-track", "-p", "vehicle=urn:x:v"], 1, "needs parameter(s) start, end"),
+        (
+            ["query", "analyst/vehicle-track-10min", "-p", "firstBucket=urn:x:b", "-p", "lastBucket=urn:x:b"],
+            1,
+            "needs parameter(s) start, end",
+        ),
+        (["query", "analyst/vehicle-track", "-p", "vehicle=NOBODY"], 1, "no vehicle named 'NOBODY'"),
         (
             ["query", "analyst/vehicle-track", "-p", "vehicle=urn:x:v", "-p", "start=now", "-p", "end=later"],
             1,

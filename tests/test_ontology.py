@@ -361,12 +361,18 @@ def test_competency_question(path: Path) -> None:
     header = _header(text)
     for key in ("title", "description", "data", "expect"):
         assert header.get(key), f"{path.name}: header lacks '# {key}:'"
-    data = Graph()
+    # The data sits in the named graphs a manager's store keeps it in (docs/queries.md): the
+    # ontology graph, the fleet graph, one graph per mission.
+    data = Dataset()
     for item in header["data"][0].split():
         if item == "ontology":
-            data += ontology()
+            target = data.graph(vocab.ONTOLOGY_GRAPH)
+            for triple in ontology():
+                target.add(triple)
+        elif Path(item).stem == "fleet":
+            data.graph(vocab.FLEET_GRAPH).parse(REPO / item)
         else:
-            data.parse(REPO / item)
+            data.graph(vocab.mission_graph(Path(item).stem)).parse(REPO / item)
     bindings = {}
     for bind in header.get("bind", []):
         name, iri = bind.split()

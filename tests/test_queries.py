@@ -213,9 +213,10 @@ def test_ill_typed_values_name_the_parameter(name: str, value: object, message: 
 
 
 def test_missing_and_unknown_parameters_are_named() -> None:
-    query = load_query("analyst/vehicle-track")
+    query = load_query("analyst/vehicle-track-10min")
     with pytest.raises(QueryError, match="needs parameter\\(s\\) start, end"):
-        query.bind(vehicle="https://example.org/v")
+        query.bind(firstBucket="https://example.org/b", lastBucket="https://example.org/b")
+    query = load_query("analyst/vehicle-track")
     with pytest.raises(QueryError, match="has no parameter 'colour' \\(declared: vehicle, start, end\\)"):
         query.bind(colour="red")
 

@@ -156,7 +156,7 @@ def history_counts(url: str) -> dict[str, int]:
 @handle_errors
 def stats(history_url: str | None, output: str, graph_url: str | None, data: Path | None) -> None:
     """Quads per named graph (and history rows per table with --history)."""
-    with open_store(graph_url, data) as store:
+    with open_store(graph_url, data, read_only=True) as store:
         url = store.url
         # The back ends' graph_sizes() leaves out a server's own graphs (Virtuoso's system graphs).
         graph_sizes = getattr(store, "graph_sizes", None)

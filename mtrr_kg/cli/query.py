@@ -4,6 +4,10 @@
     mtrr query analyst/vehicle-track --param vehicle=https://… --param start=2026-03-01T12:00:00Z …
     mtrr query --file my.rq --format csv
     mtrr query --list
+    mtrr query analyst/where-is-everyone --endpoint http://127.0.0.1:8080/sparql
+
+When the default embedded store is locked by a running ``mtrr serve`` on the same data folder, a
+read-only query goes to that manager's SPARQL endpoint (found through ``DATA/http.url``) instead.
 
 Exit codes: 0 done (ASK: true); 1 the query or the store failed, or ASK answered false; 2 an input
 (query file, ``--param`` syntax) could not be read.
@@ -17,6 +21,7 @@ import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
+from urllib.parse import urlsplit
 
 import click
 from rdflib import BNode, Graph, Literal, URIRef
@@ -26,7 +31,7 @@ from rich.table import Table
 
 from mtrr_kg import config, vocab
 from mtrr_kg.cli.common import EXIT_FAILED, EXIT_INPUT, fail, handle_errors
-from mtrr_kg.errors import InputError
+from mtrr_kg.errors import InputError, StoreUnavailable
 from mtrr_kg.queries import NamedQuery, list_queries, load_query, parse_query, run_query
 from mtrr_kg.store.base import GraphStore, Row
 from mtrr_kg.store.graph import open_graph_store
@@ -63,9 +68,57 @@ def graph_options(func: F) -> F:
     return func
 
 
-def open_store(graph_url: str | None, data: Path | None) -> GraphStore:
-    """The store named by ``--graph`` (or ``$MTRR_GRAPH``, or ``DATA/graph``)."""
-    return open_graph_store(config.graph_url(graph_url, data=config.data_dir(data)))
+def endpoint_option(func: F) -> F:
+    """``--endpoint URL`` (``MTRR_ENDPOINT``): query a SPARQL endpoint, e.g. a running ``mtrr serve``."""
+    return click.option(
+        "--endpoint",
+        envvar="MTRR_ENDPOINT",
+        default=None,
+        metavar="URL",
+        help="Query this SPARQL endpoint instead of a store, e.g. http://127.0.0.1:8080/sparql (the "
+        "endpoint of a running mtrr serve) [MTRR_ENDPOINT].",
+    )(func)
+
+
+def endpoint_store(url: str) -> GraphStore:
+    """A store reading through the SPARQL endpoint at ``url``; InputError for a URL that is not http(s)."""
+    if urlsplit(url).scheme not in ("http", "https") or not urlsplit(url).hostname:
+        raise InputError(f"--endpoint {url!r}: expected an http(s) URL, e.g. http://127.0.0.1:8080/sparql")
+    return open_graph_store(f"sparql+{url}")
+
+
+def open_store(
+    graph_url: str | None, data: Path | None, *, endpoint: str | None = None, read_only: bool = False
+) -> GraphStore:
+    """The store named by ``--endpoint``, ``--graph`` (or ``$MTRR_GRAPH``), or ``DATA/graph``.
+
+    With ``read_only``, a default embedded store locked by a running ``mtrr serve`` is read through
+    that manager's endpoint (its URL is in ``DATA/http.url``), and the switch is said on stderr."""
+    if endpoint is not None:
+        if graph_url is not None:
+            raise InputError("give --endpoint or --graph, not both")
+        return endpoint_store(endpoint)
+    folder = config.data_dir(data)
+    try:
+        return open_graph_store(config.graph_url(graph_url, data=folder))
+    except StoreUnavailable as exc:
+        if graph_url is not None or not read_only or "lock" not in exc.message.lower():
+            raise
+        from mtrr_kg.web.server import running_url
+
+        url = running_url(folder)
+        if url is None:
+            raise StoreUnavailable(
+                f"the graph store {folder / 'graph'} is locked by a running manager, and it publishes no "
+                f"endpoint ({folder / 'http.url'} is missing)",
+                hint="start mtrr serve with its HTTP server (not --no-http), or give --endpoint URL",
+            ) from exc
+        click.echo(
+            f"mtrr: the graph store {folder / 'graph'} is locked by a running manager; "
+            f"querying its endpoint {url}/sparql",
+            err=True,
+        )
+        return endpoint_store(f"{url}/sparql")
 
 
 def parse_params(pairs: Sequence[str]) -> dict[str, str]:
@@ -201,6 +254,7 @@ def render_list(queries: list[NamedQuery], output: str) -> str:
     help="Output of SELECT results (CONSTRUCT prints Turtle, or JSON-LD with json).",
 )
 @click.option("--allow-update", is_flag=True, help="Allow a SPARQL Update to run (read-only otherwise).")
+@endpoint_option
 @graph_options
 @handle_errors
 def command(
@@ -210,6 +264,7 @@ def command(
     list_all: bool,
     output: str,
     allow_update: bool,
+    endpoint: str | None,
     graph_url: str | None,
     data: Path | None,
 ) -> None:
@@ -234,7 +289,7 @@ def command(
         assert name is not None
         query = load_query(name)
     values = parse_params(params)
-    with open_store(graph_url, data) as store:
+    with open_store(graph_url, data, endpoint=endpoint, read_only=not allow_update) as store:
         result = run_query(store, query, allow_update=allow_update, **values)
         if query.is_update or query.form == "UPDATE":
             store.flush()

@@ -16,7 +16,7 @@ from mtrr_kg import limits
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
 from mtrr_kg.config import BrokerSettings
-from mtrr_kg.errors import MtrrError
+from mtrr_kg.errors import InputError, MtrrError
 
 
 class JsonFormatter(logging.Formatter):
@@ -161,6 +161,28 @@ def setup_logging(fmt: str, level: str) -> None:
     default=None,
     help="File of NAME:TOKEN lines: the operators allowed to command over HTTP (else MTRR_OPERATOR_TOKENS).",
 )
+@click.option(
+    "--sparql-timeout",
+    type=click.FloatRange(min=0.1),
+    default=30.0,
+    show_default=True,
+    envvar="MTRR_SPARQL_TIMEOUT",
+    help="Seconds a query on the SPARQL endpoint may run before it is refused (503) [MTRR_SPARQL_TIMEOUT].",
+)
+@click.option(
+    "--sparql-max-rows",
+    type=click.IntRange(min=1),
+    default=100_000,
+    show_default=True,
+    envvar="MTRR_SPARQL_MAX_ROWS",
+    help="Most solutions (or triples) one endpoint answer may hold; larger answers are refused, never "
+    "cut short [MTRR_SPARQL_MAX_ROWS].",
+)
+@click.option(
+    "--sparql-update",
+    is_flag=True,
+    help="Accept SPARQL Update on the endpoint, from requests carrying an operator token.",
+)
 @click.option("--log-format", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--log-level", default="info", show_default=True)
 @handle_errors
@@ -189,6 +211,9 @@ def command(
     http: str,
     no_http: bool,
     operator_token_file: str | None,
+    sparql_timeout: float,
+    sparql_max_rows: int,
+    sparql_update: bool,
     log_level: str,
 ) -> None:
     """Run the mission manager: vehicles and operator talk to it over the broker.
@@ -212,6 +237,14 @@ def command(
         host, port = parse_address(http)
         web_settings = WebSettings(host, port, OperatorTokens.load(operator_token_file))
         web_settings.check()
+        web_settings.options.update(
+            sparql_timeout=sparql_timeout, sparql_max_rows=sparql_max_rows, sparql_update=sparql_update
+        )
+        if sparql_update and not web_settings.tokens:
+            raise InputError(
+                "--sparql-update needs operator tokens: updates are accepted only from a named operator",
+                hint="give --operator-token-file FILE or MTRR_OPERATOR_TOKENS",
+            )
     setup_logging(log_format, log_level)
     log = logging.getLogger("mtrr.serve")
     stop = threading.Event()

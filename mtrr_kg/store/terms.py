@@ -233,6 +233,14 @@ def _tokens(text: str) -> Iterable[tuple[str, str, int]]:
             yield kind, match.group(), match.start()
 
 
+def keywords(text: str) -> Iterable[str]:
+    """The bare words of a SPARQL text, upper-cased, outside strings, IRIs and comments (``SERVICE``,
+    ``LOAD``…): what a guard looks at, so a keyword inside a literal or a comment does not count."""
+    for kind, value, _ in _tokens(text):
+        if kind == "word" and ":" not in value:
+            yield value.upper()
+
+
 def query_form(text: str) -> str:
     """The form of a SPARQL text: ``SELECT``, ``ASK``, ``CONSTRUCT``, ``DESCRIBE`` or ``UPDATE``.
 

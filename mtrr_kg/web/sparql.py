@@ -1,0 +1,385 @@
+"""The SPARQL endpoint of ``mtrr serve``: the live graph for analysts, while missions run.
+
+Routes (docs/queries.md, "The SPARQL endpoint"):
+
+- ``GET|POST /sparql`` — the SPARQL 1.1 Protocol query operation: ``query=`` in the URL (GET) or a form
+  (POST ``application/x-www-form-urlencoded``), or the query as the body (POST
+  ``application/sparql-query``); ``default-graph-uri``/``named-graph-uri`` pick graphs of the store.
+  Results as SPARQL JSON, XML, CSV or TSV, graphs as Turtle, N-Triples, JSON-LD or RDF/XML, by the Accept
+  header (or ``format=json|xml|csv|tsv|turtle|ntriples|jsonld|rdfxml``). ``GET /sparql`` without a
+  query answers the service description.
+- ``POST /sparql`` with ``update=`` or ``application/sparql-update`` — refused (403) unless the server
+  runs with ``--sparql-update``, and then only with an operator token (``Authorization: Bearer TOKEN``).
+- ``GET /sparql/graph?graph=IRI`` or ``?default`` — the Graph Store Protocol's read.
+- ``GET /queries`` — the named queries and their parameters (JSON); ``GET /queries/{name}?param=value``
+  runs one, with parameters written as a person writes them (``?vehicle=NTNU``, see
+  :mod:`mtrr_kg.resolve`); ``format`` is the one reserved parameter name.
+
+Every answer carries ``Access-Control-Allow-Origin: *`` (browser tools such as YASGUI can query it) and
+``Cache-Control: no-store`` (the graph changes while a mission runs). Queries run in worker threads,
+never on the event loop; see :mod:`mtrr_kg.web.sparql_protocol` for the limits.
+
+Feature options (``WebSettings.options``): ``sparql_timeout`` (s), ``sparql_max_rows``, ``sparql_update``.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import anyio
+import anyio.to_thread
+import pyoxigraph as ox
+
+from mtrr_kg.errors import MtrrError, QueryError
+from mtrr_kg.web.sparql_protocol import (
+    GRAPH_TYPES,
+    Answer,
+    EndpointLimits,
+    ProtocolError,
+    evaluate,
+    graph_document,
+    negotiate,
+    offered_types,
+    refuse_service,
+    serialize,
+)
+
+if TYPE_CHECKING:
+    from starlette.requests import Request
+    from starlette.responses import Response
+    from starlette.routing import BaseRoute
+
+    from mtrr_kg.web.server import WebContext
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+MAX_BODY_BYTES = 1_000_000
+SD = "http://www.w3.org/ns/sparql-service-description#"
+FORMATS = "http://www.w3.org/ns/formats/"
+_SD_FORMATS = (
+    "SPARQL_Results_JSON",
+    "SPARQL_Results_XML",
+    "SPARQL_Results_CSV",
+    "SPARQL_Results_TSV",
+    "Turtle",
+    "N-Triples",
+    "JSON-LD",
+    "RDF_XML",
+)
+CORS = {
+    "Access-Control-Allow-Origin": "*",
+    "Access-Control-Allow-Methods": "GET, POST, OPTIONS",
+    "Access-Control-Allow-Headers": "Accept, Authorization, Content-Type",
+    "Access-Control-Max-Age": "600",
+}
+_HEADERS = {"Access-Control-Allow-Origin": "*", "Cache-Control": "no-store", "Vary": "Accept"}
+
+
+def limits_of(options: dict[str, Any]) -> EndpointLimits:
+    """The endpoint's limits from ``WebSettings.options`` (defaults where an option is absent)."""
+    limits = EndpointLimits()
+    return EndpointLimits(
+        timeout=float(options.get("sparql_timeout", limits.timeout)),
+        max_rows=int(options.get("sparql_max_rows", limits.max_rows)),
+    )
+
+
+def _error(
+    status: int, message: str, hint: str | None = None, headers: dict[str, str] | None = None
+) -> Response:
+    from starlette.responses import PlainTextResponse
+
+    text = message + (f"\nhint: {hint}" if hint else "") + "\n"
+    return PlainTextResponse(text, status_code=status, headers={**_HEADERS, **(headers or {})})
+
+
+def _guarded(handler: Callable[[Request], Any]) -> Callable[[Request], Any]:
+    """Turn every refusal into a plain-text answer with its status; anything unexpected into a 500
+    that names the failure (logged with its traceback, never sent)."""
+
+    @functools.wraps(handler)
+    async def run(request: Request) -> Response:
+        try:
+            response: Response = await handler(request)
+            return response
+        except ProtocolError as exc:
+            extra = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+            if exc.status == 405:
+                extra = {"Allow": "POST"}
+            return _error(exc.status, exc.message, exc.hint, extra)
+        except MtrrError as exc:
+            return _error(400, exc.message, exc.hint)
+        except Exception as exc:  # a bug must not take the manager's web face down with it
+            log.exception("SPARQL endpoint failed on %s", request.url.path)
+            return _error(500, f"the endpoint failed: {type(exc).__name__}")
+
+    return run
+
+
+async def _in_worker(limits: EndpointLimits, work: Callable[[], T]) -> T:
+    """``work()`` in a worker thread, given up after the timeout (plus a grace second): the worker
+    stops on its own at its next check of the deadline."""
+    with anyio.move_on_after(limits.timeout + 1.0) as scope:
+        return await anyio.to_thread.run_sync(work, abandon_on_cancel=True)
+    assert scope.cancelled_caught
+    raise ProtocolError(
+        503,
+        f"the query ran longer than the endpoint's limit of {limits.timeout:g} s",
+        hint="narrow it (a time window, a LIMIT), or raise mtrr serve --sparql-timeout",
+    )
+
+
+class Endpoint:
+    """The routes' shared state: the station's graph store, the limits and who may update."""
+
+    def __init__(self, ctx: WebContext) -> None:
+        self.ctx = ctx
+        self.graph = ctx.station.graph
+        self.limits = limits_of(ctx.settings.options)
+        self.allow_update = bool(ctx.settings.options.get("sparql_update", False))
+
+    # --- reading the request
+    async def _body(self, request: Request) -> str:
+        raw = await request.body()
+        if len(raw) > MAX_BODY_BYTES:
+            raise ProtocolError(413, f"the request body is larger than {MAX_BODY_BYTES} bytes")
+        try:
+            return raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise ProtocolError(400, "the request body is not UTF-8") from None
+
+    async def _operation(self, request: Request) -> tuple[str, str | None, dict[str, list[str]]]:
+        """(``query``/``update``/``description``, its text, the protocol parameters)."""
+        from urllib.parse import parse_qs
+
+        params = parse_qs(request.url.query, keep_blank_values=True)
+        if request.method == "GET":
+            if "update" in params:
+                raise ProtocolError(405, "a SPARQL Update must be sent with POST, never GET")
+            return self._pick(params, "query", description=True)
+        content_type = request.headers.get("content-type", "")
+        media, *rest = (part.strip().lower() for part in content_type.split(";"))
+        charset = next((p.split("=", 1)[1].strip('"') for p in rest if p.startswith("charset=")), "utf-8")
+        if charset not in ("utf-8", "utf8"):
+            raise ProtocolError(415, f"charset {charset!r} is not accepted; send UTF-8")
+        if media == "application/x-www-form-urlencoded":
+            form = parse_qs(await self._body(request), keep_blank_values=True)
+            for key, values in params.items():
+                if key not in ("query", "update"):
+                    form.setdefault(key, []).extend(values)
+            if "query" in params or "update" in params:
+                raise ProtocolError(400, "with a form POST, give query= or update= in the body only")
+            if "query" in form and "update" in form:
+                raise ProtocolError(400, "give either query= or update=, not both")
+            return self._pick(form, "update" if "update" in form else "query")
+        if media in ("application/sparql-query", "application/sparql-update"):
+            if "query" in params or "update" in params:
+                raise ProtocolError(400, f"with {media}, the operation is the body, not a URL parameter")
+            kind = "query" if media.endswith("query") else "update"
+            return kind, await self._body(request), params
+        raise ProtocolError(
+            415,
+            f"cannot take a POST of {content_type or 'no content type'}",
+            hint="send application/x-www-form-urlencoded (query=…), application/sparql-query "
+            "or application/sparql-update",
+        )
+
+    @staticmethod
+    def _pick(
+        params: dict[str, list[str]], kind: str, description: bool = False
+    ) -> tuple[str, str | None, dict[str, list[str]]]:
+        values = params.get(kind, [])
+        if len(values) > 1:
+            raise ProtocolError(400, f"{kind}= is given {len(values)} times; send one operation")
+        if not values:
+            if description:
+                return "description", None, params
+            raise ProtocolError(400, f"the request has no {kind}=")
+        return kind, values[0], params
+
+    # --- routes
+    async def sparql(self, request: Request) -> Response:
+        from starlette.responses import Response
+
+        if request.method == "OPTIONS":
+            return Response(status_code=204, headers=CORS)
+        kind, text, params = await self._operation(request)
+        fmt = params["format"][-1] if params.get("format") else None
+        if kind == "description":
+            media = negotiate(request.headers.get("accept"), list(GRAPH_TYPES), fmt)
+            body = self._description(str(request.url.replace(query="")), GRAPH_TYPES[media])
+            return Response(body, media_type=media, headers=_HEADERS)
+        assert text is not None
+        if kind == "update":
+            return await self._update(request, text, params)
+        default_graphs = params.get("default-graph-uri", [])
+        named_graphs = params.get("named-graph-uri", [])
+        answer = await _in_worker(
+            self.limits,
+            lambda: evaluate(
+                self.graph, text, self.limits, default_graphs=default_graphs, named_graphs=named_graphs
+            ),
+        )
+        return self._answer(request, answer, fmt)
+
+    def _answer(self, request: Request, answer: Answer, fmt: str | None) -> Response:
+        from starlette.responses import Response
+
+        media = negotiate(request.headers.get("accept"), offered_types(answer.form), fmt)
+        charset = "; charset=utf-8" if media.startswith("text/") else ""
+        return Response(serialize(answer, media), headers={**_HEADERS, "Content-Type": media + charset})
+
+    async def _update(self, request: Request, text: str, params: dict[str, list[str]]) -> Response:
+        from starlette.responses import Response
+
+        if not self.allow_update:
+            raise ProtocolError(
+                403,
+                "this endpoint is read-only: SPARQL Update is refused",
+                hint="start mtrr serve with --sparql-update, and send an operator token",
+            )
+        scheme, _, presented = request.headers.get("authorization", "").partition(" ")
+        operator = self.ctx.settings.tokens.who(presented.strip()) if scheme.lower() == "bearer" else None
+        if operator is None:
+            raise ProtocolError(401, "a SPARQL Update needs an operator token (Authorization: Bearer TOKEN)")
+        if params.get("using-graph-uri") or params.get("using-named-graph-uri"):
+            raise ProtocolError(400, "using-graph-uri/using-named-graph-uri are not supported")
+        refuse_service(text)
+        from mtrr_kg.store.terms import keywords
+
+        if "LOAD" in keywords(text):
+            raise ProtocolError(400, "LOAD is not allowed: this endpoint never fetches from other hosts")
+
+        def run() -> None:
+            try:
+                self.graph.update(text)
+                self.graph.flush()
+            except QueryError as exc:
+                raise ProtocolError(400, exc.message) from None
+
+        await _in_worker(self.limits, run)
+        log.info("SPARQL update applied by operator %s", operator)
+        return Response(status_code=204, headers=_HEADERS)
+
+    def _description(self, url: str, fmt: ox.RdfFormat) -> bytes:
+        service = ox.BlankNode("service")
+        rdf_type = ox.NamedNode("http://www.w3.org/1999/02/22-rdf-syntax-ns#type")
+
+        def sd(local: str) -> ox.NamedNode:
+            return ox.NamedNode(SD + local)
+
+        triples = [
+            ox.Triple(service, rdf_type, sd("Service")),
+            ox.Triple(service, sd("endpoint"), ox.NamedNode(url)),
+            ox.Triple(service, sd("supportedLanguage"), sd("SPARQL11Query")),
+        ]  # sd:BasicFederatedQuery is not claimed: SERVICE is refused
+        if self.allow_update:
+            triples.append(ox.Triple(service, sd("supportedLanguage"), sd("SPARQL11Update")))
+        triples += [ox.Triple(service, sd("resultFormat"), ox.NamedNode(FORMATS + f)) for f in _SD_FORMATS]
+        dataset = ox.BlankNode("dataset")
+        default = ox.BlankNode("default")
+        triples += [
+            ox.Triple(service, sd("defaultDataset"), dataset),
+            ox.Triple(dataset, rdf_type, sd("Dataset")),
+            ox.Triple(dataset, sd("defaultGraph"), default),
+            ox.Triple(default, rdf_type, sd("Graph")),
+        ]
+        store = getattr(self.graph, "store", None) if self.graph.embedded else None
+        if isinstance(store, ox.Store):
+            for n, name in enumerate(sorted(store.named_graphs(), key=str)):
+                node = ox.BlankNode(f"g{n}")
+                triples += [
+                    ox.Triple(dataset, sd("namedGraph"), node),
+                    ox.Triple(node, sd("name"), name),
+                ]
+        return ox.serialize(triples, format=fmt, prefixes={"sd": SD, "formats": FORMATS}) or b""
+
+    async def graph_read(self, request: Request) -> Response:
+        from starlette.responses import Response
+
+        if request.method == "OPTIONS":
+            return Response(status_code=204, headers=CORS)
+        params = request.query_params
+        names = params.getlist("graph")
+        if ("default" in params) == bool(names) or len(names) > 1:
+            raise ProtocolError(400, "give one graph=IRI, or default (GET /sparql/graph?default)")
+        media = negotiate(request.headers.get("accept"), list(GRAPH_TYPES), params.get("format"))
+        name = names[0] if names else None
+        body = await _in_worker(self.limits, lambda: graph_document(self.graph, name, media, self.limits))
+        charset = "; charset=utf-8" if media.startswith("text/") else ""
+        return Response(body, headers={**_HEADERS, "Content-Type": media + charset})
+
+    async def query_list(self, request: Request) -> Response:
+        from starlette.responses import Response
+
+        from mtrr_kg.queries import list_queries
+
+        listed = [
+            {
+                "name": q.name,
+                "form": q.form,
+                "title": q.title,
+                "description": q.description,
+                "url": f"/queries/{q.name}",
+                "params": [
+                    {"name": p.name, "type": p.type, "optional": p.optional, "description": p.description}
+                    for p in q.params
+                ],
+            }
+            for q in list_queries()
+            if not q.is_update
+        ]
+        return Response(json.dumps(listed, indent=2), media_type="application/json", headers=_HEADERS)
+
+    async def named_query(self, request: Request) -> Response:
+        from starlette.responses import Response
+
+        from mtrr_kg.queries import load_query, resolve_params
+        from mtrr_kg.store.terms import bind_into_where
+
+        if request.method == "OPTIONS":
+            return Response(status_code=204, headers=CORS)
+        try:
+            query = load_query(request.path_params["name"])
+        except QueryError as exc:
+            raise ProtocolError(404, exc.message, hint=exc.hint) from None
+        if query.is_update:
+            raise ProtocolError(403, f"{query.name} is an update; named updates are not served over HTTP")
+        values: dict[str, object] = {}
+        fmt = None
+        for key in request.query_params:
+            given = request.query_params.getlist(key)
+            if len(given) > 1:
+                raise ProtocolError(400, f"parameter {key!r} is given {len(given)} times")
+            if key == "format":
+                fmt = given[0]
+            else:
+                values[key] = given[0]
+
+        def run() -> Answer:
+            bindings = resolve_params(self.graph, query, values)
+            text = bind_into_where(query.text, bindings) if bindings else query.text
+            return evaluate(self.graph, text, self.limits)
+
+        answer = await _in_worker(self.limits, run)
+        return self._answer(request, answer, fmt)
+
+
+def routes(ctx: WebContext) -> list[BaseRoute]:
+    """The endpoint's routes for the station of ``ctx`` (mounted by :func:`mtrr_kg.web.server.create_app`)."""
+    from starlette.routing import Route
+
+    endpoint = Endpoint(ctx)
+    both = ["GET", "POST", "OPTIONS"]
+    return [
+        Route("/sparql", _guarded(endpoint.sparql), methods=both),
+        Route("/sparql/graph", _guarded(endpoint.graph_read), methods=["GET", "OPTIONS"]),
+        Route("/queries", _guarded(endpoint.query_list), methods=["GET"]),
+        Route("/queries/{name:path}", _guarded(endpoint.named_query), methods=["GET", "OPTIONS"]),
+    ]

@@ -1,0 +1,427 @@
+"""The SPARQL 1.1 Protocol's query operation over the station's graph store, apart from any web framework.
+
+`SPARQL 1.1 Protocol <https://www.w3.org/TR/sparql11-protocol/>`_ §2.1: a query goes in, a result
+document in the negotiated format comes out, or a :class:`ProtocolError` carrying the HTTP status and a
+message a person can act on. :mod:`mtrr_kg.web.sparql` turns these into HTTP responses.
+
+Limits (options of ``mtrr serve``, see :class:`EndpointLimits`): a query runs for at most ``timeout``
+seconds and answers at most ``max_rows`` solutions (triples for CONSTRUCT, DESCRIBE and graph reads);
+past either the request is refused with a message saying which limit and how to stay inside it — an
+answer is never cut short silently. At most ``max_running`` queries evaluate at once.
+
+On the embedded store (pyoxigraph) every query reads one snapshot of the store (the writer thread keeps
+writing, and is never blocked) and the engine releases the GIL while it evaluates, so a query in a
+worker thread does not stall the manager. ``SERVICE`` is refused before evaluation: Oxigraph would
+otherwise open an HTTP connection to any host a query names.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import pyoxigraph as ox
+from rdflib import BNode, Literal, URIRef
+from rdflib.term import Node
+
+from mtrr_kg.errors import MtrrError
+from mtrr_kg.store.base import GraphStore
+from mtrr_kg.store.terms import UPDATE_KEYWORDS, keywords, projected_variables, query_form, to_ox
+
+__all__ = [
+    "GRAPH_TYPES",
+    "RESULT_TYPES",
+    "Answer",
+    "EndpointLimits",
+    "ProtocolError",
+    "evaluate",
+    "graph_document",
+    "negotiate",
+    "refuse_service",
+    "serialize",
+]
+
+DEFAULT_TIMEOUT = 30.0
+DEFAULT_MAX_ROWS = 100_000
+DEFAULT_MAX_RUNNING = 4
+
+_XSD_STRING = "http://www.w3.org/2001/XMLSchema#string"
+
+#: Result formats of SELECT and ASK, by media type (the first is the default).
+RESULT_TYPES: dict[str, ox.QueryResultsFormat] = {
+    "application/sparql-results+json": ox.QueryResultsFormat.JSON,
+    "application/sparql-results+xml": ox.QueryResultsFormat.XML,
+    "text/csv": ox.QueryResultsFormat.CSV,
+    "text/tab-separated-values": ox.QueryResultsFormat.TSV,
+    "application/json": ox.QueryResultsFormat.JSON,
+    "application/xml": ox.QueryResultsFormat.XML,
+    "text/xml": ox.QueryResultsFormat.XML,
+}
+#: RDF formats of CONSTRUCT, DESCRIBE, graph reads and the service description (the first is the default).
+GRAPH_TYPES: dict[str, ox.RdfFormat] = {
+    "text/turtle": ox.RdfFormat.TURTLE,
+    "application/n-triples": ox.RdfFormat.N_TRIPLES,
+    "application/ld+json": ox.RdfFormat.JSON_LD,
+    "application/rdf+xml": ox.RdfFormat.RDF_XML,
+    "application/x-turtle": ox.RdfFormat.TURTLE,
+    "text/plain": ox.RdfFormat.N_TRIPLES,
+}
+#: ``format=NAME`` overrides of the Accept header (for browsers and curl), by short name.
+FORMAT_NAMES = {
+    "json": "application/sparql-results+json",
+    "xml": "application/sparql-results+xml",
+    "csv": "text/csv",
+    "tsv": "text/tab-separated-values",
+    "turtle": "text/turtle",
+    "ntriples": "application/n-triples",
+    "jsonld": "application/ld+json",
+    "rdfxml": "application/rdf+xml",
+}
+
+
+class ProtocolError(MtrrError):
+    """A request the endpoint refuses: ``status`` is the HTTP status to answer with."""
+
+    def __init__(self, status: int, message: str, *, hint: str | None = None) -> None:
+        super().__init__(message, hint=hint)
+        self.status = status
+
+
+@dataclass(frozen=True)
+class EndpointLimits:
+    """What one query may take: ``timeout`` seconds, ``max_rows`` solutions or triples, and at most
+    ``max_running`` queries evaluating at once (``mtrr serve --sparql-timeout/--sparql-max-rows``)."""
+
+    timeout: float = DEFAULT_TIMEOUT
+    max_rows: int = DEFAULT_MAX_ROWS
+    max_running: int = DEFAULT_MAX_RUNNING
+    _running: threading.BoundedSemaphore = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_running", threading.BoundedSemaphore(self.max_running))
+
+
+@dataclass
+class Answer:
+    """A query's answer, held in full (it was counted against the cap): solutions with their
+    ``variables``, a ``boolean``, or ``triples``."""
+
+    form: str
+    variables: list[str] = field(default_factory=list)
+    rows: list[tuple[ox.NamedNode | ox.BlankNode | ox.Literal | ox.Triple | None, ...]] = field(
+        default_factory=list
+    )
+    boolean: bool | None = None
+    triples: list[ox.Triple] = field(default_factory=list)
+
+
+# --- content negotiation
+def _accepted(header: str) -> list[tuple[float, int, str]]:
+    ranges: list[tuple[float, int, str]] = []
+    for position, part in enumerate(header.split(",")):
+        media, *params = (piece.strip() for piece in part.split(";"))
+        if not media:
+            continue
+        quality = 1.0
+        for param in params:
+            key, _, value = param.partition("=")
+            if key.strip().lower() == "q":
+                try:
+                    quality = float(value)
+                except ValueError:
+                    quality = 0.0
+        ranges.append((quality, position, media.lower()))
+    return ranges
+
+
+def negotiate(accept: str | None, offered: Sequence[str], format_name: str | None = None) -> str:
+    """The media type to answer with, from ``offered`` (first = default), for an Accept header
+    (quality values and wildcards honoured) or a ``format=`` name that overrides it.
+
+    Raises ProtocolError 406 naming the offered types when none is acceptable."""
+    if format_name:
+        media = FORMAT_NAMES.get(format_name.lower(), format_name.lower())
+        if media in offered:
+            return media
+        names = ", ".join(name for name, m in FORMAT_NAMES.items() if m in offered)
+        raise ProtocolError(406, f"format={format_name!r} is not offered for this answer; use one of {names}")
+    if not accept or not accept.strip():
+        return offered[0]
+    best: tuple[float, int, int] | None = None
+    chosen = None
+    for quality, position, media in _accepted(accept):
+        if quality <= 0:
+            continue
+        for rank, candidate in enumerate(offered):
+            major = candidate.split("/")[0]
+            if media in (candidate, "*/*", f"{major}/*"):
+                # Specific types beat wildcards at equal quality; then the client's order, then ours.
+                key = (quality, 0 if "*" in media else 1, -position * 100 - rank)
+                if best is None or key > best:
+                    best, chosen = key, candidate
+                break
+    if chosen is None:
+        raise ProtocolError(
+            406,
+            f"cannot answer in any type the Accept header asks for ({accept.strip()[:200]})",
+            hint=f"this answer is offered as {', '.join(offered[:4])}",
+        )
+    return chosen
+
+
+# --- the query operation
+def refuse_service(text: str) -> None:
+    """ProtocolError 400 when the query names a ``SERVICE`` (federation would reach outside hosts)."""
+    if "SERVICE" in keywords(text):
+        raise ProtocolError(
+            400,
+            "SERVICE is not allowed: this endpoint never calls other hosts",
+            hint="query the other endpoint yourself and join the answers on your side",
+        )
+
+
+def _refuse_non_query(text: str) -> None:
+    """ProtocolError 400 for a text that is no query: an update, or a query that does not parse
+    (the parser's message then says where; it runs on an empty store, so nothing is evaluated)."""
+    if UPDATE_KEYWORDS & set(keywords(text)):
+        raise ProtocolError(400, "this is a SPARQL Update, not a query: send it as update=, with POST")
+    try:
+        ox.Store().query(text)
+    except SyntaxError as exc:
+        raise ProtocolError(400, f"SPARQL syntax error: {exc}") from None
+    except (RuntimeError, OSError):
+        pass
+    raise ProtocolError(400, "this text is not a single SPARQL query")
+
+
+class _Deadline:
+    def __init__(self, limits: EndpointLimits) -> None:
+        self.limits = limits
+        self.end = time.monotonic() + limits.timeout
+
+    def check(self) -> None:
+        if time.monotonic() > self.end:
+            raise ProtocolError(
+                503,
+                f"the query ran longer than the endpoint's limit of {self.limits.timeout:g} s",
+                hint="narrow it (a time window, a LIMIT), or raise mtrr serve --sparql-timeout",
+            )
+
+    def count(self, n: int, what: str) -> None:
+        if n > self.limits.max_rows:
+            raise ProtocolError(
+                400,
+                f"the answer has more than {self.limits.max_rows} {what} (the endpoint's limit)",
+                hint="add a LIMIT (and OFFSET to page), or raise mtrr serve --sparql-max-rows",
+            )
+        if n % 256 == 0:
+            self.check()
+
+
+def _graph_nodes(iris: Iterable[str]) -> list[ox.NamedNode]:
+    nodes = []
+    for iri in iris:
+        try:
+            nodes.append(ox.NamedNode(iri))
+        except ValueError:
+            raise ProtocolError(400, f"not an IRI in default-graph-uri/named-graph-uri: {iri!r}") from None
+    return nodes
+
+
+def evaluate(
+    graph: GraphStore,
+    text: str,
+    limits: EndpointLimits,
+    *,
+    default_graphs: Sequence[str] = (),
+    named_graphs: Sequence[str] = (),
+) -> Answer:
+    """Run the query ``text`` on ``graph`` within ``limits`` (call it in a worker thread).
+
+    ``default_graphs``/``named_graphs`` are the protocol's ``default-graph-uri``/``named-graph-uri``:
+    graphs *of this store* that make up the query's dataset (nothing is ever fetched).
+    Raises ProtocolError: 400 for an update sent as a query, SERVICE, a syntax error (with the
+    parser's message) or too many rows; 503 past the timeout or when ``max_running`` queries run."""
+    refuse_service(text)
+    form = query_form(text)
+    if form == "UPDATE":
+        _refuse_non_query(text)
+    if not limits._running.acquire(blocking=False):
+        raise ProtocolError(503, f"{limits.max_running} queries are already running; try again in a moment")
+    try:
+        deadline = _Deadline(limits)
+        store = getattr(graph, "store", None) if graph.embedded else None
+        if isinstance(store, ox.Store):
+            return _evaluate_oxigraph(store, text, form, deadline, default_graphs, named_graphs)
+        if default_graphs or named_graphs:
+            raise ProtocolError(400, f"default-graph-uri/named-graph-uri are not supported on {graph.url}")
+        return _evaluate_generic(graph, text, form, deadline)
+    finally:
+        limits._running.release()
+
+
+def _evaluate_oxigraph(
+    store: ox.Store,
+    text: str,
+    form: str,
+    deadline: _Deadline,
+    default_graphs: Sequence[str],
+    named_graphs: Sequence[str],
+) -> Answer:
+    options: dict[str, object] = {}
+    if default_graphs:
+        options["default_graph"] = _graph_nodes(default_graphs)
+    if named_graphs:
+        options["named_graphs"] = _graph_nodes(named_graphs)
+    try:
+        result = store.query(text, **options)  # type: ignore[arg-type]
+        if isinstance(result, ox.QueryBoolean):
+            return Answer(form, boolean=bool(result))
+        if isinstance(result, ox.QuerySolutions):
+            names = [v.value for v in result.variables]
+            answer = Answer(form, variables=names)
+            width = range(len(names))
+            for solution in result:
+                answer.rows.append(tuple(solution[i] for i in width))
+                deadline.count(len(answer.rows), "rows")
+            return answer
+        answer = Answer(form)
+        for triple in result:
+            answer.triples.append(triple)
+            deadline.count(len(answer.triples), "triples")
+        return answer
+    except SyntaxError as exc:
+        raise ProtocolError(400, f"SPARQL syntax error: {exc}") from None
+    except RuntimeError as exc:  # evaluation errors the engine reports (unsupported function, …)
+        raise ProtocolError(400, f"the query cannot be evaluated: {exc}") from None
+    except OSError as exc:
+        raise ProtocolError(503, f"the graph store failed the query: {exc}") from None
+
+
+def _evaluate_generic(graph: GraphStore, text: str, form: str, deadline: _Deadline) -> Answer:
+    # A remote back end answers in full; the cap is applied to what came back.
+    try:
+        if form == "ASK":
+            return Answer(form, boolean=graph.ask(text))
+        if form == "SELECT":
+            rows = graph.select(text)
+            names = list(projected_variables(text) or dict.fromkeys(k for row in rows for k in row))
+            deadline.count(len(rows), "rows")
+            return Answer(form, names, [tuple(_ox(row.get(n)) for n in names) for row in rows])
+        triples = list(graph.construct(text))
+        deadline.count(len(triples), "triples")
+        return Answer(form, triples=[ox.Triple(to_ox(s), to_ox(p), to_ox(o)) for s, p, o in triples])  # type: ignore[arg-type]
+    except ProtocolError:
+        raise
+    except MtrrError as exc:
+        raise ProtocolError(400 if "syntax" in exc.message.lower() else 503, exc.message) from None
+
+
+def _ox(term: Node | None) -> ox.NamedNode | ox.BlankNode | ox.Literal | None:
+    if term is None:
+        return None
+    if isinstance(term, (URIRef, BNode, Literal)):
+        converted = to_ox(term)
+        assert not isinstance(converted, ox.Triple)
+        return converted
+    raise ProtocolError(500, f"the store returned a term the endpoint cannot send: {term!r}")
+
+
+# --- serialization
+def _json_term(term: ox.NamedNode | ox.BlankNode | ox.Literal | ox.Triple) -> dict[str, object]:
+    if isinstance(term, ox.NamedNode):
+        return {"type": "uri", "value": term.value}
+    if isinstance(term, ox.BlankNode):
+        return {"type": "bnode", "value": term.value}
+    if isinstance(term, ox.Literal):
+        out: dict[str, object] = {"type": "literal", "value": term.value}
+        if term.language:
+            out["xml:lang"] = term.language
+        elif term.datatype.value != _XSD_STRING:
+            out["datatype"] = term.datatype.value
+        return out
+    return {
+        "type": "triple",
+        "value": {
+            "subject": _json_term(term.subject),
+            "predicate": _json_term(term.predicate),
+            "object": _json_term(term.object),
+        },
+    }
+
+
+def _solutions_json(answer: Answer) -> bytes:
+    if answer.boolean is not None:
+        return json.dumps({"head": {}, "boolean": answer.boolean}).encode()
+    bindings = [
+        {name: _json_term(term) for name, term in zip(answer.variables, row, strict=True) if term is not None}
+        for row in answer.rows
+    ]
+    document = {"head": {"vars": answer.variables}, "results": {"bindings": bindings}}
+    return json.dumps(document, ensure_ascii=False).encode()
+
+
+def serialize(answer: Answer, media_type: str) -> bytes:
+    """The answer as a document of ``media_type`` (a key of RESULT_TYPES or GRAPH_TYPES as fits)."""
+    if answer.form in ("CONSTRUCT", "DESCRIBE"):
+        return ox.serialize(answer.triples, format=GRAPH_TYPES[media_type], prefixes=_prefixes()) or b""
+    document = _solutions_json(answer)
+    target = RESULT_TYPES[media_type]
+    if target == ox.QueryResultsFormat.JSON:
+        return document
+    # Oxigraph's own serializers write XML, CSV and TSV exactly to their specs; the collected
+    # answer reaches them through its JSON form.
+    parsed = ox.parse_query_results(document, ox.QueryResultsFormat.JSON)
+    return parsed.serialize(format=target) or b""
+
+
+def offered_types(form: str) -> list[str]:
+    """The media types an answer of ``form`` can be sent as (the default first)."""
+    return list(GRAPH_TYPES if form in ("CONSTRUCT", "DESCRIBE") else RESULT_TYPES)
+
+
+def _prefixes() -> dict[str, str]:
+    from mtrr_kg.store.terms import EXPORT_PREFIXES
+
+    return dict(EXPORT_PREFIXES)
+
+
+# --- Graph Store Protocol reads
+def graph_document(graph: GraphStore, name: str | None, media_type: str, limits: EndpointLimits) -> bytes:
+    """The triples of the named graph ``name`` (None: the default graph) as ``media_type``
+    (`Graph Store Protocol <https://www.w3.org/TR/sparql11-http-rdf-update/>`_ §5.2, GET).
+
+    Raises ProtocolError 404 for a graph the store does not hold, 400 past ``max_rows`` triples."""
+    fmt = GRAPH_TYPES[media_type]
+    target: ox.NamedNode | ox.DefaultGraph
+    try:
+        target = ox.DefaultGraph() if name is None else ox.NamedNode(name)
+    except ValueError:
+        raise ProtocolError(400, f"graph={name!r} is not an IRI") from None
+    store = getattr(graph, "store", None) if graph.embedded else None
+    if not isinstance(store, ox.Store):
+        from mtrr_kg.store.terms import rdf_format
+
+        names = {ox.RdfFormat.TURTLE: "turtle", ox.RdfFormat.N_TRIPLES: "ntriples"}
+        names.update({ox.RdfFormat.JSON_LD: "jsonld", ox.RdfFormat.RDF_XML: "xml"})
+        if name is None:
+            raise ProtocolError(400, f"the default graph cannot be read from {graph.url} here")
+        rdf_format(names[fmt])
+        return graph.export(names[fmt], URIRef(name))
+    if isinstance(target, ox.NamedNode) and not store.contains_named_graph(target):
+        raise ProtocolError(404, f"the store holds no graph {name}")
+    deadline = _Deadline(limits)
+
+    def triples() -> Iterator[ox.Triple]:
+        for n, quad in enumerate(store.quads_for_pattern(None, None, None, target), start=1):
+            deadline.count(n, "triples")
+            yield quad.triple
+
+    try:
+        collected = list(triples())
+    except OSError as exc:
+        raise ProtocolError(503, f"the graph store failed the read: {exc}") from None
+    return ox.serialize(collected, format=fmt, prefixes=_prefixes()) or b""
