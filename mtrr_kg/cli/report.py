@@ -1,8 +1,16 @@
-"""``mtrr report timings MISSION``: where a mission's time went, like the paper's Tables 4–8."""
+"""``mtrr report``: a mission as tables and pictures, from the history.
+
+mtrr report timings MISSION [--chart FILE.png]   where the time went (the paper's Tables 4–8)
+mtrr report map MISSION --out FILE.png|.svg|.html
+mtrr report timeline MISSION --out FILE.png|.svg|.html
+"""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
 
 import click
 from rich.console import Console
@@ -19,25 +27,80 @@ def command() -> None:
     """Reports over the history."""
 
 
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def history_options(func: F) -> F:
+    """``--history URL`` (``MTRR_HISTORY``) and ``--data DIR`` (``MTRR_DATA``): which history to read."""
+    func = click.option(
+        "--history",
+        "history_url",
+        envvar="MTRR_HISTORY",
+        default=None,
+        help="History database URL [MTRR_HISTORY]; default: DATA/history.sqlite.",
+    )(func)
+    return click.option(
+        "--data", envvar="MTRR_DATA", default=None, help="Data folder [MTRR_DATA]; default ./mtrr-data."
+    )(func)
+
+
+def open_history(history_url: str | None, data: str | None) -> History:
+    return History(config.history_url(history_url, config.data_dir(data)))
+
+
+def _draw(picture: Any, mission: str, out: Path, history_url: str | None, data: str | None) -> None:
+    from mtrr_kg.picture import draw
+
+    history = open_history(history_url, data)
+    try:
+        written = draw(history, mission, picture, out)
+    finally:
+        history.close()
+    click.echo(f"{picture} of {mission} written to {written}", err=True)
+
+
+_OUT = click.Path(path_type=Path, dir_okay=False)
+
+
+@command.command("map")
+@click.argument("mission")
+@click.option("--out", "-o", type=_OUT, required=True, help="The picture: FILE.png, FILE.svg or FILE.html.")
+@history_options
+@handle_errors
+def map_(mission: str, out: Path, history_url: str | None, data: str | None) -> None:
+    """Draw MISSION on a map: the operating area, each vehicle's track in its colour, its task targets
+    numbered in plan order, events where they happened. HTML is one self-contained file (Leaflet
+    inlined, no network). Works on a running mission too."""
+    _draw("map", mission, out, history_url, data)
+
+
+@command.command("timeline")
+@click.argument("mission")
+@click.option("--out", "-o", type=_OUT, required=True, help="The picture: FILE.png, FILE.svg or FILE.html.")
+@history_options
+@handle_errors
+def timeline(mission: str, out: Path, history_url: str | None, data: str | None) -> None:
+    """Draw MISSION's tasks as a Gantt chart per vehicle: dispatched, running, completed or failed,
+    with reassignments and pauses."""
+    _draw("timeline", mission, out, history_url, data)
+
+
 @command.command("timings")
 @click.argument("mission")
-@click.option(
-    "--history",
-    "history_url",
-    envvar="MTRR_HISTORY",
-    default=None,
-    help="History database URL [MTRR_HISTORY]; default: DATA/history.sqlite.",
-)
-@click.option(
-    "--data", envvar="MTRR_DATA", default=None, help="Data folder [MTRR_DATA]; default ./mtrr-data."
-)
+@history_options
 @click.option("--format", "fmt", type=click.Choice(["table", "json"]), default="table", show_default=True)
+@click.option("--chart", type=_OUT, default=None, help="Also draw the Pareto charts into FILE.png (or .svg).")
 @handle_errors
-def timings(mission: str, history_url: str | None, data: str | None, fmt: str) -> None:
+def timings(mission: str, history_url: str | None, data: str | None, fmt: str, chart: Path | None) -> None:
     """Per sub-activity totals, averages per report and Pareto shares for MISSION."""
-    history = History(config.history_url(history_url, config.data_dir(data)))
+    history = open_history(history_url, data)
     try:
         report = timing_report(history, mission)
+        if chart is not None:
+            from mtrr_kg.picture import draw
+
+            draw(history, mission, "timings", chart)
+            click.echo(f"timings chart of {mission} written to {chart}", err=True)
     finally:
         history.close()
     if fmt == "json":
