@@ -26,6 +26,8 @@ FIRST = ("bench_manager", "replay", "scale", "bench_validation")
 #: run (100,000 vectors written, 1,000,000 read) took 23 minutes on the shared 2-core machine.
 BUDGET: dict[str, list[str]] = {
     "bench_store": ["--vectors", "20000", "--seed-sample", "2000", "--read-vectors", "200000"],
+    # Bulk-loading 1,000,000 vectors alone takes minutes on the shared machine.
+    "bench_endpoint": ["--vectors", "200000"],
 }
 
 

@@ -79,3 +79,15 @@ def test_runner_lists_and_refuses_unknown_names(capsys: pytest.CaptureFixture[st
     assert "replay" in capsys.readouterr().out.split()
     with pytest.raises(SystemExit):
         bench_main.main(["no-such-benchmark"])
+
+
+def test_endpoint_benchmark_runs_and_reports(tmp_path: Path) -> None:
+    from benchmarks import bench_endpoint
+
+    out = tmp_path / "endpoint.md"
+    bench_endpoint.main(
+        ["--vectors", "2000", "--runs", "3", "--burst", "1000", "--analysts", "2", "--out", str(out)]
+    )
+    text = out.read_text()
+    assert "analyst/where-is-everyone" in text and "Ingest slowed by" in text
+    assert "bench_endpoint" in bench_main.modules()

@@ -82,3 +82,35 @@ def test_server_serves_and_publishes_its_url(tmp_path: Path) -> None:
     finally:
         server.stop()
     assert running_url(tmp_path) is None
+
+
+def test_keep_alive_answers_are_not_held_back_by_nagle(tmp_path: Path) -> None:
+    """Regression: without TCP_NODELAY a keep-alive client waited ~40 ms for every answer (the body
+    sat behind the headers until the client's delayed ACK), which made every SPARQL round trip slow."""
+    import statistics
+    import time
+
+    from starlette.applications import Starlette
+    from starlette.responses import PlainTextResponse
+    from starlette.routing import Route
+
+    app = Starlette(routes=[Route("/ping", lambda request: PlainTextResponse("pong"))])
+    server = WebServer(app, "127.0.0.1", 0)
+    assert server._sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY)
+    server.start()
+    try:
+        with httpx.Client(timeout=5) as client:
+            for _ in range(50):
+                try:
+                    client.get(server.url + "/ping")
+                    break
+                except httpx.TransportError:
+                    time.sleep(0.1)
+            times = []
+            for _ in range(20):
+                started = time.perf_counter()
+                assert client.get(server.url + "/ping").text == "pong"
+                times.append(time.perf_counter() - started)
+        assert statistics.median(times) < 0.038  # a delayed ACK is at least 40 ms on Linux
+    finally:
+        server.stop()

@@ -249,10 +249,15 @@ def evaluate(
     form = query_form(text)
     if form == "UPDATE":
         _refuse_non_query(text)
-    if not limits._running.acquire(blocking=False):
-        raise ProtocolError(503, f"{limits.max_running} queries are already running; try again in a moment")
+    # A query waits its turn (up to the timeout) rather than being refused at once: bursts of
+    # analysts queue, and at most max_running evaluations compete with the manager for the CPU.
+    if not limits._running.acquire(timeout=limits.timeout):
+        raise ProtocolError(
+            503,
+            f"{limits.max_running} queries kept the endpoint busy for {limits.timeout:g} s; try again later",
+        )
     try:
-        deadline = _Deadline(limits)
+        deadline = _Deadline(limits)  # the time spent waiting for a turn does not count
         store = getattr(graph, "store", None) if graph.embedded else None
         if isinstance(store, ox.Store):
             return _evaluate_oxigraph(store, text, form, deadline, default_graphs, named_graphs)
