@@ -281,6 +281,8 @@ def _evaluate_oxigraph(
         options["default_graph"] = _graph_nodes(default_graphs)
     if named_graphs:
         options["named_graphs"] = _graph_nodes(named_graphs)
+    result: ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples | None = None
+    solution: ox.QuerySolution | None = None
     try:
         result = store.query(text, **options)  # type: ignore[arg-type]
         if isinstance(result, ox.QueryBoolean):
@@ -304,6 +306,10 @@ def _evaluate_oxigraph(
         raise ProtocolError(400, f"the query cannot be evaluated: {exc}") from None
     except OSError as exc:
         raise ProtocolError(503, f"the graph store failed the query: {exc}") from None
+    finally:
+        # pyoxigraph's result iterators must be dropped on the thread that made them; a raised
+        # ProtocolError's traceback would otherwise carry them to the event loop's thread.
+        result = solution = None
 
 
 def _evaluate_generic(graph: GraphStore, text: str, form: str, deadline: _Deadline) -> Answer:
@@ -395,6 +401,14 @@ def _prefixes() -> dict[str, str]:
 
 
 # --- Graph Store Protocol reads
+_EXPORT_NAMES = {
+    ox.RdfFormat.TURTLE: "turtle",
+    ox.RdfFormat.N_TRIPLES: "ntriples",
+    ox.RdfFormat.JSON_LD: "jsonld",
+    ox.RdfFormat.RDF_XML: "xml",
+}
+
+
 def graph_document(graph: GraphStore, name: str | None, media_type: str, limits: EndpointLimits) -> bytes:
     """The triples of the named graph ``name`` (None: the default graph) as ``media_type``
     (`Graph Store Protocol <https://www.w3.org/TR/sparql11-http-rdf-update/>`_ §5.2, GET).
@@ -407,15 +421,10 @@ def graph_document(graph: GraphStore, name: str | None, media_type: str, limits:
     except ValueError:
         raise ProtocolError(400, f"graph={name!r} is not an IRI") from None
     store = getattr(graph, "store", None) if graph.embedded else None
-    if not isinstance(store, ox.Store):
-        from mtrr_kg.store.terms import rdf_format
-
-        names = {ox.RdfFormat.TURTLE: "turtle", ox.RdfFormat.N_TRIPLES: "ntriples"}
-        names.update({ox.RdfFormat.JSON_LD: "jsonld", ox.RdfFormat.RDF_XML: "xml"})
+    if not isinstance(store, ox.Store):  # a remote back end: its own export, in full
         if name is None:
             raise ProtocolError(400, f"the default graph cannot be read from {graph.url} here")
-        rdf_format(names[fmt])
-        return graph.export(names[fmt], URIRef(name))
+        return graph.export(_EXPORT_NAMES[fmt], URIRef(name))
     if isinstance(target, ox.NamedNode) and not store.contains_named_graph(target):
         raise ProtocolError(404, f"the store holds no graph {name}")
     deadline = _Deadline(limits)
