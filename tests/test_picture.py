@@ -183,3 +183,22 @@ def test_an_empty_mission_picture_still_draws(tmp_path: Path) -> None:
     figure = charts.map_figure(MissionPicture("empty", "ACTIVE", []))
     figure.savefig(tmp_path / "e.png")
     assert _pixels(tmp_path / "e.png").size == (1200, 900)
+
+
+@pytest.mark.parametrize("text", ["leak$", "cost $5 and $10", r"$\frac{$"])
+def test_report_text_with_dollars_is_drawn_as_written(tmp_path: Path, text: str) -> None:
+    """Regression: a ``$`` in an event type or a codename started matplotlib's math mode, and an
+    unbalanced one made the whole drawing fail."""
+    from datetime import UTC, datetime
+
+    from mtrr_kg.picture.mission import Event, Span
+
+    when = datetime(2026, 3, 1, tzinfo=UTC)
+    picture = MissionPicture("m$1", "ACTIVE", [f"V{text}"])
+    picture.tracks[f"V{text}"] = [(when, 63.44, 10.35)]
+    picture.events.append(Event(f"V{text}", when, text, "info", "", 63.44, 10.35))
+    picture.spans.append(Span(f"V{text}", "urn:x:a", text, "RUNNING", when, None))
+    picture.changes.append((when, text))
+    charts.map_figure(picture).savefig(tmp_path / "m.png")
+    charts.timeline_figure(picture).savefig(tmp_path / "t.png")
+    assert _pixels(tmp_path / "m.png").size == (1200, 900)

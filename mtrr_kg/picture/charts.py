@@ -40,6 +40,12 @@ EVENT_COLOUR = "#d62728"
 END_MARKS = {"COMPLETED": ("#2ca02c", "|"), "FAILED": ("#d62728", "x"), "ABORTED": ("#7f7f7f", "x")}
 
 
+def plain(text: str) -> str:
+    """``text`` shown as written: a ``$`` in a codename or an event type would otherwise start
+    matplotlib's math mode (and a lone one makes the drawing fail)."""
+    return text.replace("$", r"\$")
+
+
 def colours(picture: MissionPicture) -> dict[str, str]:
     """The colour of each vehicle, shared by the map, the timeline and the HTML map."""
     return {v: PALETTE[i % len(PALETTE)] for i, v in enumerate(picture.vehicles)}
@@ -78,7 +84,7 @@ def map_figure(picture: MissionPicture) -> Figure:
                 [p[1] for p in track],
                 color=colour,
                 linewidth=2,
-                label=f"{vehicle} track",
+                label=plain(f"{vehicle} track"),
             )
             ax.plot(track[-1][2], track[-1][1], marker="o", color=colour, markersize=8)
             lats += [p[1] for p in track]
@@ -117,7 +123,7 @@ def map_figure(picture: MissionPicture) -> Figure:
         )
         for e, lat, lon in placed:
             ax.annotate(
-                f"{e.vehicle}: {e.type}",
+                plain(f"{e.vehicle}: {e.type}"),
                 (lon, lat),
                 textcoords="offset points",
                 xytext=(6, 6),
@@ -129,7 +135,7 @@ def map_figure(picture: MissionPicture) -> Figure:
         ax.set_aspect(1 / max(math.cos(math.radians(sum(lats) / len(lats))), 0.01))
     ax.set_xlabel("longitude (°)")
     ax.set_ylabel("latitude (°)")
-    ax.set_title(f"Mission {picture.mission_id} ({picture.state})")
+    ax.set_title(plain(f"Mission {picture.mission_id} ({picture.state})"))
     ax.grid(True, linewidth=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best", fontsize=8)
@@ -167,7 +173,7 @@ def timeline_figure(picture: MissionPicture) -> Figure:
                     ax.text(
                         (start + stop) / 2,
                         row,
-                        span.label,
+                        plain(span.label),
                         ha="center",
                         va="center",
                         fontsize=6,
@@ -180,12 +186,14 @@ def timeline_figure(picture: MissionPicture) -> Figure:
         ax.axvspan(date2num(paused), date2num(resumed or now), color="#cccccc", alpha=0.5, label="paused")
     for when, what in picture.changes:
         ax.axvline(date2num(when), color="#555555", linestyle="--", linewidth=1)
-        ax.annotate(what, (date2num(when), rows - 0.5), rotation=90, fontsize=7, va="top", ha="right")
-    ax.set_yticks(range(len(picture.vehicles)), picture.vehicles)
+        ax.annotate(plain(what), (date2num(when), rows - 0.5), rotation=90, fontsize=7, va="top", ha="right")
+    ax.set_yticks(range(len(picture.vehicles)), [plain(v) for v in picture.vehicles])
     ax.set_ylim(-0.6, rows - 0.4)
     ax.invert_yaxis()
     ax.set_xlabel(f"seconds since the start ({origin:%Y-%m-%d %H:%M:%S %Z})")
-    ax.set_title(f"Mission {picture.mission_id}: tasks (light: dispatched, dark: running, | done, x failed)")
+    ax.set_title(
+        plain(f"Mission {picture.mission_id}: tasks (light: dispatched, dark: running, | done, x failed)")
+    )
     ax.grid(True, axis="x", linewidth=0.3)
     return fig
 
@@ -211,8 +219,8 @@ def timings_figure(mission_id: str, report: list[ActivityTiming]) -> Figure:
         )
         ax.tick_params(axis="x", labelrotation=30, labelsize=8)
     if not report:
-        fig.add_subplot().text(0.5, 0.5, f"no timings recorded for {mission_id}", ha="center")
-    fig.suptitle(f"Mission {mission_id}: where the time went")
+        fig.add_subplot().text(0.5, 0.5, plain(f"no timings recorded for {mission_id}"), ha="center")
+    fig.suptitle(plain(f"Mission {mission_id}: where the time went"))
     return fig
 
 
