@@ -23,7 +23,8 @@ pytestmark = pytest.mark.real
 
 @pytest.fixture
 def serving(mosquitto: Broker, tmp_path: Path) -> Iterator[Serve]:  # noqa: F811
-    s = Serve(mosquitto, tmp_path / "data", "--no-check-availability")
+    # --http explicitly: Serve's environment drops every MTRR_ variable, MTRR_HTTP included.
+    s = Serve(mosquitto, tmp_path / "data", "--no-check-availability", "--http", "127.0.0.1:0")
     yield s
     if s.proc.poll() is None:
         s.proc.kill()
