@@ -172,6 +172,7 @@ def main(argv: list[str] | None = None) -> None:
         t0 = time.perf_counter()
         build_large_store(root / "graph", n)
         t_build = time.perf_counter() - t0
+        print(f"(store of {n:,} vectors built in {t_build:.0f} s)", flush=True)
         graph = open_graph_store(f"oxigraph:{root / 'graph'}")
         history = History(f"sqlite:///{root / 'history.sqlite'}")
         ctx = WebContext(SimpleNamespace(graph=graph), WebSettings())  # type: ignore[arg-type]
@@ -196,9 +197,11 @@ def main(argv: list[str] | None = None) -> None:
             feeder.join()
             ingest.writer.stop()
             achieved = ingest.sent / t_rt
+            print(f"(round trips done in {t_rt:.0f} s)", flush=True)
             # 2. ingest rate alone, then with analysts
             alone = Ingest(history, graph, ingest.next)
             t_alone = alone.burst(burst)
+            print(f"(ingest alone: {burst / t_alone:,.0f} vectors/s)", flush=True)
             stop = threading.Event()
             threads, done = analysts(base, span_s, args.analysts, stop)
             time.sleep(1.0)
