@@ -9,7 +9,8 @@ ingesting new vectors, and the SPARQL endpoint on uvicorn (its own thread) readi
    vectors/s: ``/queries/analyst/where-is-everyone`` and a 10-minute track
    (``/queries/analyst/vehicle-track-10min``, random windows), p50 and p99.
 2. **Ingest rate** (vectors per second from the first history commit to the writer's final flush, as
-   fast as it goes) alone, and with 10 analysts querying in a loop (both queries, alternately).
+   fast as it goes) alone, and with 10 analysts querying in a loop (both queries, alternately; the
+   analysts are threads of another process, as other programs would be).
 
 Targets (issue 16): where-is-everyone ≤ 10 ms, 10-minute track ≤ 50 ms, ingest slowed by ≤ 10 %.
 """
@@ -17,6 +18,7 @@ Targets (issue 16): where-is-everyone ≤ 10 ms, 10-minute track ≤ 50 ms, inge
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import random
 import shutil
@@ -130,10 +132,8 @@ def round_trips(base: str, span_s: int, runs: int) -> dict[str, list[float]]:
     return out
 
 
-def analysts(
-    base: str, span_s: int, n: int, stop: threading.Event
-) -> tuple[list[threading.Thread], list[int]]:
-    done = [0] * n
+def _analyst_loop(base: str, span_s: int, n: int, stop: Any, answers: Any) -> None:
+    """In its own process (analysts are other programs): ``n`` threads querying in a loop."""
 
     def loop(k: int) -> None:
         rng = random.Random(k)
@@ -141,12 +141,24 @@ def analysts(
             while not stop.is_set():
                 for url, params in analyst_requests(base, span_s, rng):
                     client.get(url, params=params).raise_for_status()
-                    done[k] += 1
+                    with answers.get_lock():
+                        answers.value += 1
 
     threads = [threading.Thread(target=loop, args=(k,), daemon=True) for k in range(n)]
     for thread in threads:
         thread.start()
-    return threads, done
+    for thread in threads:
+        thread.join()
+
+
+def analysts(base: str, span_s: int, n: int) -> tuple[Any, Any, Any]:
+    """Start ``n`` analysts in another process; returns (process, stop event, answer counter)."""
+    context = multiprocessing.get_context("spawn")
+    stop = context.Event()
+    answers = context.Value("q", 0)
+    process = context.Process(target=_analyst_loop, args=(base, span_s, n, stop, answers), daemon=True)
+    process.start()
+    return process, stop, answers
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -202,16 +214,18 @@ def main(argv: list[str] | None = None) -> None:
             alone = Ingest(history, graph, ingest.next)
             t_alone = alone.burst(burst)
             print(f"(ingest alone: {burst / t_alone:,.0f} vectors/s)", flush=True)
-            stop = threading.Event()
-            threads, done = analysts(base, span_s, args.analysts, stop)
-            time.sleep(1.0)
+            process, stop, answers = analysts(base, span_s, args.analysts)
+            deadline = time.monotonic() + 120
+            while answers.value < args.analysts:  # every analyst is querying
+                if not process.is_alive() or time.monotonic() > deadline:
+                    raise RuntimeError("the analysts' process stopped before querying")
+                time.sleep(0.1)
             loaded = Ingest(history, graph, alone.next)
-            q0 = sum(done)
+            q0 = answers.value
             t_loaded = loaded.burst(burst)
-            answered = sum(done) - q0
+            answered = answers.value - q0
             stop.set()
-            for thread in threads:
-                thread.join(timeout=60)
+            process.join(timeout=60)
         finally:
             server.stop()
             history.close()
