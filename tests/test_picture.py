@@ -202,3 +202,43 @@ def test_report_text_with_dollars_is_drawn_as_written(tmp_path: Path, text: str)
     charts.map_figure(picture).savefig(tmp_path / "m.png")
     charts.timeline_figure(picture).savefig(tmp_path / "t.png")
     assert _pixels(tmp_path / "m.png").size == (1200, 900)
+
+
+def test_html_map_draws_in_a_real_browser_offline(played: Played, tmp_path: Path) -> None:
+    """The self-contained map opened from disk by headless Chromium: no script error, and Leaflet
+    drew the area, the three tracks, every numbered target and the event."""
+    import shutil
+
+    from tests.conftest import unavailable
+
+    if shutil.which("chromium") is None or shutil.which("chromedriver") is None:
+        unavailable("Chromium and chromedriver are not installed (Debian: apt-get install chromium-driver)")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    out = draw(played.history, "fig4", "map", tmp_path / "map.html")
+    options = webdriver.ChromeOptions()
+    flags = ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1200,900")
+    # The page needs no network, and the browser gets none: no background services, and every
+    # request that is not to loopback goes to a proxy that is not there.
+    flags += ("--disable-background-networking", "--disable-component-update", "--disable-sync")
+    flags += ("--no-pings", "--disable-domain-reliability", "--proxy-server=http://127.0.0.1:9")
+    for flag in flags:
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=options)
+    try:
+        driver.get(out.as_uri())
+        paths = driver.execute_script("return document.querySelectorAll('path.leaflet-interactive').length")
+        badges = driver.execute_script(
+            "return [...document.querySelectorAll('.target span')].map(e => e.textContent)"
+        )
+        errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+    finally:
+        driver.quit()
+    assert errors == []
+    # 1 area + 3 tracks + 3 last positions + 1 event
+    assert paths == 8
+    assert sorted(badges, key=int) == sorted(
+        [str(n) for n in (1, 2, 3)] + [str(n) for n in range(1, 9)] * 2, key=int
+    )
