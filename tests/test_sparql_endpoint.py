@@ -316,6 +316,9 @@ def test_sparqlwrapper_select_ask_construct_and_a_bad_query(live: Live) -> None:
     client.setReturnFormat(TURTLE)
     graph = Graph().parse(data=client.queryAndConvert(), format="turtle")  # type: ignore[arg-type]
     assert len(graph) == 4
+    client.setReturnFormat(JSON)  # a CONSTRUCT asked for JSON (format=json) comes back as JSON-LD
+    as_json = client.queryAndConvert()
+    assert isinstance(as_json, Graph) and len(as_json) == 4
     client.setQuery("SELECT ?x WHERE { ?x")
     client.setReturnFormat(JSON)
     with pytest.raises(QueryBadFormed, match="syntax"):

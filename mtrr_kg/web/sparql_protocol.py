@@ -68,17 +68,25 @@ GRAPH_TYPES: dict[str, ox.RdfFormat] = {
     "application/rdf+xml": ox.RdfFormat.RDF_XML,
     "application/x-turtle": ox.RdfFormat.TURTLE,
     "text/plain": ox.RdfFormat.N_TRIPLES,
+    # JSON-LD is JSON: a client asking a CONSTRUCT for JSON (SPARQLWrapper's JSON) gets it.
+    "application/json": ox.RdfFormat.JSON_LD,
 }
-#: ``format=NAME`` overrides of the Accept header (for browsers and curl), by short name.
-FORMAT_NAMES = {
-    "json": "application/sparql-results+json",
-    "xml": "application/sparql-results+xml",
-    "csv": "text/csv",
-    "tsv": "text/tab-separated-values",
-    "turtle": "text/turtle",
-    "ntriples": "application/n-triples",
-    "jsonld": "application/ld+json",
-    "rdfxml": "application/rdf+xml",
+#: ``format=NAME`` overrides of the Accept header (for browsers and curl), by short name: the first
+#: type offered for the answer wins, so ``json`` and ``xml`` mean SPARQL results for SELECT and ASK
+#: and JSON-LD or RDF/XML for graphs (SPARQLWrapper sends ``format=json`` for a CONSTRUCT too).
+FORMAT_NAMES: dict[str, tuple[str, ...]] = {
+    "json": ("application/sparql-results+json", "application/ld+json"),
+    "xml": ("application/sparql-results+xml", "application/rdf+xml"),
+    "csv": ("text/csv",),
+    "tsv": ("text/tab-separated-values",),
+    "turtle": ("text/turtle",),
+    "n3": ("text/turtle",),  # Turtle is N3
+    "ntriples": ("application/n-triples",),
+    "jsonld": ("application/ld+json",),
+    "json-ld": ("application/ld+json",),
+    "rdfxml": ("application/rdf+xml",),
+    "rdf+xml": ("application/rdf+xml",),
+    "rdf": ("application/rdf+xml",),
 }
 
 
@@ -143,10 +151,10 @@ def negotiate(accept: str | None, offered: Sequence[str], format_name: str | Non
 
     Raises ProtocolError 406 naming the offered types when none is acceptable."""
     if format_name:
-        media = FORMAT_NAMES.get(format_name.lower(), format_name.lower())
-        if media in offered:
-            return media
-        names = ", ".join(name for name, m in FORMAT_NAMES.items() if m in offered)
+        for media in FORMAT_NAMES.get(format_name.lower(), (format_name.lower(),)):
+            if media in offered:
+                return media
+        names = ", ".join(name for name, types in FORMAT_NAMES.items() if set(types) & set(offered))
         raise ProtocolError(406, f"format={format_name!r} is not offered for this answer; use one of {names}")
     if not accept or not accept.strip():
         return offered[0]
