@@ -531,3 +531,42 @@ def test_updates_are_refused_unless_enabled_and_then_need_an_operator_token(live
     assert load.status_code == 400 and "LOAD is not allowed" in load.text
     sd = httpx.get(url + "/sparql", headers={"Accept": "application/n-triples"}).text
     assert "SPARQL11Update" in sd
+
+
+@pytest.mark.parametrize(
+    ("form", "return_format", "method"),
+    [
+        ("SELECT", "xml", "GET"),
+        ("SELECT", "tsv", "POST"),
+        ("SELECT", "csv", "GET"),
+        ("CONSTRUCT", "rdf+xml", "GET"),
+        ("CONSTRUCT", "json-ld", "POST"),
+        ("CONSTRUCT", "n3", "GET"),
+        ("ASK", "xml", "POST"),
+    ],
+)
+def test_sparqlwrapper_return_formats(live: Live, form: str, return_format: str, method: str) -> None:
+    """Every return format SPARQLWrapper offers for a query form comes back in that format (it sends
+    both an Accept header and format=NAME)."""
+    from SPARQLWrapper import SPARQLWrapper
+
+    texts = {
+        "SELECT": f"SELECT ?s ?o WHERE {{ GRAPH <{D1}> {{ ?s ?p ?o }} }}",
+        "CONSTRUCT": f"CONSTRUCT {{ ?s ?p ?o }} WHERE {{ GRAPH <{D1}> {{ ?s ?p ?o }} }}",
+        "ASK": f"ASK {{ GRAPH <{D1}> {{ ?s ?p ?o }} }}",
+    }
+    client = SPARQLWrapper(live.url + "/sparql")
+    client.setQuery(texts[form])
+    client.setReturnFormat(return_format)
+    client.setMethod(method)
+    result = client.query()
+    body = result.response.read()
+    assert result.response.status == 200
+    if form == "CONSTRUCT":
+        kind = {"rdf+xml": "xml", "json-ld": "json-ld", "n3": "turtle"}[return_format]
+        graph = Graph().parse(data=body, format=kind)
+        assert (URIRef("http://example.org/a"), URIRef("http://example.org/p"), None) in graph
+    elif form == "ASK":
+        assert b"<boolean>true</boolean>" in body
+    else:
+        assert b"http://example.org/a" in body

@@ -210,7 +210,7 @@ class Endpoint:
         if request.method == "OPTIONS":
             return Response(status_code=204, headers=CORS)
         kind, text, params = await self._operation(request)
-        fmt = params["format"][-1] if params.get("format") else None
+        fmt = ",".join(params["format"]) if params.get("format") else None
         if kind == "description":
             media = negotiate(request.headers.get("accept"), list(GRAPH_TYPES), fmt)
             body = self._description(str(request.url.replace(query="")), GRAPH_TYPES[media])
@@ -309,7 +309,9 @@ class Endpoint:
         names = params.getlist("graph")
         if ("default" in params) == bool(names) or len(names) > 1:
             raise ProtocolError(400, "give one graph=IRI, or default (GET /sparql/graph?default)")
-        media = negotiate(request.headers.get("accept"), list(GRAPH_TYPES), params.get("format"))
+        media = negotiate(
+            request.headers.get("accept"), list(GRAPH_TYPES), ",".join(params.getlist("format"))
+        )
         name = names[0] if names else None
         body = await _in_worker(self.limits, lambda: graph_document(self.graph, name, media, self.limits))
         charset = "; charset=utf-8" if media.startswith("text/") else ""
@@ -355,10 +357,10 @@ class Endpoint:
         fmt = None
         for key in request.query_params:
             given = request.query_params.getlist(key)
-            if len(given) > 1:
-                raise ProtocolError(400, f"parameter {key!r} is given {len(given)} times")
             if key == "format":
-                fmt = given[0]
+                fmt = ",".join(given)
+            elif len(given) > 1:
+                raise ProtocolError(400, f"parameter {key!r} is given {len(given)} times")
             else:
                 values[key] = given[0]
 

@@ -147,13 +147,17 @@ def _accepted(header: str) -> list[tuple[float, int, str]]:
 
 def negotiate(accept: str | None, offered: Sequence[str], format_name: str | None = None) -> str:
     """The media type to answer with, from ``offered`` (first = default), for an Accept header
-    (quality values and wildcards honoured) or a ``format=`` name that overrides it.
+    (quality values and wildcards honoured) or ``format=`` values that override it (names or media
+    types, comma-separated; the first one offered wins).
 
     Raises ProtocolError 406 naming the offered types when none is acceptable."""
     if format_name:
-        for media in FORMAT_NAMES.get(format_name.lower(), (format_name.lower(),)):
-            if media in offered:
-                return media
+        # Each comma-separated piece is a name or a media type: SPARQLWrapper sends both
+        # (format=json-ld&format=application/ld+json,application/x-json+ld).
+        for piece in (p.strip().lower() for p in format_name.split(",")):
+            for media in FORMAT_NAMES.get(piece, (piece,)):
+                if media in offered:
+                    return media
         names = ", ".join(name for name, types in FORMAT_NAMES.items() if set(types) & set(offered))
         raise ProtocolError(406, f"format={format_name!r} is not offered for this answer; use one of {names}")
     if not accept or not accept.strip():
