@@ -339,6 +339,8 @@ def test_rdflib_sparqlstore_reads_the_live_graph(live: Live) -> None:
     assert [str(r[0]) for r in rows] == ["MAROB", "NTNU", "PORTO1", "PORTO2"]  # type: ignore[index]
     xml = SPARQLStore(live.url + "/sparql")  # rdflib's default: SPARQL XML results, GET
     assert bool(Graph(store=xml).query("ASK { GRAPH ?g { ?s ?p ?o } }"))
+    constructed = Graph(store=xml).query(f"CONSTRUCT {{ ?s ?p ?o }} WHERE {{ GRAPH <{D1}> {{ ?s ?p ?o }} }}")
+    assert len(constructed.graph) == 1  # type: ignore[arg-type]
 
 
 def test_curl_style_csv_over_a_form_post(live: Live, tmp_path: Path) -> None:
