@@ -64,6 +64,11 @@ class QueryError(StoreError):
     """A SPARQL query or update that is malformed, refused (read-only), or lacks a parameter."""
 
 
+class UnknownTerm(QueryError, UnknownName):
+    """A query parameter written as a name (codename, mission id, local name) that names no vehicle,
+    mission or action in the store, or several (mtrr_kg/resolve.py)."""
+
+
 class UnknownQuery(QueryError, UnknownName):
     """No named query by that name, or a parameter the query does not declare."""
 

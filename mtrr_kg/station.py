@@ -13,8 +13,9 @@ from pathlib import Path
 
 from mtrr_kg import config, redaction
 from mtrr_kg.audit import AuditLog, channel_hook
-from mtrr_kg.errors import MtrrError
+from mtrr_kg.errors import MtrrError, StoreError
 from mtrr_kg.manager import Adaptation, MissionManager, Mode
+from mtrr_kg.ontology_graph import ensure_ontology_graph
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.registry import AvailabilityPolicy
 from mtrr_kg.store.base import GraphStore
@@ -75,6 +76,10 @@ class Station:
         if g_url.startswith("oxigraph:") or h_url.startswith("sqlite:///"):
             folder.mkdir(parents=True, exist_ok=True)
         graph = open_graph_store(g_url)
+        try:
+            ensure_ontology_graph(graph)  # for analysts' queries (docs/queries.md)
+        except StoreError as exc:  # the manager decides from the ontology in memory: it can run without
+            log.warning("ontology graph not loaded (competency queries will not answer): %s", exc)
         try:
             history = History(h_url)
         except Exception:

@@ -99,3 +99,15 @@ def test_console_benchmark_cpu_part_and_report() -> None:
     }  # fmt: skip
     text = bench_console._report(out, argparse.Namespace(flood=100, rounds=1))
     assert "| 4 | 8 | 4 | 40 | 60 | 70 | 30 / 50 | 20 / 45 |" in text and "+5.0 %" in text
+
+
+def test_endpoint_benchmark_runs_and_reports(tmp_path: Path) -> None:
+    from benchmarks import bench_endpoint
+
+    out = tmp_path / "endpoint.md"
+    bench_endpoint.main(
+        ["--vectors", "2000", "--runs", "3", "--burst", "1000", "--analysts", "2", "--out", str(out)]
+    )
+    text = out.read_text()
+    assert "analyst/where-is-everyone" in text and "Ingest slowed by" in text
+    assert "bench_endpoint" in bench_main.modules()

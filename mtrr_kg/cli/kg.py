@@ -156,7 +156,7 @@ def stats(history_url: str | None, output_format: str, graph_url: str | None, da
     """Quads per named graph (and history rows per table with --history). A store that does not
     exist is an error (exit 2), never created."""
     output = output_format
-    with open_store(graph_url, data) as store:
+    with open_store(graph_url, data, read_only=True) as store:
         url = store.url
         # The back ends' graph_sizes() leaves out a server's own graphs (Virtuoso's system graphs).
         graph_sizes = getattr(store, "graph_sizes", None)

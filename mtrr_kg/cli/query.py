@@ -4,6 +4,10 @@
     mtrr query analyst/vehicle-track --param vehicle=https://… --param start=2026-03-01T12:00:00Z …
     mtrr query --file my.rq --format csv
     mtrr query --list
+    mtrr query analyst/where-is-everyone --endpoint http://127.0.0.1:8080/sparql
+
+When the default embedded store is locked by a running ``mtrr serve`` on the same data folder, a
+read-only query goes to that manager's SPARQL endpoint (found through ``DATA/http.url``) instead.
 
 Exit codes: 0 done (ASK: true); 1 the query or the store failed, or ASK answered false; 2 an input
 (query file, ``--param`` syntax or value) could not be read, a name (query, parameter) is unknown, or
@@ -18,6 +22,7 @@ import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
+from urllib.parse import urlsplit
 
 import click
 from rdflib import BNode, Graph, Literal, URIRef
@@ -27,7 +32,7 @@ from rich.table import Table
 from mtrr_kg import config, vocab
 from mtrr_kg.cli.common import EXIT_FAILED, EXIT_INPUT, fail, handle_errors
 from mtrr_kg.cli.output import format_option, render
-from mtrr_kg.errors import InputError
+from mtrr_kg.errors import InputError, StoreUnavailable
 from mtrr_kg.queries import NamedQuery, list_queries, load_query, parse_query, run_query
 from mtrr_kg.store.base import GraphStore, Row
 from mtrr_kg.store.existing import require_graph_store
@@ -77,16 +82,67 @@ def graph_options(func: F) -> F:
     return func
 
 
-def open_store(graph_url: str | None, data: Path | None, *, create: bool = False) -> GraphStore:
-    """The store named by ``--graph`` (or ``$MTRR_GRAPH``, or ``DATA/graph``).
+def endpoint_option(func: F) -> F:
+    """``--endpoint URL`` (``MTRR_ENDPOINT``): query a SPARQL endpoint, e.g. a running ``mtrr serve``."""
+    return click.option(
+        "--endpoint",
+        envvar="MTRR_ENDPOINT",
+        default=None,
+        metavar="URL",
+        help="Query this SPARQL endpoint instead of a store, e.g. http://127.0.0.1:8080/sparql (the "
+        "endpoint of a running mtrr serve) [MTRR_ENDPOINT].",
+    )(func)
+
+
+def endpoint_store(url: str) -> GraphStore:
+    """A store reading through the SPARQL endpoint at ``url``; InputError for a URL that is not http(s)."""
+    if urlsplit(url).scheme not in ("http", "https") or not urlsplit(url).hostname:
+        raise InputError(f"--endpoint {url!r}: expected an http(s) URL, e.g. http://127.0.0.1:8080/sparql")
+    return open_graph_store(f"sparql+{url}")
+
+
+def open_store(
+    graph_url: str | None,
+    data: Path | None,
+    *,
+    endpoint: str | None = None,
+    read_only: bool = False,
+    create: bool = False,
+) -> GraphStore:
+    """The store named by ``--endpoint``, ``--graph`` (or ``$MTRR_GRAPH``), or ``DATA/graph``.
 
     Unless ``create`` (a command that writes, ``mtrr kg load``), a missing embedded store is a
-    MissingStore error naming its path, and nothing is created.
-    """
-    url = config.graph_url(graph_url, data=config.data_dir(data))
+    MissingStore error naming its path, and nothing is created. With ``read_only``, a default
+    embedded store locked by a running ``mtrr serve`` is read through that manager's endpoint (its
+    URL is in ``DATA/http.url``), and the switch is said on stderr."""
+    if endpoint is not None:
+        if graph_url is not None:
+            raise InputError("give --endpoint or --graph, not both")
+        return endpoint_store(endpoint)
+    folder = config.data_dir(data)
+    url = config.graph_url(graph_url, data=folder)
     if not create:
         require_graph_store(url)
-    return open_graph_store(url)
+    try:
+        return open_graph_store(url)
+    except StoreUnavailable as exc:
+        if graph_url is not None or not read_only or "lock" not in exc.message.lower():
+            raise
+        from mtrr_kg.web.server import running_url
+
+        served = running_url(folder)
+        if served is None:
+            raise StoreUnavailable(
+                f"the graph store {folder / 'graph'} is locked by a running manager, and it publishes no "
+                f"endpoint ({folder / 'http.url'} is missing)",
+                hint="start mtrr serve with its HTTP server (not --no-http), or give --endpoint URL",
+            ) from exc
+        click.echo(
+            f"mtrr: the graph store {folder / 'graph'} is locked by a running manager; "
+            f"querying its endpoint {served}/sparql",
+            err=True,
+        )
+        return endpoint_store(f"{served}/sparql")
 
 
 def parse_params(pairs: Sequence[str]) -> dict[str, str]:
@@ -217,6 +273,7 @@ def render_list(queries: list[NamedQuery], output: str) -> str:
     help="Allow SERVICE clauses (federated queries: the station sends requests to the endpoints "
     "they name). Refused otherwise.",
 )
+@endpoint_option
 @graph_options
 @handle_errors
 def command(
@@ -227,6 +284,7 @@ def command(
     output_format: str,
     allow_update: bool,
     allow_service: bool,
+    endpoint: str | None,
     graph_url: str | None,
     data: Path | None,
 ) -> None:
@@ -256,7 +314,7 @@ def command(
         query = load_query(name)
     values = parse_params(params)
     _check_format(query, output)
-    with open_store(graph_url, data) as store:
+    with open_store(graph_url, data, endpoint=endpoint, read_only=not allow_update) as store:
         result = run_query(store, query, allow_update=allow_update, allow_service=allow_service, **values)
         if query.is_update or query.form == "UPDATE":
             store.flush()

@@ -17,6 +17,7 @@ from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import broker_options, store_options
 from mtrr_kg.clock import DEFAULT_FUTURE_TOLERANCE, FutureStamps
 from mtrr_kg.config import BrokerSettings
+from mtrr_kg.errors import InputError
 from mtrr_kg.notifications import mission_logger
 
 
@@ -242,6 +243,28 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     "[MTRR_TILES].",
 )
 @click.option(
+    "--sparql-timeout",
+    type=click.FloatRange(min=0.1),
+    default=30.0,
+    show_default=True,
+    envvar="MTRR_SPARQL_TIMEOUT",
+    help="Seconds a query on the SPARQL endpoint may run before it is refused (503) [MTRR_SPARQL_TIMEOUT].",
+)
+@click.option(
+    "--sparql-max-rows",
+    type=click.IntRange(min=1),
+    default=100_000,
+    show_default=True,
+    envvar="MTRR_SPARQL_MAX_ROWS",
+    help="Most solutions (or triples) one endpoint answer may hold; larger answers are refused, never "
+    "cut short [MTRR_SPARQL_MAX_ROWS].",
+)
+@click.option(
+    "--sparql-update",
+    is_flag=True,
+    help="Accept SPARQL Update on the endpoint, from requests carrying an operator token.",
+)
+@click.option(
     "--log-format",
     type=click.Choice(["text", "json"]),
     default="text",
@@ -294,6 +317,9 @@ def command(
     operator_token_file: str | None,
     accept_unregistered: bool,
     tiles: str | None,
+    sparql_timeout: float,
+    sparql_max_rows: int,
+    sparql_update: bool,
     log_level: str,
     library_log_level: str,
 ) -> None:
@@ -322,6 +348,14 @@ def command(
             from mtrr_kg.web.console import OPT_TILES, check_tiles
 
             web_settings.options[OPT_TILES] = check_tiles(tiles)
+        web_settings.options.update(
+            sparql_timeout=sparql_timeout, sparql_max_rows=sparql_max_rows, sparql_update=sparql_update
+        )
+        if sparql_update and not web_settings.tokens:
+            raise InputError(
+                "--sparql-update needs operator tokens: updates are accepted only from a named operator",
+                hint="give --operator-token-file FILE or MTRR_OPERATOR_TOKENS",
+            )
     setup_logging(log_format, log_level, library_log_level)
     log = logging.getLogger("mtrr.serve")
     stop = threading.Event()
