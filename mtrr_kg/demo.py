@@ -216,6 +216,9 @@ def _run_one(
     manager = station.manager
     t0 = time.perf_counter()
     sim_t0 = sim.t
+    # Each mission starts with charged vehicles: the demo's missions follow one another on the same
+    # simulated fleet, and the trial leaves NTNU near its reserve (it would fail the relay at once).
+    sim.recharge()
     result = manager.start_mission(plan_path)
     mission_id = result.mission_id or plan_path.stem
     if not result.accepted:

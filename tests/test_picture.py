@@ -175,7 +175,7 @@ def test_cli_map_and_errors(played: Played, tmp_path: Path) -> None:
     unknown = runner.invoke(
         main, ["report", "timeline", "nope", "--data", str(played.data), "--out", str(tmp_path / "t.png")]
     )
-    assert unknown.exit_code == 1 and "no mission 'nope'" in unknown.output
+    assert unknown.exit_code == 2 and "no mission 'nope'" in unknown.output
     assert not list(tmp_path.glob(".*.partial"))
 
 

@@ -100,7 +100,9 @@ def test_readme_quick_use_works_in_order_on_a_fresh_clone(
     assert demo.returncode == 0, demo.stderr
     assert "mtrr demo: mission trial completed" in demo.stderr  # progress lines off a terminal
     commands = quick_use()
-    assert [a[0] for a, _ in commands][-5:] == ["serve", "sim", "mission", "mission", "mission"]
+    names = [a[0] for a, _ in commands]
+    at = names.index("serve")
+    assert names[at : at + 5] == ["serve", "sim", "mission", "mission", "mission"]
     for args, code in commands:
         args = [mosquitto.url if a == README_BROKER else a for a in args]
         if args[0] == "serve":

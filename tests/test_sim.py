@@ -449,6 +449,22 @@ def test_a_vehicle_at_its_battery_reserve_says_so_fails_its_task_and_surfaces() 
     assert all(not (t == "m:t2" and s == "RUNNING") for t, s, _ in statuses(bus, "PORTO1"))
 
 
+def test_a_recharged_vehicle_works_again_between_missions() -> None:
+    # The demo runs its missions one after another on one simulated fleet: a vehicle the first left at
+    # its reserve must take the next mission's work (it failed the relay at once before recharge()).
+    bus, fleet = make()
+    porto = fleet.vehicles["PORTO1"]
+    porto.battery = 10.2
+    bus.publish(protocol.tasks_topic("PORTO1"), protocol.task_message(task("t1", depth=20.0)))
+    run(bus, fleet, 60)
+    assert porto.returning and statuses(bus, "PORTO1")[-1][:2] == ("m:t1", "FAILED")
+    fleet.recharge()
+    assert porto.battery == 100.0 and not porto.returning
+    bus.publish(protocol.tasks_topic("PORTO1"), protocol.task_message(task("t2", seq=2, speed=1.5)))
+    run(bus, fleet, 600)
+    assert ("m:t2", "COMPLETED") in [(t, s) for t, s, _ in statuses(bus, "PORTO1")]
+
+
 def test_a_live_fleet_sped_up_never_stamps_a_time_in_the_future() -> None:
     bus = InProcessBus()
     fleet = SimFleet(bus, TRIAL_FLEET, seed=1)  # live: no start time, as `mtrr sim` runs it

@@ -333,6 +333,15 @@ class SimFleet:
         """Make :meth:`run` return after its current step (thread-safe)."""
         self._stop.set()
 
+    def recharge(self) -> None:
+        """Recover and recharge every vehicle between missions (as a crew does at sea): full battery,
+        no longer returning at its reserve, battery warnings armed again. Tasks and positions stay."""
+        for vehicle in self.vehicles.values():
+            vehicle.battery = 100.0
+            vehicle.returning = False
+            vehicle.reserve_notice = None
+        self._warned = {key for key in self._warned if not key[1].startswith("battery")}
+
     def close(self) -> None:
         """Unsubscribe from the transport."""
         for sub in self._subs:
