@@ -46,6 +46,7 @@ from mtrr_kg.errors import UnknownMission
 from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.model import Mission, Task
 from mtrr_kg.queries import load_query, run_select
+from mtrr_kg.rule_changes import ChangeTracker, Dirty, restricted
 from mtrr_kg.store.base import GraphStore, Quad, Row
 from mtrr_kg.store.history import History
 
@@ -89,6 +90,9 @@ class InferenceConfig:
         default_speed: m/s, for tasks whose action gives no speed.
         salinity_background: PSU, the water outside any plume.
         salinity_anomaly: PSU; PlumeDetected when the salinity differs from the background by this much.
+        settle: seconds after a vehicle's last arrival (or a change of a mission's task states) during
+            which an incremental evaluation still reads it again: the graph writer may lag the intake
+            (:mod:`mtrr_kg.rule_changes`).
     """
 
     battery_threshold: float = 20.0
@@ -98,6 +102,7 @@ class InferenceConfig:
     default_speed: float = 1.0
     salinity_background: float = 33.0
     salinity_anomaly: float = 1.0
+    settle: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -170,9 +175,21 @@ class InferenceEngine:
     is then unchanged for the events not written, so the next evaluation retries them.
     """
 
-    def __init__(self, graph: GraphStore, config: InferenceConfig | None = None) -> None:
+    def __init__(
+        self, graph: GraphStore, config: InferenceConfig | None = None, *, incremental: bool = True
+    ) -> None:
         self.graph = graph
         self.config = config or InferenceConfig()
+        #: Read again only what changed since the last evaluation (mtrr_kg.rule_changes); False reads
+        #: every vehicle and mission at every evaluation (the path before incremental rules).
+        self.incremental = incremental
+        self._changes = ChangeTracker(settle=self.config.settle)
+        # Inputs kept between evaluations, per (mission, vehicle) or mission: the findings of the
+        # current-state rules, the last-contact rows, the open tasks, the report findings.
+        self._point: dict[tuple[str, str], list[tuple[tuple[str, str, str], _Finding]]] = {}
+        self._contact: dict[tuple[str, str], list[Row]] = {}
+        self._tasks: dict[str, list[Row]] = {}
+        self._reports: dict[str, list[tuple[tuple[str, str, str], _Finding]]] = {}
         self.open: dict[tuple[str, str, str], InferredEvent] = {}
         self.timing = _Timing()
         self._loaded = False
@@ -213,17 +230,26 @@ class InferenceEngine:
         return sorted(mine, key=lambda e: (e.time, e.cls, e.vehicle))
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate(self, scopes: Iterable[MissionScope], now: datetime) -> list[EventChange]:
+    def evaluate(
+        self, scopes: Iterable[MissionScope], now: datetime, changed: Iterable[str] = ()
+    ) -> list[EventChange]:
         """Run every rule for each mission in ``scopes`` at time ``now`` (aware); write the events
         raised and the clearings to the graph; return them, raised and cleared, in a stable order.
 
         Open events of a mission not in ``scopes``, or of a vehicle whose plan is over, are cleared.
         A mission seen ended is never evaluated again, even from a stale scope that says it is active.
+
+        Incremental (the default), the rules read again only the vehicles and missions that changed
+        (:mod:`mtrr_kg.rule_changes`: from the scopes' arrival times, plus the vehicle IRIs in
+        ``changed``) and reuse what they read before for the rest; the events and clearings are those
+        a full evaluation gives (``tests/test_rule_changes.py``).
         """
         with self._lock:
-            return self._evaluate(scopes, now)
+            return self._evaluate(scopes, now, frozenset(changed))
 
-    def _evaluate(self, scopes: Iterable[MissionScope], now: datetime) -> list[EventChange]:
+    def _evaluate(
+        self, scopes: Iterable[MissionScope], now: datetime, changed: frozenset[str] = frozenset()
+    ) -> list[EventChange]:
         import time as _time
 
         if not self._loaded:
@@ -247,10 +273,15 @@ class InferenceEngine:
                 codenames[iri] = vv.codename
                 if scope.active and not vv.finished:
                     live_vehicles.add((mid, iri))
-            for found, finding in self._report_rules(scope):
+            dirty = (
+                self._changes.dirty(mid, scope.vehicles, scope.heard, now, changed)
+                if self.incremental
+                else None
+            )
+            for found, finding in self._report_rules(scope, dirty):
                 holding[found] = finding
             if scope.active:
-                for found, finding in self._state_rules(scope, now):
+                for found, finding in self._state_rules(scope, now, dirty):
                     holding[found] = finding
             else:
                 ended.append(mid)
@@ -310,6 +341,8 @@ class InferenceEngine:
             else:
                 self.open.pop(change.event.key, None)
         self._finished.update(ended)
+        for mid in ended:  # never evaluated again: what was kept for it is dead weight
+            self._forget(mid)
         self.timing.total_ms = (_time.perf_counter() - started) * 1000.0
         return changes
 
@@ -321,21 +354,42 @@ class InferenceEngine:
         )
         return rows
 
-    def _select(self, name: str, **params: object) -> list[Row]:
+    def _forget(self, mid: str) -> None:
+        self._changes.forget(mid)
+        self._tasks.pop(mid, None)
+        self._reports.pop(mid, None)
+        for cache in (self._point, self._contact):
+            for key in [k for k in cache if k[0] == mid]:
+                del cache[key]
+
+    def _select(self, name: str, only: frozenset[str] | None = None, **params: object) -> list[Row]:
+        """Rows of rule ``name``; with ``only``, for those vehicles alone (``?vehicle`` restricted)."""
         import time as _time
 
         started = _time.perf_counter()
-        return self._timed(name, run_select(self.graph, f"rules/{name}", **params), started)
+        query = load_query(f"rules/{name}")
+        if only is not None:
+            if not only:
+                return self._timed(name, [], started)
+            query = restricted(query, "vehicle", only)
+        return self._timed(name, run_select(self.graph, query, **params), started)
 
-    def _report_rules(self, scope: MissionScope) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+    def _report_rules(
+        self, scope: MissionScope, dirty: Dirty | None = None
+    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
         mid = scope.mission.mission_id
+        if dirty is None or dirty.mission or mid not in self._reports:
+            self._reports[mid] = list(self._read_reports(mid))
+        for found in self._reports[mid]:
+            if found[0][1] in scope.vehicles:
+                yield found
+
+    def _read_reports(self, mid: str) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
         mgraph = vocab.mission_graph(mid)
         failed: dict[str, list[Row]] = {}
         for row in self._select("unable-to-fulfil", missionGraph=mgraph):
             failed.setdefault(str(row["vehicle"]), []).append(row)
         for vehicle_iri, rows in failed.items():
-            if vehicle_iri not in scope.vehicles:
-                continue
             causes = [
                 f"task failed: {r['action']}" if "action" in r else f"critical event {r['eventType']}"
                 for r in rows
@@ -346,8 +400,29 @@ class InferenceEngine:
             )
 
     def _state_rules(
-        self, scope: MissionScope, now: datetime
+        self, scope: MissionScope, now: datetime, dirty: Dirty | None = None
     ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+        mid = scope.mission.mission_id
+        mine = scope.vehicles
+        only = None if dirty is None else dirty.vehicles
+        if only is None or only:
+            for iri in mine if only is None else only:
+                self._point[(mid, iri)] = []
+                self._contact[(mid, iri)] = []
+            for found in self._point_rules(scope, only):
+                self._point[(mid, found[0][1])].append(found)
+            mgraph = vocab.mission_graph(mid)
+            for row in self._select("last-contact", only, missionGraph=mgraph, fleetGraph=vocab.FLEET_GRAPH):
+                if str(row["vehicle"]) in mine:
+                    self._contact[(mid, str(row["vehicle"]))].append(row)
+        for iri in mine:
+            yield from self._point.get((mid, iri), ())
+        yield from self._clock_rules(scope, now, dirty)
+
+    def _point_rules(
+        self, scope: MissionScope, only: frozenset[str] | None
+    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+        """The rules over each vehicle's current state alone (read again when it changed)."""
         cfg = self.config
         mid = scope.mission.mission_id
         mgraph = vocab.mission_graph(mid)
@@ -355,7 +430,7 @@ class InferenceEngine:
         mine = scope.vehicles
 
         for row in self._select(
-            "low-battery", missionGraph=mgraph, fleetGraph=fleet, threshold=cfg.battery_threshold
+            "low-battery", only, missionGraph=mgraph, fleetGraph=fleet, threshold=cfg.battery_threshold
         ):
             if str(row["vehicle"]) in mine:
                 yield (
@@ -365,7 +440,7 @@ class InferenceEngine:
                         (str(row["sv"]),),
                     ),
                 )
-        for row in self._select("depth-limit", missionGraph=mgraph, fleetGraph=fleet):
+        for row in self._select("depth-limit", only, missionGraph=mgraph, fleetGraph=fleet):
             if str(row["vehicle"]) in mine:
                 yield (
                     (mid, str(row["vehicle"]), "DepthLimitExceeded"),
@@ -376,6 +451,7 @@ class InferenceEngine:
                 )
         for row in self._select(
             "plume",
+            only,
             missionGraph=mgraph,
             fleetGraph=fleet,
             background=cfg.salinity_background,
@@ -390,7 +466,7 @@ class InferenceEngine:
                         (str(row["sv"]),),
                     ),
                 )
-        for row in self._select("positions", missionGraph=mgraph, fleetGraph=fleet):
+        for row in self._select("positions", only, missionGraph=mgraph, fleetGraph=fleet):
             vehicle_iri = str(row["vehicle"])
             area = _geometry(str(row["wkt"]))
             if vehicle_iri not in mine or area is None:
@@ -404,10 +480,17 @@ class InferenceEngine:
                         (str(row["sv"]), str(row["area"])),
                     ),
                 )
-        for row in self._select("last-contact", missionGraph=mgraph, fleetGraph=fleet):
+
+    def _clock_rules(
+        self, scope: MissionScope, now: datetime, dirty: Dirty | None
+    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+        """The rules that compare with the clock: tested at every evaluation, on inputs read again
+        only when their vehicle (last contact) or mission (open tasks) changed."""
+        cfg = self.config
+        mid = scope.mission.mission_id
+        mine = scope.vehicles
+        for row in (r for iri in mine for r in self._contact.get((mid, iri), ())):
             vehicle_iri = str(row["vehicle"])
-            if vehicle_iri not in mine:
-                continue
             timeout = _num(row["timeout"]) if "timeout" in row else cfg.contact_timeout
             if scope.heard is not None:
                 last = scope.heard.get(vehicle_iri)
@@ -428,12 +511,14 @@ class InferenceEngine:
                         (str(row["sv"]),) if "sv" in row else (),
                     ),
                 )
-        latest: dict[str, Row] = {}
-        for row in self._select("open-tasks", missionGraph=mgraph):
-            seen = latest.get(str(row["action"]))
-            if seen is None or _datetime(row["sent"]) > _datetime(seen["sent"]):
-                latest[str(row["action"])] = row
-        for row in latest.values():
+        if dirty is None or dirty.mission or mid not in self._tasks:
+            latest: dict[str, Row] = {}
+            for row in self._select("open-tasks", missionGraph=vocab.mission_graph(mid)):
+                seen = latest.get(str(row["action"]))
+                if seen is None or _datetime(row["sent"]) > _datetime(seen["sent"]):
+                    latest[str(row["action"])] = row
+            self._tasks[mid] = list(latest.values())
+        for row in self._tasks[mid]:
             vehicle_iri = str(row["vehicle"])
             vv = mine.get(vehicle_iri)
             if vv is None:
