@@ -7,8 +7,10 @@ real intake path (history commit per 500 vectors, then the batched writer moving
 pointers) and the rules run after every writer flush (the worst case: ``mtrr serve`` runs them once a
 second). Reported per fleet size:
 
-- rule time per evaluation (median and max, with the share of each rule);
-- intake rate, vectors/s, without rules and with the rules after each flush of 500 vectors.
+- rule time per evaluation, the full path (every vehicle read: ``InferenceEngine(incremental=False)``,
+  as before incremental rules) beside the incremental one (only what changed), in the same run;
+- the same when only 1 % of the fleet reported between two evaluations (*sparse*);
+- intake rate, vectors/s, without rules and with each kind of rules after each flush of 500 vectors.
 
 The mission graph is written directly (not through ``start_mission``): SHACL validation of a
 1,000-vehicle plan is not what is measured here.
@@ -17,10 +19,13 @@ The mission graph is written directly (not through ``start_mission``): SHACL val
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import statistics
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -157,30 +162,59 @@ def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
             b.record_dispatch(MISSION, vv.vehicle.iri, task, T0)
             b.set_task_state(MISSION, task.task, TaskState.DISPATCHED, T0)
     writer.flush()
-    engine = InferenceEngine(graph)
-    scope = MissionScope(mission, vvs)
+    scope_vvs = vvs
     rounds = max(1, total // n)
     fleet = list(vehicles.values())
+    heard: dict[str, datetime] = {}  # arrival times, as the manager's registry gives them
 
-    def intake(with_rules: bool, start: int) -> tuple[float, list[float]]:
-        data = vectors(fleet, rounds, start)
+    def intake(engine: InferenceEngine | None, start: int, count: int) -> tuple[float, list[float]]:
+        data = vectors(fleet, count, start)
         per_eval: list[float] = []
         t = time.perf_counter()
         for k in range(0, len(data), CHUNK):
-            history.append_state_vectors([(v, MISSION) for v in data[k : k + CHUNK]])
+            chunk = data[k : k + CHUNK]
+            history.append_state_vectors([(v, MISSION) for v in chunk])
+            for v in chunk:
+                heard[iris[v.vehicle]] = v.time
             while writer.pump(CHUNK):  # as the writer thread does: no forced checkpoint
                 pass
-            if with_rules:
-                engine.evaluate([scope], data[min(k + CHUNK, len(data)) - 1].time)
+            if engine is not None:
+                scope = MissionScope(mission, scope_vvs, heard=dict(heard))
+                engine.evaluate([scope], chunk[-1].time)
                 per_eval.append(engine.timing.total_ms)
         return len(data) / (time.perf_counter() - t), per_eval
 
-    plain_rate, _ = intake(False, 0)
-    rules_rate, per_eval = intake(True, rounds)
-    shares: dict[str, float] = dict.fromkeys(engine.timing.per_rule, 0.0)
-    for _ in range(5):  # a few more evaluations for the per-rule split
-        engine.evaluate([scope], T0 + timedelta(seconds=2 * rounds))
-        for name, ms in engine.timing.per_rule.items():
+    def sparse(engine: InferenceEngine, start: int, changed: int, repeat: int) -> list[float]:
+        """Evaluations a second apart, ``changed`` vehicles having reported in between."""
+        out = []
+        for r in range(repeat):
+            now = T0 + timedelta(seconds=start + r)
+            chunk = [replace(v, time=now) for v in vectors(fleet[:changed], 1, start + r)]
+            history.append_state_vectors([(v, MISSION) for v in chunk])
+            for v in chunk:
+                heard[iris[v.vehicle]] = v.time
+            while writer.pump(CHUNK):
+                pass
+            engine.evaluate([MissionScope(mission, scope_vvs, heard=dict(heard))], now)
+            out.append(engine.timing.total_ms)
+        return out
+
+    full = InferenceEngine(graph, incremental=False)  # the path before incremental rules
+    fast = InferenceEngine(graph)
+    plain_rate, _ = intake(None, 0, rounds)
+    full_rate, full_eval = intake(full, rounds, rounds)
+    fast_rate, fast_eval = intake(fast, 2 * rounds, rounds)
+    plain_again, _ = intake(None, 3 * rounds, rounds)  # the load changes during a run: bracket it
+    base = 4 * rounds + 10  # past every vector so far: nothing is in its settle time any more
+    sparse_changed = max(1, n // 100)
+    full_sparse = sparse(full, base, sparse_changed, 5)
+    fast_sparse = sparse(fast, base + 10, sparse_changed, 5)
+    shares: dict[str, float] = dict.fromkeys(full.timing.per_rule, 0.0)
+    for _ in range(3):  # a few more full evaluations for the per-rule split
+        full.evaluate(
+            [MissionScope(mission, scope_vvs, heard=dict(heard))], T0 + timedelta(seconds=base + 30)
+        )
+        for name, ms in full.timing.per_rule.items():
             shares[name] = shares.get(name, 0.0) + ms
     total_ms = sum(shares.values()) or 1.0
     history.close()
@@ -188,13 +222,17 @@ def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
     return {
         "vehicles": n,
         "vectors": rounds * n,
-        "eval_median_ms": statistics.median(per_eval),
-        "eval_max_ms": max(per_eval),
-        "evaluations": len(per_eval),
-        "plain_rate": plain_rate,
-        "rules_rate": rules_rate,
+        "full_eval_ms": statistics.median(full_eval),
+        "fast_eval_ms": statistics.median(fast_eval),
+        "full_sparse_ms": statistics.median(full_sparse),
+        "fast_sparse_ms": statistics.median(fast_sparse),
+        "sparse_changed": sparse_changed,
+        "evaluations": len(full_eval),
+        "plain_rate": (plain_rate + plain_again) / 2,
+        "full_rate": full_rate,
+        "fast_rate": fast_rate,
         "shares": {k: 100.0 * v / total_ms for k, v in sorted(shares.items(), key=lambda kv: -kv[1])},
-        "events_open": len(engine.open),
+        "events_open": len(fast.open),
     }
 
 
@@ -204,18 +242,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer vectors (a smoke run)")
     parser.add_argument("--store", choices=["memory", "disk"], default="disk")
     args = parser.parse_args(argv)
-    total = 4_000 if args.quick else 20_000
+    total = 4_000 if args.quick else 10_000
     lines = [
-        "# Inference: rule cost per evaluation",
+        "# Inference: rule cost per evaluation, full against incremental",
         "",
         f"Store: {'pyoxigraph in memory' if args.store == 'memory' else 'pyoxigraph on disk'}; "
-        f"about {total:,} state vectors per run, history commit + writer flush every {CHUNK} vectors, "
-        "rules evaluated after each flush (serve evaluates once a second). Written by "
+        f"about {total:,} state vectors per intake run, history commit + writer flush every {CHUNK} "
+        "vectors, rules evaluated after each flush (serve evaluates once a second), every vehicle "
+        "reporting once per simulated second: after each flush half the fleet (1,000 vehicles) or all "
+        "of it has changed. *Sparse*: evaluations a simulated second apart with 1 % of the fleet "
+        "(at least one vehicle) reporting in between. *Full* is the path before incremental rules "
+        "(`InferenceEngine(incremental=False)`), *incremental* the default; both in the same run, on "
+        "the same store. Intake without rules is measured before and after (mean of the two). "
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with "
+        "other jobs (figures from a loaded machine: compare the ratios). Written by "
         "`python -m benchmarks.bench_inference`.",
         "",
-        "| vehicles | vectors | rule time per evaluation, median (max) | intake without rules | "
-        "intake with rules after every flush | most expensive rules |",
-        "|---:|---:|---:|---:|---:|---|",
+        "| vehicles | evaluation after a flush: full → incremental (median) | sparse: full → incremental "
+        "| intake without rules | with rules, full | with rules, incremental (ratio to without) "
+        "| most expensive rules (full) |",
+        "|---:|---:|---:|---:|---:|---:|---|",
     ]
     with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as tmp:
         for n in (4, 100, 1000):
@@ -223,9 +269,12 @@ def main(argv: list[str] | None = None) -> int:
             shares = r["shares"]
             assert isinstance(shares, dict)
             top = ", ".join(f"{k} {v:.0f} %" for k, v in list(shares.items())[:3])
+            plain = float(r["plain_rate"])  # type: ignore[arg-type]
             row = (
-                f"| {n:,} | {r['vectors']:,} | {r['eval_median_ms']:.1f} ms ({r['eval_max_ms']:.1f} ms) | "
-                f"{r['plain_rate']:,.0f}/s | {r['rules_rate']:,.0f}/s | {top} |"
+                f"| {n:,} | {r['full_eval_ms']:.1f} → {r['fast_eval_ms']:.1f} ms "
+                f"| {r['full_sparse_ms']:.1f} → {r['fast_sparse_ms']:.1f} ms ({r['sparse_changed']} changed) "
+                f"| {plain:,.0f}/s | {r['full_rate']:,.0f}/s "
+                f"| {r['fast_rate']:,.0f}/s ({float(r['fast_rate']) / plain:.2f}) | {top} |"  # type: ignore[arg-type]
             )
             print(row, flush=True)
             lines.append(row)

@@ -188,8 +188,8 @@ class InferenceEngine:
         # current-state rules, the last-contact rows, the open tasks, the report findings.
         self._point: dict[tuple[str, str], list[tuple[tuple[str, str, str], _Finding]]] = {}
         self._contact: dict[tuple[str, str], list[Row]] = {}
-        self._tasks: dict[str, list[Row]] = {}
-        self._reports: dict[str, list[tuple[tuple[str, str, str], _Finding]]] = {}
+        self._tasks: dict[tuple[str, str], list[tuple[datetime, Row]]] = {}
+        self._reports: dict[tuple[str, str], list[Row]] = {}
         self.open: dict[tuple[str, str, str], InferredEvent] = {}
         self.timing = _Timing()
         self._loaded = False
@@ -356,9 +356,7 @@ class InferenceEngine:
 
     def _forget(self, mid: str) -> None:
         self._changes.forget(mid)
-        self._tasks.pop(mid, None)
-        self._reports.pop(mid, None)
-        for cache in (self._point, self._contact):
+        for cache in (self._point, self._contact, self._tasks, self._reports):
             for key in [k for k in cache if k[0] == mid]:
                 del cache[key]
 
@@ -378,18 +376,18 @@ class InferenceEngine:
         self, scope: MissionScope, dirty: Dirty | None = None
     ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
         mid = scope.mission.mission_id
-        if dirty is None or dirty.mission or mid not in self._reports:
-            self._reports[mid] = list(self._read_reports(mid))
-        for found in self._reports[mid]:
-            if found[0][1] in scope.vehicles:
-                yield found
-
-    def _read_reports(self, mid: str) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
-        mgraph = vocab.mission_graph(mid)
-        failed: dict[str, list[Row]] = {}
-        for row in self._select("unable-to-fulfil", missionGraph=mgraph):
-            failed.setdefault(str(row["vehicle"]), []).append(row)
-        for vehicle_iri, rows in failed.items():
+        only = None if dirty is None else dirty.reports
+        if only is None or only:
+            for iri in scope.vehicles if only is None else only:
+                self._reports[(mid, iri)] = []
+            mgraph = vocab.mission_graph(mid)
+            for row in self._select("unable-to-fulfil", only, missionGraph=mgraph):
+                if (key := (mid, str(row["vehicle"]))) in self._reports:
+                    self._reports[key].append(row)
+        for vehicle_iri in scope.vehicles:
+            rows = self._reports.get((mid, vehicle_iri))
+            if not rows:
+                continue
             causes = [
                 f"task failed: {r['action']}" if "action" in r else f"critical event {r['eventType']}"
                 for r in rows
@@ -511,14 +509,19 @@ class InferenceEngine:
                         (str(row["sv"]),) if "sv" in row else (),
                     ),
                 )
-        if dirty is None or dirty.mission or mid not in self._tasks:
-            latest: dict[str, Row] = {}
-            for row in self._select("open-tasks", missionGraph=vocab.mission_graph(mid)):
-                seen = latest.get(str(row["action"]))
-                if seen is None or _datetime(row["sent"]) > _datetime(seen["sent"]):
-                    latest[str(row["action"])] = row
-            self._tasks[mid] = list(latest.values())
-        for row in self._tasks[mid]:
+        only = None if dirty is None else dirty.tasks
+        if only is None or only:
+            for iri in mine if only is None else only:
+                self._tasks[(mid, iri)] = []
+            for row in self._select("open-tasks", only, missionGraph=vocab.mission_graph(mid)):
+                if (key := (mid, str(row["vehicle"]))) in self._tasks:
+                    self._tasks[key].append((_datetime(row["sent"]), row))
+        latest: dict[str, tuple[datetime, Row]] = {}
+        for sent, row in (r for iri in mine for r in self._tasks.get((mid, iri), ())):
+            seen = latest.get(str(row["action"]))
+            if seen is None or sent > seen[0]:
+                latest[str(row["action"])] = (sent, row)
+        for _sent, row in latest.values():
             vehicle_iri = str(row["vehicle"])
             vv = mine.get(vehicle_iri)
             if vv is None:

@@ -13,9 +13,10 @@ inference.md``), though between two evaluations a second apart most of it has no
   after the arrival; this assumes the writer lags the intake by less than that), when the caller names it
   (``changed``), or always when the scope gives no arrival times (a library caller: nothing tells
   what moved, so everything is read);
-- a mission is *dirty* when it is new to the tracker, when one of its vehicles is dirty, or when its
-  virtual vehicles' task cursors or states changed and it was not read ``settle`` seconds or more
-  after that change (a dispatch the manager made on its own: start, skip, replace; the writer may lag).
+- a vehicle's *tasks* are dirty when its virtual vehicle is new to the tracker, or when its task
+  cursor or states changed and they were not read ``settle`` seconds or more after that change (a
+  dispatch, a COMPLETED, a plan change; the writer may lag). Its reports (task FAILED, critical
+  events) are read again when its state or its tasks are.
 
 Conditions that only depend on the clock (LostContact, TaskOverdue) are tested at every evaluation
 from inputs kept by the engine; only those inputs are read again when their vehicle or mission is
@@ -44,27 +45,42 @@ __all__ = ["ChangeTracker", "Dirty", "restricted"]
 
 @dataclass(frozen=True)
 class Dirty:
-    """What one evaluation of one mission must read again: ``vehicles`` (IRIs) for the state rules,
-    ``mission`` True for the rules over its task states and reports."""
+    """What one evaluation of one mission must read again: ``vehicles`` (IRIs) for the rules over
+    their current state and reports, ``tasks`` (IRIs) for the rules over their tasks and reports."""
 
     vehicles: frozenset[str]
-    mission: bool
+    tasks: frozenset[str]
+
+    @property
+    def reports(self) -> frozenset[str]:
+        """The vehicles whose reports are read again (a report arrives, or moves a task)."""
+        return self.vehicles | self.tasks
+
+
+@dataclass
+class _Seen:
+    """What the tracker remembers of one (mission, vehicle)."""
+
+    heard: datetime | None = None  # its last arrival
+    read: datetime | None = None  # when its state was last read
+    plan: tuple[object, ...] = ()  # its virtual vehicle's task cursor and states
+    moved: datetime | None = None  # when that last changed
+    plan_read: datetime | None = None  # when its tasks were last read
+
+
+def _settled(read: datetime | None, since: datetime | None, settle: float) -> bool:
+    return read is not None and since is not None and (read - since).total_seconds() >= settle
 
 
 @dataclass
 class ChangeTracker:
-    """Remembers, per mission, what the last evaluation saw; see the module docstring.
+    """Remembers, per (mission, vehicle), what the last evaluations saw; see the module docstring.
 
     ``settle`` is in seconds. Not thread-safe on its own: the inference engine calls it under its lock.
     """
 
     settle: float = 5.0
-    _heard: dict[tuple[str, str], datetime] = field(default_factory=dict)
-    _plans: dict[str, tuple[object, ...]] = field(default_factory=dict)
-    _seen: set[tuple[str, str]] = field(default_factory=set)
-    _moved: dict[str, datetime] = field(default_factory=dict)  # mission → when its plan state last moved
-    _read: dict[tuple[str, str], datetime] = field(default_factory=dict)  # → when last read
-    _mission_read: dict[str, datetime] = field(default_factory=dict)
+    _seen: dict[tuple[str, str], _Seen] = field(default_factory=dict)
 
     def dirty(
         self,
@@ -76,51 +92,31 @@ class ChangeTracker:
     ) -> Dirty:
         """What of ``mission_id`` to read again at ``now``, and note it as read."""
         named = set(changed)
-        out: set[str] = set()
-        for iri in vehicles:
-            key = (mission_id, iri)
-            if heard is None or key not in self._seen or iri in named:
-                out.add(iri)
-                continue
-            arrived = heard.get(iri)
-            if arrived is None:
-                continue
-            read = self._read.get(key)
-            if (
-                self._heard.get(key) != arrived
-                or read is None
-                or (read - arrived).total_seconds() < self.settle
-            ):
-                out.add(iri)
-        for iri in vehicles:
-            self._seen.add((mission_id, iri))
-            if heard is not None and (arrived := heard.get(iri)) is not None:
-                self._heard[(mission_id, iri)] = arrived
-        for iri in out:
-            self._read[(mission_id, iri)] = now
-        plan = tuple(
-            (iri, vv.cursor, vv.dispatched, vv.plan_state, tuple(vv.states.values()))
-            for iri, vv in sorted(vehicles.items())
-        )
-        if self._plans.get(mission_id) != plan:
-            self._plans[mission_id] = plan
-            self._moved[mission_id] = now
-        moved = self._moved.get(mission_id)
-        last = self._mission_read.get(mission_id)
-        again = bool(out) or moved is None or last is None or (last - moved).total_seconds() < self.settle
-        if again:
-            self._mission_read[mission_id] = now
-        return Dirty(frozenset(out), again)
+        state: set[str] = set()
+        tasks: set[str] = set()
+        for iri, vv in vehicles.items():
+            seen = self._seen.get((mission_id, iri))
+            if seen is None:
+                seen = self._seen[(mission_id, iri)] = _Seen()
+            arrived = heard.get(iri) if heard is not None else None
+            if arrived is not None and arrived != seen.heard:
+                seen.heard, seen.read = arrived, None
+            unsettled = seen.heard is not None and not _settled(seen.read, seen.heard, self.settle)
+            if heard is None or iri in named or seen.read is None or unsettled:
+                state.add(iri)
+                seen.read = now
+            plan = (vv.cursor, vv.dispatched, vv.plan_state, tuple(vv.states.values()))
+            if plan != seen.plan or seen.moved is None:
+                seen.plan, seen.moved, seen.plan_read = plan, now, None
+            if seen.plan_read is None or not _settled(seen.plan_read, seen.moved, self.settle):
+                tasks.add(iri)
+                seen.plan_read = now
+        return Dirty(frozenset(state), frozenset(tasks))
 
     def forget(self, mission_id: str) -> None:
         """Drop what is remembered of a mission (it ended: it is never evaluated again)."""
-        self._plans.pop(mission_id, None)
-        self._moved.pop(mission_id, None)
-        self._mission_read.pop(mission_id, None)
         for key in [k for k in self._seen if k[0] == mission_id]:
-            self._seen.discard(key)
-            self._heard.pop(key, None)
-            self._read.pop(key, None)
+            del self._seen[key]
 
 
 def restricted(query: NamedQuery, variable: str, iris: Iterable[str]) -> NamedQuery:

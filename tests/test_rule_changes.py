@@ -104,6 +104,7 @@ step = st.one_of(
     st.tuples(st.just("dispatch"), st.integers(0, N - 1)),
     st.tuples(st.just("complete"), st.integers(0, N - 1)),
     st.tuples(st.just("fail"), st.integers(0, N - 1)),
+    st.tuples(st.just("critical"), st.integers(0, N - 1)),
     st.tuples(st.just("silent-vector"), st.integers(0, N - 1)),
     st.just(("evaluate",)),
 )
@@ -205,6 +206,19 @@ class World:
                     ]
                 )
                 self.heard[iri] = self.now
+        elif kind == "critical":  # a vehicle's event report: no task moves, only the arrival tells
+            iri = self.iris[int(op[1])]  # type: ignore[call-overload]
+            self.n += 1
+            r = URIRef(f"{P}event{self.n}")
+            self.graph.add(
+                [
+                    (r, vocab.RDF.type, vocab.VehicleEventReport, MG),
+                    (r, vocab.severity, Literal("critical"), MG),
+                    (r, vocab.reportedBy, URIRef(iri), MG),
+                    (r, vocab.eventType, Literal("LEAK"), MG),
+                ]
+            )
+            self.heard[iri] = self.now
         else:
             scope = MissionScope(self.mission, dict(self.vvs), heard=dict(self.heard))
             full = [_key(c) for c in self.full.evaluate([scope], self.now)]
