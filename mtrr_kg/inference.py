@@ -46,7 +46,7 @@ from mtrr_kg.errors import UnknownMission
 from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.model import Mission, Task
 from mtrr_kg.queries import load_query, run_select
-from mtrr_kg.rule_changes import ChangeTracker, Dirty, restricted
+from mtrr_kg.rule_changes import ChangeTracker, Dirty, bound_rule, restricted
 from mtrr_kg.store.base import GraphStore, Quad, Row
 from mtrr_kg.store.history import History
 
@@ -365,12 +365,14 @@ class InferenceEngine:
         import time as _time
 
         started = _time.perf_counter()
-        query = load_query(f"rules/{name}")
+        if not self.incremental:  # the full path, as before incremental rules
+            return self._timed(name, run_select(self.graph, f"rules/{name}", **params), started)
+        if only is not None and not only:
+            return self._timed(name, [], started)
+        text = bound_rule(name, tuple(sorted(params.items())))
         if only is not None:
-            if not only:
-                return self._timed(name, [], started)
-            query = restricted(query, "vehicle", only)
-        return self._timed(name, run_select(self.graph, query, **params), started)
+            text = restricted(text, "vehicle", only)
+        return self._timed(name, self.graph.select(text), started)
 
     def _report_rules(
         self, scope: MissionScope, dirty: Dirty | None = None

@@ -24,23 +24,24 @@ dirty.
 
 :func:`restricted` binds a rule query's ``?vehicle`` to a set of vehicles, as an inline VALUES block
 of checked, serialized terms (never text formatting of values): the store evaluates the rule from
-those vehicles only.
+those vehicles only. :func:`bound_rule` keeps each rule's text bound to its mission's parameters.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from datetime import datetime
+from functools import lru_cache
 
 from rdflib import URIRef
 
 from mtrr_kg.errors import QueryError
 from mtrr_kg.fleet import VirtualVehicle
-from mtrr_kg.queries import NamedQuery
-from mtrr_kg.store.terms import _top_groups, check_variable, sparql_term
+from mtrr_kg.queries import load_query
+from mtrr_kg.store.terms import _top_groups, bind_into_where, check_variable, sparql_term
 
-__all__ = ["ChangeTracker", "Dirty", "restricted"]
+__all__ = ["ChangeTracker", "Dirty", "bound_rule", "restricted"]
 
 
 @dataclass(frozen=True)
@@ -119,19 +120,37 @@ class ChangeTracker:
             del self._seen[key]
 
 
-def restricted(query: NamedQuery, variable: str, iris: Iterable[str]) -> NamedQuery:
-    """``query`` with ``?variable`` bound to ``iris`` by an inline VALUES block at the start of its
-    top-level WHERE group (every IRI checked and serialized by :mod:`mtrr_kg.store.terms`).
+@lru_cache(maxsize=256)
+def bound_rule(name: str, params: tuple[tuple[str, object], ...]) -> str:
+    """The text of rule ``queries/rules/{name}.rq`` with ``params`` bound by the stores' own checked
+    serializer (:func:`mtrr_kg.store.terms.bind_into_where`, as every back end binds).
+
+    Cached: a mission's rules are bound with the same graphs and thresholds at every evaluation, and
+    lexing a query text to bind it costs more than the store takes to answer a small restricted one.
+    Raises QueryError for a value that does not fit its declared type.
+    """
+    query = load_query(f"rules/{name}")
+    return bind_into_where(query.text, query.bind(**dict(params)))
+
+
+def restricted(text: str, variable: str, iris: Iterable[str]) -> str:
+    """``text`` (a SELECT) with ``?variable`` bound to ``iris`` by an inline VALUES block at the start
+    of its top-level WHERE group (every IRI checked and serialized by :mod:`mtrr_kg.store.terms`).
 
     The variable must occur in that group's basic patterns (not only under OPTIONAL), as the rule
     queries' ``?vehicle`` does; the answers are then those of the whole query for these IRIs only.
-    Raises QueryError for a bad IRI or a query without a WHERE group.
+    Raises QueryError for a bad IRI or variable, or a text without a WHERE group.
     """
     name = check_variable(variable)
     terms = " ".join(sparql_term(URIRef(iri)) for iri in sorted(set(iris)))
-    groups = [g for g in _top_groups(query.text) if g[2].split()[-1:] == ["WHERE"]]
-    if not groups:
-        raise QueryError(f"query {query.name!r} has no WHERE group to restrict ?{name} in")
-    opened = groups[0][0]
-    text = f"{query.text[: opened + 1]} VALUES ?{name} {{ {terms} }} {query.text[opened + 1 :]}"
-    return replace(query, text=text)
+    opened = _where(text)
+    if opened is None:
+        raise QueryError(f"no WHERE group to restrict ?{name} in")
+    return f"{text[: opened + 1]} VALUES ?{name} {{ {terms} }} {text[opened + 1 :]}"
+
+
+@lru_cache(maxsize=64)
+def _where(text: str) -> int | None:
+    # Cached: the rule texts are few and fixed, and lexing one costs more than the store's lookup.
+    groups = [g for g in _top_groups(text) if g[2].split()[-1:] == ["WHERE"]]
+    return groups[0][0] if groups else None

@@ -79,3 +79,12 @@ def test_runner_lists_and_refuses_unknown_names(capsys: pytest.CaptureFixture[st
     assert "replay" in capsys.readouterr().out.split()
     with pytest.raises(SystemExit):
         bench_main.main(["no-such-benchmark"])
+
+
+def test_bench_inference_runs_full_and_incremental_rules_on_the_same_store(tmp_path: Path) -> None:
+    from benchmarks import bench_inference
+
+    r = bench_inference.run(4, 40, "memory", tmp_path)
+    assert r["vehicles"] == 4 and r["evaluations"] == 1
+    for key in ("full_eval_ms", "fast_eval_ms", "full_sparse_ms", "fast_sparse_ms", "full_rate", "fast_rate"):
+        assert float(r[key]) > 0  # type: ignore[arg-type]

@@ -17,7 +17,7 @@ from mtrr_kg.fleet import VirtualVehicle, build_virtual_vehicles
 from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine, MissionScope
 from mtrr_kg.model import Action, Mission, Vehicle
 from mtrr_kg.queries import load_query
-from mtrr_kg.rule_changes import ChangeTracker, restricted
+from mtrr_kg.rule_changes import ChangeTracker, bound_rule, restricted
 from mtrr_kg.store.base import GraphStore, Quad
 from mtrr_kg.store.graph import open_graph_store
 
@@ -293,9 +293,13 @@ def test_a_recent_arrival_is_read_again_until_it_settles() -> None:
 
 def test_restricted_binds_checked_terms_only() -> None:
     query = load_query("rules/low-battery")
-    text = restricted(query, "vehicle", [F + "D1", F + "D0"]).text
+    text = restricted(query.text, "vehicle", [F + "D1", F + "D0"])
     assert f"VALUES ?vehicle {{ <{F}D0> <{F}D1> }}" in text
     with pytest.raises(QueryError):
-        restricted(query, "vehicle", ["https://example.org/a> } ; DROP ALL ; <x"])
+        restricted(query.text, "vehicle", ["https://example.org/a> } ; DROP ALL ; <x"])
     with pytest.raises(QueryError):
-        restricted(query, "vehicle name", [F + "D0"])
+        restricted(query.text, "vehicle name", [F + "D0"])
+    bound = bound_rule("low-battery", (("fleetGraph", FG), ("missionGraph", MG), ("threshold", 20.0)))
+    assert f"GRAPH <{MG}>" in bound and f"GRAPH <{FG}>" in bound  # substituted, as the stores bind
+    with pytest.raises(QueryError):
+        bound_rule("low-battery", (("fleetGraph", FG), ("missionGraph", MG), ("threshold", "low")))
