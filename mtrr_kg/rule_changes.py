@@ -106,7 +106,11 @@ class ChangeTracker:
             if heard is None or iri in named or seen.read is None or unsettled:
                 state.add(iri)
                 seen.read = now
-            plan = (vv.cursor, vv.dispatched, vv.plan_state, tuple(vv.states.values()))
+            try:
+                states = tuple(vv.states.values())
+                plan: tuple[object, ...] = (vv.cursor, vv.dispatched, vv.plan_state, states)
+            except RuntimeError:  # replanned meanwhile (the rules run outside the manager's lock)
+                plan = (object(),)  # unlike anything seen: its tasks are read again
             if plan != seen.plan or seen.moved is None:
                 seen.plan, seen.moved, seen.plan_read = plan, now, None
             if seen.plan_read is None or not _settled(seen.plan_read, seen.moved, self.settle):
