@@ -167,26 +167,40 @@ def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
     fleet = list(vehicles.values())
     heard: dict[str, datetime] = {}  # arrival times, as the manager's registry gives them
 
-    def intake(engine: InferenceEngine | None, start: int, count: int) -> tuple[float, list[float]]:
+    full = InferenceEngine(graph, incremental=False)  # the path before incremental rules
+    fast = InferenceEngine(graph)
+    engines = {"full": full, "fast": fast}
+
+    def evaluate_both(now: datetime, turn: int, cpu: dict[str, list[float]]) -> None:
+        # Both engines after the same flush, in alternating order, timed in process CPU time: the
+        # load of a shared machine changes from one second to the next and inflates wall time.
+        scope = MissionScope(mission, scope_vvs, heard=dict(heard))
+        for name in ("full", "fast") if turn % 2 == 0 else ("fast", "full"):
+            c0 = time.process_time()
+            engines[name].evaluate([scope], now)
+            cpu[name].append((time.process_time() - c0) * 1000.0)
+
+    def intake(with_rules: bool, start: int, count: int) -> tuple[float, dict[str, list[float]]]:
+        """Vectors through history and writer; returns the intake rate without the rules' time."""
         data = vectors(fleet, count, start)
-        per_eval: list[float] = []
-        t = time.perf_counter()
-        for k in range(0, len(data), CHUNK):
+        cpu: dict[str, list[float]] = {"full": [], "fast": []}
+        spent = 0.0
+        for turn, k in enumerate(range(0, len(data), CHUNK)):
             chunk = data[k : k + CHUNK]
+            t = time.perf_counter()
             history.append_state_vectors([(v, MISSION) for v in chunk])
             for v in chunk:
                 heard[iris[v.vehicle]] = v.time
             while writer.pump(CHUNK):  # as the writer thread does: no forced checkpoint
                 pass
-            if engine is not None:
-                scope = MissionScope(mission, scope_vvs, heard=dict(heard))
-                engine.evaluate([scope], chunk[-1].time)
-                per_eval.append(engine.timing.total_ms)
-        return len(data) / (time.perf_counter() - t), per_eval
+            spent += time.perf_counter() - t
+            if with_rules:
+                evaluate_both(chunk[-1].time, turn, cpu)
+        return len(data) / spent, cpu
 
-    def sparse(engine: InferenceEngine, start: int, changed: int, repeat: int) -> list[float]:
+    def sparse(start: int, changed: int, repeat: int) -> dict[str, list[float]]:
         """Evaluations a second apart, ``changed`` vehicles having reported in between."""
-        out = []
+        cpu: dict[str, list[float]] = {"full": [], "fast": []}
         for r in range(repeat):
             now = T0 + timedelta(seconds=start + r)
             chunk = [replace(v, time=now) for v in vectors(fleet[:changed], 1, start + r)]
@@ -195,20 +209,21 @@ def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
                 heard[iris[v.vehicle]] = v.time
             while writer.pump(CHUNK):
                 pass
-            engine.evaluate([MissionScope(mission, scope_vvs, heard=dict(heard))], now)
-            out.append(engine.timing.total_ms)
-        return out
+            evaluate_both(now, r, cpu)
+        return cpu
 
-    full = InferenceEngine(graph, incremental=False)  # the path before incremental rules
-    fast = InferenceEngine(graph)
-    plain_rate, _ = intake(None, 0, rounds)
-    full_rate, full_eval = intake(full, rounds, rounds)
-    fast_rate, fast_eval = intake(fast, 2 * rounds, rounds)
-    plain_again, _ = intake(None, 3 * rounds, rounds)  # the load changes during a run: bracket it
-    base = 4 * rounds + 10  # past every vector so far: nothing is in its settle time any more
+    intake(False, 0, 1)  # warm-up: first evaluations read everything
+    evaluate_both(T0 + timedelta(seconds=1), 0, {"full": [], "fast": []})
+    plain_rate, cpu = intake(True, 1, rounds)
+    # Intake with the rules run after each flush, in this thread: its time plus the rules' CPU time.
+    vec = rounds * n
+    full_rate = vec / (vec / plain_rate + sum(cpu["full"]) / 1000.0)
+    fast_rate = vec / (vec / plain_rate + sum(cpu["fast"]) / 1000.0)
+    full_eval, fast_eval = cpu["full"], cpu["fast"]
+    base = rounds + 20  # past every vector so far: nothing is in its settle time any more
     sparse_changed = max(1, n // 100)
-    full_sparse = sparse(full, base, sparse_changed, 5)
-    fast_sparse = sparse(fast, base + 10, sparse_changed, 5)
+    sp = sparse(base, sparse_changed, 6)
+    full_sparse, fast_sparse = sp["full"][1:], sp["fast"][1:]  # the first one reads the settled ones
     shares: dict[str, float] = dict.fromkeys(full.timing.per_rule, 0.0)
     for _ in range(3):  # a few more full evaluations for the per-rule split
         full.evaluate(
@@ -228,7 +243,7 @@ def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
         "fast_sparse_ms": statistics.median(fast_sparse),
         "sparse_changed": sparse_changed,
         "evaluations": len(full_eval),
-        "plain_rate": (plain_rate + plain_again) / 2,
+        "plain_rate": plain_rate,
         "full_rate": full_rate,
         "fast_rate": fast_rate,
         "shares": {k: 100.0 * v / total_ms for k, v in sorted(shares.items(), key=lambda kv: -kv[1])},
@@ -253,7 +268,9 @@ def main(argv: list[str] | None = None) -> int:
         "of it has changed. *Sparse*: evaluations a simulated second apart with 1 % of the fleet "
         "(at least one vehicle) reporting in between. *Full* is the path before incremental rules "
         "(`InferenceEngine(incremental=False)`), *incremental* the default; both in the same run, on "
-        "the same store. Intake without rules is measured before and after (mean of the two). "
+        "the same store, evaluated one after the other after each flush (alternating which goes first) "
+        "and timed in process CPU time. Intake rates: vectors over the intake's own time, and over that "
+        "time plus each engine's rule time (the rules run in the same thread after each flush). "
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with "
         "other jobs (figures from a loaded machine: compare the ratios). Written by "
         "`python -m benchmarks.bench_inference`.",

@@ -189,6 +189,7 @@ class InferenceEngine:
         self._contact: dict[tuple[str, str], list[Row]] = {}
         self._tasks: dict[tuple[str, str], list[tuple[datetime, Row]]] = {}
         self._reports: dict[tuple[str, str], list[Row]] = {}
+        self._fleet_size = 0  # vehicles of the mission being evaluated
         self.open: dict[tuple[str, str, str], InferredEvent] = {}
         self.timing = _Timing()
         self._loaded = False
@@ -272,6 +273,7 @@ class InferenceEngine:
                 codenames[iri] = vv.codename
                 if scope.active and not vv.finished:
                     live_vehicles.add((mid, iri))
+            self._fleet_size = len(scope.vehicles)
             dirty = (
                 self._changes.dirty(mid, scope.vehicles, scope.heard, now, changed)
                 if self.incremental
@@ -369,9 +371,14 @@ class InferenceEngine:
         if only is not None and not only:
             return self._timed(name, [], started)
         text = bound_rule(name, tuple(sorted(params.items())))
-        if only is not None:
-            text = restricted(text, "vehicle", only)
-        return self._timed(name, self.graph.select(text), started)
+        if only is None:
+            return self._timed(name, self.graph.select(text), started)
+        if 2 * len(only) <= self._fleet_size:
+            return self._timed(name, self.graph.select(restricted(text, "vehicle", only)), started)
+        # Most of the mission changed: a VALUES join of that many IRIs costs the store more than the
+        # plain rule (bench_inference), so run it whole and keep the rows of the changed vehicles.
+        rows = self.graph.select(text)
+        return self._timed(name, [r for r in rows if str(r.get("vehicle")) in only], started)
 
     def _report_rules(
         self, scope: MissionScope, dirty: Dirty | None = None
