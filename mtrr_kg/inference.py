@@ -92,6 +92,8 @@ class InferenceConfig:
         settle: seconds after a vehicle's last arrival (or a change of a mission's task states) during
             which an incremental evaluation still reads it again: the graph writer may lag the intake
             (:mod:`mtrr_kg.rule_changes`).
+        refresh: seconds between two evaluations that read every vehicle of a mission again whatever
+            changed (bounds the staleness left by a graph that fell further behind than ``settle``).
     """
 
     battery_threshold: float = 20.0
@@ -102,6 +104,7 @@ class InferenceConfig:
     salinity_background: float = 33.0
     salinity_anomaly: float = 1.0
     settle: float = 5.0
+    refresh: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -182,7 +185,7 @@ class InferenceEngine:
         #: Read again only what changed since the last evaluation (mtrr_kg.rule_changes); False reads
         #: every vehicle and mission at every evaluation (the path before incremental rules).
         self.incremental = incremental
-        self._changes = ChangeTracker(settle=self.config.settle)
+        self._changes = ChangeTracker(settle=self.config.settle, refresh=self.config.refresh)
         # Inputs kept between evaluations, per (mission, vehicle) or mission: the findings of the
         # current-state rules, the last-contact rows, the open tasks, the report findings.
         self._point: dict[tuple[str, str], list[tuple[tuple[str, str, str], _Finding]]] = {}

@@ -18,6 +18,10 @@ inference.md``), though between two evaluations a second apart most of it has no
   dispatch, a COMPLETED, a plan change; the writer may lag). Its reports (task FAILED, critical
   events) are read again when its state or its tasks are.
 
+Every ``refresh`` seconds (default 60) a mission is read whole again: this bounds how long a graph
+that fell further behind than ``settle`` (a writer retrying through a store outage, a long
+``--flush-interval``) can leave a change unread.
+
 Conditions that only depend on the clock (LostContact, TaskOverdue) are tested at every evaluation
 from inputs kept by the engine; only those inputs are read again when their vehicle or mission is
 dirty.
@@ -81,7 +85,9 @@ class ChangeTracker:
     """
 
     settle: float = 5.0
+    refresh: float = 60.0
     _seen: dict[tuple[str, str], _Seen] = field(default_factory=dict)
+    _full: dict[str, datetime] = field(default_factory=dict)  # mission → when everything was last read
 
     def dirty(
         self,
@@ -93,6 +99,15 @@ class ChangeTracker:
     ) -> Dirty:
         """What of ``mission_id`` to read again at ``now``, and note it as read."""
         named = set(changed)
+        last_full = self._full.get(mission_id)
+        if last_full is None or (now - last_full).total_seconds() >= self.refresh:
+            # Everything, now and then: bounds how long a graph that fell behind by more than the
+            # settle time (a writer retrying through a store outage) can leave a state unread.
+            named.update(vehicles)
+            self._full[mission_id] = now
+            for seen in (self._seen.get((mission_id, iri)) for iri in vehicles):
+                if seen is not None:
+                    seen.plan_read = None
         state: set[str] = set()
         tasks: set[str] = set()
         for iri, vv in vehicles.items():
@@ -120,6 +135,7 @@ class ChangeTracker:
 
     def forget(self, mission_id: str) -> None:
         """Drop what is remembered of a mission (it ended: it is never evaluated again)."""
+        self._full.pop(mission_id, None)
         for key in [k for k in self._seen if k[0] == mission_id]:
             del self._seen[key]
 

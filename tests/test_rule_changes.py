@@ -303,3 +303,17 @@ def test_restricted_binds_checked_terms_only() -> None:
     assert f"GRAPH <{MG}>" in bound and f"GRAPH <{FG}>" in bound  # substituted, as the stores bind
     with pytest.raises(QueryError):
         bound_rule("low-battery", (("fleetGraph", FG), ("missionGraph", MG), ("threshold", "low")))
+
+
+def test_a_mission_is_read_whole_every_refresh_period() -> None:
+    """A vector that reached the graph only after its settle time (the writer was behind) is read at
+    the next refresh at the latest."""
+    tracker = ChangeTracker(settle=5.0, refresh=60.0)
+    world = World()
+    heard = dict.fromkeys(world.vvs, T0)
+    assert tracker.dirty(MID, world.vvs, heard, T0).vehicles == frozenset(world.vvs)
+    assert tracker.dirty(MID, world.vvs, heard, T0 + timedelta(seconds=10)).vehicles == frozenset(world.vvs)
+    quiet = tracker.dirty(MID, world.vvs, heard, T0 + timedelta(seconds=30))
+    assert quiet.vehicles == frozenset() and quiet.tasks == frozenset()
+    again = tracker.dirty(MID, world.vvs, heard, T0 + timedelta(seconds=61))
+    assert again.vehicles == again.tasks == frozenset(world.vvs)
