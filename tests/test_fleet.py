@@ -9,7 +9,7 @@ from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
 from mtrr_kg.model import Task, TaskState, Vehicle
 from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
 from mtrr_kg.store.graph import open_graph_store
-from tests.conftest import EXAMPLES
+from tests.conftest import DATA, EXAMPLES
 
 V = Vehicle("https://example.org/v/A", "A", "AUV")
 
@@ -93,3 +93,21 @@ def test_capability_not_name_decides_the_level() -> None:
     vvs = build_virtual_vehicles(store, "fig4", {str(porto1): vehicles[str(porto1)]})
     assert vvs[str(porto1)].level == "high"
     assert [t.type for t in vvs[str(porto1)].tasks] == ["TRANSIT", "SURVEY", "TRANSIT"]
+
+
+def test_an_action_without_target_is_dispatched_when_others_have_one() -> None:
+    """Regression: the dispatch query's OPTIONAL parameters sat in a group of their own (joined
+    afterwards), so an action with no target (SAMPLE_WATER, where the vehicle is) dropped out of its
+    vehicle's plan as soon as any other action of the mission had a target; that group was also
+    evaluated for every action against every action (a 10,000-action start spent 23 s there)."""
+    store = open_graph_store("memory:")
+    plan = read_rdf(DATA / "plans" / "valid" / "dependencies-and-boundary.ttl")
+    fleet = read_rdf(EXAMPLES / "fleet.ttl")
+    mission = parse_mission(plan)
+    store.add((s, p, o, vocab.mission_graph("valid-deps")) for s, p, o in plan)
+    store.add((s, p, o, vocab.FLEET_GRAPH) for s, p, o in fleet)
+    vehicles = parse_fleet(fleet)
+    vvs = build_virtual_vehicles(store, "valid-deps", {iri: vehicles[iri] for iri in mission.vehicles})
+    ntnu = next(vv for vv in vvs.values() if vv.codename == "NTNU")
+    assert [(t.type, "target" in t.params) for t in ntnu.tasks] == [("SURVEY", True), ("SAMPLE_WATER", False)]
+    assert ntnu.tasks[0].params["speed"] == 2.0 and ntnu.tasks[0].params["depth"] == 20.0
