@@ -88,3 +88,12 @@ def test_bench_inference_runs_full_and_incremental_rules_on_the_same_store(tmp_p
     assert r["vehicles"] == 4 and r["evaluations"] == 1
     for key in ("full_eval_ms", "fast_eval_ms", "full_sparse_ms", "fast_sparse_ms", "full_rate", "fast_rate"):
         assert float(r[key]) > 0  # type: ignore[arg-type]
+
+
+def test_bench_start_runs_a_start_in_a_tree_of_its_own() -> None:
+    from benchmarks import bench_start
+
+    result = bench_start.one(bench_start.ROOT, 12)
+    laps = result["laps"]
+    assert isinstance(laps, dict) and {"validate", "store_plan", "parse_vehicles"} <= laps.keys()
+    assert float(result["ms"]) > 0  # type: ignore[arg-type]
