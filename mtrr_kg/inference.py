@@ -75,6 +75,7 @@ SEVERITY: dict[str, Severity] = {
 }
 
 _EARTH_RADIUS_M = 6_371_000.0
+_NO_BOX = (1.0, 0.0, 1.0, 0.0)  # south > north: an empty box, every position is returned
 
 
 @dataclass(frozen=True)
@@ -364,6 +365,19 @@ class InferenceEngine:
             for key in [k for k in cache if k[0] == mid]:
                 del cache[key]
 
+    def _inner_box(self, mid: str) -> tuple[float, float, float, float]:
+        """(south, north, west, east) of a box inside the mission's operating area: the area itself
+        when it is the only one and a rectangle (the usual case), else an empty box. Vehicles in the
+        box are surely inside, so ``positions`` need not return them (one row per vehicle otherwise)."""
+        rows = self._select("operating-area", missionGraph=vocab.mission_graph(mid))
+        if len(rows) != 1:
+            return _NO_BOX
+        area = _geometry(str(rows[0]["wkt"]))
+        if area is None or area.geom_type != "Polygon" or not area.equals(area.envelope):
+            return _NO_BOX
+        west, south, east, north = area.bounds
+        return (south, north, west, east)
+
     def _select(self, name: str, only: frozenset[str] | None = None, **params: object) -> list[Row]:
         """Rows of rule ``name``; with ``only``, for those vehicles alone (``?vehicle`` restricted)."""
         import time as _time
@@ -475,7 +489,17 @@ class InferenceEngine:
                         (str(row["sv"]),),
                     ),
                 )
-        for row in self._select("positions", only, missionGraph=mgraph, fleetGraph=fleet):
+        south, north, west, east = self._inner_box(mid) if self.incremental else _NO_BOX
+        for row in self._select(
+            "positions",
+            only,
+            missionGraph=mgraph,
+            fleetGraph=fleet,
+            innerSouth=south,
+            innerNorth=north,
+            innerWest=west,
+            innerEast=east,
+        ):
             vehicle_iri = str(row["vehicle"])
             area = _geometry(str(row["wkt"]))
             if vehicle_iri not in mine or area is None:
