@@ -317,3 +317,34 @@ def test_a_mission_is_read_whole_every_refresh_period() -> None:
     assert quiet.vehicles == frozenset() and quiet.tasks == frozenset()
     again = tracker.dirty(MID, world.vvs, heard, T0 + timedelta(seconds=61))
     assert again.vehicles == again.tasks == frozenset(world.vvs)
+
+
+@pytest.mark.parametrize(
+    ("area", "lat", "lon", "outside"),
+    [
+        # A triangle: (63.47, 10.31) is inside its bounding box but outside the triangle.
+        ("POLYGON((10.30 63.40, 10.45 63.40, 10.45 63.48, 10.30 63.40))", 63.47, 10.31, True),
+        ("POLYGON((10.30 63.40, 10.45 63.40, 10.45 63.48, 10.30 63.40))", 63.41, 10.44, False),
+        (AREA, 63.40, 10.30, False),  # on the rectangle's corner: covered, left out by the box
+        (AREA, 63.39, 10.35, True),
+    ],
+)
+def test_the_positions_box_never_hides_a_vehicle_outside_the_area(
+    monkeypatch: pytest.MonkeyPatch, area: str, lat: float, lon: float, outside: bool
+) -> None:
+    monkeypatch.setitem(globals(), "AREA", area)  # the mission graph's operating area (_setup)
+    world = World()
+    iri = world.iris[0]
+    world.heard[iri] = world.now
+    world._write_vector(iri, (90.0, 10.0, 33.0, lat))
+    world.graph.update(
+        """PREFIX mtrr: <https://w3id.org/mtrr#>
+        DELETE { GRAPH ?g { ?sv mtrr:longitude ?old } } INSERT { GRAPH ?g { ?sv mtrr:longitude ?lon } }
+        WHERE { GRAPH ?fg { ?v mtrr:currentState ?sv } OPTIONAL { GRAPH ?g { ?sv mtrr:longitude ?old } } }""",
+        {"g": MG, "fg": FG, "v": URIRef(iri), "lon": Literal(lon)},
+    )
+    result = world.apply(("evaluate",))
+    assert result is not None
+    full, fast = result
+    assert fast == full
+    assert any(k[1] == "OutOfOperatingArea" and k[2] == "D0" for k in fast) == outside
