@@ -7,7 +7,7 @@ from __future__ import annotations
 from datetime import UTC, datetime, timedelta
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from rdflib import Literal, URIRef
 
@@ -245,6 +245,7 @@ def test_incremental_rules_give_the_events_of_a_full_evaluation(steps: list[tupl
             assert fast == full
             raised += sum(1 for k in full if k[0] == "raised")
     assert world.fast.open == world.full.open
+    event(f"events raised: {min(raised, 3)}{'+' if raised >= 3 else ''}")  # --hypothesis-show-statistics
 
 
 def test_an_unchanged_fleet_is_not_read_again() -> None:
