@@ -42,12 +42,12 @@ from shapely.geometry import Point
 from shapely.geometry.base import BaseGeometry
 
 from mtrr_kg import vocab
-from mtrr_kg.errors import UnknownMission
+from mtrr_kg.event_listing import EventRow, events_from_graph, events_from_history
 from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.model import Mission, Task
-from mtrr_kg.queries import load_query, run_select
+from mtrr_kg.queries import run_select
+from mtrr_kg.rule_changes import ChangeTracker, Dirty, bound_rule, restricted
 from mtrr_kg.store.base import GraphStore, Quad, Row
-from mtrr_kg.store.history import History
 
 __all__ = [
     "EventChange",
@@ -75,6 +75,7 @@ SEVERITY: dict[str, Severity] = {
 }
 
 _EARTH_RADIUS_M = 6_371_000.0
+_NO_BOX = (1.0, 0.0, 1.0, 0.0)  # south > north: an empty box, every position is returned
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,11 @@ class InferenceConfig:
         default_speed: m/s, for tasks whose action gives no speed.
         salinity_background: PSU, the water outside any plume.
         salinity_anomaly: PSU; PlumeDetected when the salinity differs from the background by this much.
+        settle: seconds after a vehicle's last arrival (or a change of a mission's task states) during
+            which an incremental evaluation still reads it again: the graph writer may lag the intake
+            (:mod:`mtrr_kg.rule_changes`).
+        refresh: seconds between two evaluations that read every vehicle of a mission again whatever
+            changed (bounds the staleness left by a graph that fell further behind than ``settle``).
     """
 
     battery_threshold: float = 20.0
@@ -98,6 +104,8 @@ class InferenceConfig:
     default_speed: float = 1.0
     salinity_background: float = 33.0
     salinity_anomaly: float = 1.0
+    settle: float = 5.0
+    refresh: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -170,9 +178,22 @@ class InferenceEngine:
     is then unchanged for the events not written, so the next evaluation retries them.
     """
 
-    def __init__(self, graph: GraphStore, config: InferenceConfig | None = None) -> None:
+    def __init__(
+        self, graph: GraphStore, config: InferenceConfig | None = None, *, incremental: bool = True
+    ) -> None:
         self.graph = graph
         self.config = config or InferenceConfig()
+        #: Read again only what changed since the last evaluation (mtrr_kg.rule_changes); False reads
+        #: every vehicle and mission at every evaluation (the path before incremental rules).
+        self.incremental = incremental
+        self._changes = ChangeTracker(settle=self.config.settle, refresh=self.config.refresh)
+        # Inputs kept between evaluations, per (mission, vehicle) or mission: the findings of the
+        # current-state rules, the last-contact rows, the open tasks, the report findings.
+        self._point: dict[tuple[str, str], list[tuple[tuple[str, str, str], _Finding]]] = {}
+        self._contact: dict[tuple[str, str], list[Row]] = {}
+        self._tasks: dict[tuple[str, str], list[tuple[datetime, Row]]] = {}
+        self._reports: dict[tuple[str, str], list[Row]] = {}
+        self._fleet_size = 0  # vehicles of the mission being evaluated
         self.open: dict[tuple[str, str, str], InferredEvent] = {}
         self.timing = _Timing()
         self._loaded = False
@@ -213,17 +234,26 @@ class InferenceEngine:
         return sorted(mine, key=lambda e: (e.time, e.cls, e.vehicle))
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate(self, scopes: Iterable[MissionScope], now: datetime) -> list[EventChange]:
+    def evaluate(
+        self, scopes: Iterable[MissionScope], now: datetime, changed: Iterable[str] = ()
+    ) -> list[EventChange]:
         """Run every rule for each mission in ``scopes`` at time ``now`` (aware); write the events
         raised and the clearings to the graph; return them, raised and cleared, in a stable order.
 
         Open events of a mission not in ``scopes``, or of a vehicle whose plan is over, are cleared.
         A mission seen ended is never evaluated again, even from a stale scope that says it is active.
+
+        Incremental (the default), the rules read again only the vehicles and missions that changed
+        (:mod:`mtrr_kg.rule_changes`: from the scopes' arrival times, plus the vehicle IRIs in
+        ``changed``) and reuse what they read before for the rest; the events and clearings are those
+        a full evaluation gives (``tests/test_rule_changes.py``).
         """
         with self._lock:
-            return self._evaluate(scopes, now)
+            return self._evaluate(scopes, now, frozenset(changed))
 
-    def _evaluate(self, scopes: Iterable[MissionScope], now: datetime) -> list[EventChange]:
+    def _evaluate(
+        self, scopes: Iterable[MissionScope], now: datetime, changed: frozenset[str] = frozenset()
+    ) -> list[EventChange]:
         import time as _time
 
         if not self._loaded:
@@ -247,10 +277,16 @@ class InferenceEngine:
                 codenames[iri] = vv.codename
                 if scope.active and not vv.finished:
                     live_vehicles.add((mid, iri))
-            for found, finding in self._report_rules(scope):
+            self._fleet_size = len(scope.vehicles)
+            dirty = (
+                self._changes.dirty(mid, scope.vehicles, scope.heard, now, changed)
+                if self.incremental
+                else None
+            )
+            for found, finding in self._report_rules(scope, dirty):
                 holding[found] = finding
             if scope.active:
-                for found, finding in self._state_rules(scope, now):
+                for found, finding in self._state_rules(scope, now, dirty):
                     holding[found] = finding
             else:
                 ended.append(mid)
@@ -310,6 +346,8 @@ class InferenceEngine:
             else:
                 self.open.pop(change.event.key, None)
         self._finished.update(ended)
+        for mid in ended:  # never evaluated again: what was kept for it is dead weight
+            self._forget(mid)
         self.timing.total_ms = (_time.perf_counter() - started) * 1000.0
         return changes
 
@@ -321,20 +359,59 @@ class InferenceEngine:
         )
         return rows
 
-    def _select(self, name: str, **params: object) -> list[Row]:
+    def _forget(self, mid: str) -> None:
+        self._changes.forget(mid)
+        for cache in (self._point, self._contact, self._tasks, self._reports):
+            for key in [k for k in cache if k[0] == mid]:
+                del cache[key]
+
+    def _inner_box(self, mid: str) -> tuple[float, float, float, float]:
+        """(south, north, west, east) of a box inside the mission's operating area: the area itself
+        when it is the only one and a rectangle (the usual case), else an empty box. Vehicles in the
+        box are surely inside, so ``positions`` need not return them (one row per vehicle otherwise)."""
+        rows = self._select("operating-area", missionGraph=vocab.mission_graph(mid))
+        if len(rows) != 1:
+            return _NO_BOX
+        area = _geometry(str(rows[0]["wkt"]))
+        if area is None or area.geom_type != "Polygon" or not area.equals(area.envelope):
+            return _NO_BOX
+        west, south, east, north = area.bounds
+        return (south, north, west, east)
+
+    def _select(self, name: str, only: frozenset[str] | None = None, **params: object) -> list[Row]:
+        """Rows of rule ``name``; with ``only``, for those vehicles alone (``?vehicle`` restricted)."""
         import time as _time
 
         started = _time.perf_counter()
-        return self._timed(name, run_select(self.graph, f"rules/{name}", **params), started)
+        if not self.incremental:  # the full path, as before incremental rules
+            return self._timed(name, run_select(self.graph, f"rules/{name}", **params), started)
+        if only is not None and not only:
+            return self._timed(name, [], started)
+        text = bound_rule(name, tuple(sorted(params.items())))
+        if only is None:
+            return self._timed(name, self.graph.select(text), started)
+        if 2 * len(only) <= self._fleet_size:
+            return self._timed(name, self.graph.select(restricted(text, "vehicle", only)), started)
+        # Most of the mission changed: a VALUES join of that many IRIs costs the store more than the
+        # plain rule (bench_inference), so run it whole and keep the rows of the changed vehicles.
+        rows = self.graph.select(text)
+        return self._timed(name, [r for r in rows if str(r.get("vehicle")) in only], started)
 
-    def _report_rules(self, scope: MissionScope) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+    def _report_rules(
+        self, scope: MissionScope, dirty: Dirty | None = None
+    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
         mid = scope.mission.mission_id
-        mgraph = vocab.mission_graph(mid)
-        failed: dict[str, list[Row]] = {}
-        for row in self._select("unable-to-fulfil", missionGraph=mgraph):
-            failed.setdefault(str(row["vehicle"]), []).append(row)
-        for vehicle_iri, rows in failed.items():
-            if vehicle_iri not in scope.vehicles:
+        only = None if dirty is None else dirty.reports
+        if only is None or only:
+            for iri in scope.vehicles if only is None else only:
+                self._reports[(mid, iri)] = []
+            mgraph = vocab.mission_graph(mid)
+            for row in self._select("unable-to-fulfil", only, missionGraph=mgraph):
+                if (key := (mid, str(row["vehicle"]))) in self._reports:
+                    self._reports[key].append(row)
+        for vehicle_iri in scope.vehicles:
+            rows = self._reports.get((mid, vehicle_iri))
+            if not rows:
                 continue
             causes = [
                 f"task failed: {r['action']}" if "action" in r else f"critical event {r['eventType']}"
@@ -346,8 +423,29 @@ class InferenceEngine:
             )
 
     def _state_rules(
-        self, scope: MissionScope, now: datetime
+        self, scope: MissionScope, now: datetime, dirty: Dirty | None = None
     ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+        mid = scope.mission.mission_id
+        mine = scope.vehicles
+        only = None if dirty is None else dirty.vehicles
+        if only is None or only:
+            for iri in mine if only is None else only:
+                self._point[(mid, iri)] = []
+                self._contact[(mid, iri)] = []
+            for found in self._point_rules(scope, only):
+                self._point[(mid, found[0][1])].append(found)
+            mgraph = vocab.mission_graph(mid)
+            for row in self._select("last-contact", only, missionGraph=mgraph, fleetGraph=vocab.FLEET_GRAPH):
+                if str(row["vehicle"]) in mine:
+                    self._contact[(mid, str(row["vehicle"]))].append(row)
+        for iri in mine:
+            yield from self._point.get((mid, iri), ())
+        yield from self._clock_rules(scope, now, dirty)
+
+    def _point_rules(
+        self, scope: MissionScope, only: frozenset[str] | None
+    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+        """The rules over each vehicle's current state alone (read again when it changed)."""
         cfg = self.config
         mid = scope.mission.mission_id
         mgraph = vocab.mission_graph(mid)
@@ -355,7 +453,7 @@ class InferenceEngine:
         mine = scope.vehicles
 
         for row in self._select(
-            "low-battery", missionGraph=mgraph, fleetGraph=fleet, threshold=cfg.battery_threshold
+            "low-battery", only, missionGraph=mgraph, fleetGraph=fleet, threshold=cfg.battery_threshold
         ):
             if str(row["vehicle"]) in mine:
                 yield (
@@ -365,7 +463,7 @@ class InferenceEngine:
                         (str(row["sv"]),),
                     ),
                 )
-        for row in self._select("depth-limit", missionGraph=mgraph, fleetGraph=fleet):
+        for row in self._select("depth-limit", only, missionGraph=mgraph, fleetGraph=fleet):
             if str(row["vehicle"]) in mine:
                 yield (
                     (mid, str(row["vehicle"]), "DepthLimitExceeded"),
@@ -376,6 +474,7 @@ class InferenceEngine:
                 )
         for row in self._select(
             "plume",
+            only,
             missionGraph=mgraph,
             fleetGraph=fleet,
             background=cfg.salinity_background,
@@ -390,7 +489,17 @@ class InferenceEngine:
                         (str(row["sv"]),),
                     ),
                 )
-        for row in self._select("positions", missionGraph=mgraph, fleetGraph=fleet):
+        south, north, west, east = self._inner_box(mid) if self.incremental else _NO_BOX
+        for row in self._select(
+            "positions",
+            only,
+            missionGraph=mgraph,
+            fleetGraph=fleet,
+            innerSouth=south,
+            innerNorth=north,
+            innerWest=west,
+            innerEast=east,
+        ):
             vehicle_iri = str(row["vehicle"])
             area = _geometry(str(row["wkt"]))
             if vehicle_iri not in mine or area is None:
@@ -404,10 +513,17 @@ class InferenceEngine:
                         (str(row["sv"]), str(row["area"])),
                     ),
                 )
-        for row in self._select("last-contact", missionGraph=mgraph, fleetGraph=fleet):
+
+    def _clock_rules(
+        self, scope: MissionScope, now: datetime, dirty: Dirty | None
+    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+        """The rules that compare with the clock: tested at every evaluation, on inputs read again
+        only when their vehicle (last contact) or mission (open tasks) changed."""
+        cfg = self.config
+        mid = scope.mission.mission_id
+        mine = scope.vehicles
+        for row in (r for iri in mine for r in self._contact.get((mid, iri), ())):
             vehicle_iri = str(row["vehicle"])
-            if vehicle_iri not in mine:
-                continue
             timeout = _num(row["timeout"]) if "timeout" in row else cfg.contact_timeout
             if scope.heard is not None:
                 last = scope.heard.get(vehicle_iri)
@@ -428,12 +544,19 @@ class InferenceEngine:
                         (str(row["sv"]),) if "sv" in row else (),
                     ),
                 )
-        latest: dict[str, Row] = {}
-        for row in self._select("open-tasks", missionGraph=mgraph):
+        only = None if dirty is None else dirty.tasks
+        if only is None or only:
+            for iri in mine if only is None else only:
+                self._tasks[(mid, iri)] = []
+            for row in self._select("open-tasks", only, missionGraph=vocab.mission_graph(mid)):
+                if (key := (mid, str(row["vehicle"]))) in self._tasks:
+                    self._tasks[key].append((_datetime(row["sent"]), row))
+        latest: dict[str, tuple[datetime, Row]] = {}
+        for sent, row in (r for iri in mine for r in self._tasks.get((mid, iri), ())):
             seen = latest.get(str(row["action"]))
-            if seen is None or _datetime(row["sent"]) > _datetime(seen["sent"]):
-                latest[str(row["action"])] = row
-        for row in latest.values():
+            if seen is None or sent > seen[0]:
+                latest[str(row["action"])] = (sent, row)
+        for _sent, row in latest.values():
             vehicle_iri = str(row["vehicle"])
             vv = mine.get(vehicle_iri)
             if vv is None:
@@ -558,118 +681,3 @@ def _expected_seconds(
     speed = task.params.get("speed")
     v = float(speed) if isinstance(speed, (int, float)) and speed > 0 else default_speed
     return (_metres(start, target) + _path_metres(target)) / v
-
-
-# ---------------------------------------------------------------------- listing (mtrr events)
-@dataclass(frozen=True)
-class EventRow:
-    """One line of ``mtrr events``: a vehicle's own event report or an inferred event."""
-
-    time: datetime | None
-    source: TypingLiteral["vehicle", "inferred"]
-    kind: str  # the vehicle's event type, or the inferred event's class (local name)
-    severity: str
-    vehicle: str
-    description: str
-    cleared: datetime | None = None
-    event: str = ""  # the inferred event's IRI, or the vehicle report's msg_id
-
-    def as_dict(self) -> dict[str, object]:
-        return {
-            "time": self.time.isoformat() if self.time else None,
-            "source": self.source,
-            "kind": self.kind,
-            "severity": self.severity,
-            "vehicle": self.vehicle,
-            "description": self.description,
-            "cleared": self.cleared.isoformat() if self.cleared else None,
-            "event": self.event,
-        }
-
-
-def _order(rows: list[EventRow]) -> list[EventRow]:
-    far = datetime.min.replace(tzinfo=UTC)
-    return sorted(rows, key=lambda r: (r.time or far, r.event))
-
-
-def events_from_history(history: History, mission_id: str) -> list[EventRow]:
-    """A mission's events from the history, oldest first: the vehicles' event reports and the
-    inferred events (their ``event_inferred`` notifications, with the time of the matching
-    ``event_cleared``). Raises :class:`~mtrr_kg.errors.UnknownMission` when history has no such mission.
-    """
-    if history.mission(mission_id) is None:
-        raise UnknownMission(f"no mission {mission_id!r} in the history")
-    rows = [
-        EventRow(
-            rec.report.time,
-            "vehicle",
-            rec.report.type,
-            rec.report.severity,
-            rec.report.vehicle,
-            rec.report.description,
-            event=rec.report.msg_id,
-        )
-        for rec in history.events(mission_id)
-    ]
-    notes = history.notifications(mission_id)
-    cleared = {str(n.detail.get("event")): n.time for n in notes if n.kind == "event_cleared"}
-    for n in notes:
-        if n.kind != "event_inferred":
-            continue
-        iri = str(n.detail.get("event", ""))
-        rows.append(
-            EventRow(
-                n.time,
-                "inferred",
-                str(n.detail.get("class", "")),
-                str(n.detail.get("severity", "")),
-                n.vehicle or "",
-                str(n.detail.get("description", "")),
-                cleared.get(iri),
-                iri,
-            )
-        )
-    return _order(rows)
-
-
-def events_from_graph(graph: GraphStore, mission_id: str) -> list[EventRow]:
-    """A mission's events as the graph holds them, oldest first: vehicle event reports (from
-    ``queries/analyst/mission-events.rq``) and inferred events (``queries/rules/inferred-events.rq``).
-    Raises :class:`~mtrr_kg.errors.UnknownMission` when the graph holds no such mission."""
-    mgraph = vocab.mission_graph(mission_id)
-    if not graph.ask(load_query("store/mission-stored").text, {"missionGraph": mgraph}):
-        raise UnknownMission(f"no mission {mission_id!r} in the graph store")
-    codes = {
-        str(r["vehicle"]): str(r["codename"])
-        for r in run_select(graph, "rules/codenames", fleetGraph=vocab.FLEET_GRAPH)
-    }
-    rows: list[EventRow] = []
-    for r in run_select(graph, "analyst/mission-events", missionId=mission_id):
-        if str(r["source"]) != "vehicle":
-            continue
-        rows.append(
-            EventRow(
-                _datetime(r["time"]),
-                "vehicle",
-                str(r.get("kind", "")),
-                str(r.get("severity", "")),
-                codes.get(str(r["vehicle"]), str(r["vehicle"])),
-                str(r.get("description", "")),
-                None,
-                str(r["event"]),
-            )
-        )
-    for r in run_select(graph, "rules/inferred-events", missionGraph=mgraph, fleetGraph=vocab.FLEET_GRAPH):
-        rows.append(
-            EventRow(
-                _datetime(r["time"]),
-                "inferred",
-                str(r["class"]).rsplit("#", 1)[-1],
-                str(r.get("severity", "")),
-                str(r.get("codename", r["vehicle"])),
-                str(r.get("description", "")),
-                _datetime(r["cleared"]) if "cleared" in r else None,
-                str(r["event"]),
-            )
-        )
-    return _order(rows)

@@ -111,3 +111,21 @@ def test_endpoint_benchmark_runs_and_reports(tmp_path: Path) -> None:
     text = out.read_text()
     assert "analyst/where-is-everyone" in text and "Ingest slowed by" in text
     assert "bench_endpoint" in bench_main.modules()
+
+
+def test_bench_inference_runs_full_and_incremental_rules_on_the_same_store(tmp_path: Path) -> None:
+    from benchmarks import bench_inference
+
+    r = bench_inference.run(4, 40, "memory", tmp_path)
+    assert r["vehicles"] == 4 and r["evaluations"] == 1
+    for key in ("full_eval_ms", "fast_eval_ms", "full_sparse_ms", "fast_sparse_ms", "full_rate", "fast_rate"):
+        assert float(r[key]) > 0  # type: ignore[arg-type]
+
+
+def test_bench_start_runs_a_start_in_a_tree_of_its_own() -> None:
+    from benchmarks import bench_start
+
+    result = bench_start.one(bench_start.ROOT, 12)
+    laps = result["laps"]
+    assert isinstance(laps, dict) and {"validate", "store_plan", "parse_vehicles"} <= laps.keys()
+    assert float(result["ms"]) > 0  # type: ignore[arg-type]
