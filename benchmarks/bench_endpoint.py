@@ -188,7 +188,8 @@ def main(argv: list[str] | None = None) -> None:
         graph = open_graph_store(f"oxigraph:{root / 'graph'}")
         history = History(f"sqlite:///{root / 'history.sqlite'}")
         ctx = WebContext(SimpleNamespace(graph=graph), WebSettings())  # type: ignore[arg-type]
-        server = WebServer(create_app(ctx), "127.0.0.1", 0)
+        # The endpoint alone: the console needs a whole station, this benchmark a store.
+        server = WebServer(create_app(ctx, modules=("mtrr_kg.web.sparql",)), "127.0.0.1", 0)
         server.start()
         base = server.url
         span_s = n // len(VEHICLES)
