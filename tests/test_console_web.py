@@ -319,3 +319,42 @@ def test_tiles_are_an_opt_in_url_template_allowed_by_the_page_policy() -> None:
             check_tiles(bad)
     assert "img-src 'self' data:;" in _security_headers(None)["Content-Security-Policy"]
     assert "img-src 'self' data: https://tiles.example;" in _security_headers(url)["Content-Security-Policy"]
+
+
+# ---------------------------------------------------------------------- upload of other tools' plans
+def _upload(rig: Rig, name: str, vehicles: str, **extra: Any) -> httpx.Response:
+    import base64
+
+    folder = DATA / "interchange" / ("qgc" if name.endswith(".plan") else "neptus")
+    data = base64.b64encode((folder / name).read_bytes()).decode()
+    body = {"command": "start", "plan_file": data, "plan_name": name, "vehicles": vehicles, **extra}
+    return rig.command(body)
+
+
+def test_a_qgroundcontrol_or_neptus_upload_is_converted_then_started(rig: Rig) -> None:
+    # Vehicle IRIs from the fleet registry (the rig loaded the example fleet).
+    qgc = _upload(rig, "waypoint-submarine.plan", "NTNU")
+    assert qgc.status_code == 200 and qgc.json()["ok"], qgc.text
+    neptus = _upload(rig, "rows.nmis", "auv-1=PORTO1")
+    assert neptus.status_code == 200 and neptus.json()["ok"], neptus.text
+    started = {m for m in rig.station.manager.missions}
+    assert len(started) == 2
+    commands = [c.command for c in rig.station.audit.commands()]
+    assert commands.count("start") == 2
+
+
+def test_a_foreign_plan_that_cannot_be_taken_is_refused_with_the_importers_reason(rig: Rig) -> None:
+    # Converted fine, refused by validation: the same explanation as `mtrr validate`.
+    hover = _upload(rig, "loiter-time.plan", "NTNU")
+    assert hover.status_code == 200 and not hover.json()["ok"]
+    assert "HOVER needs a vehicle of class USV; NTNU is not one" in hover.json()["result"]["validation"]
+    # Not convertible: 400 naming the file's problem; nothing started.
+    aerial = _upload(rig, "aerial.plan", "NTNU")
+    assert aerial.status_code == 400 and "aerial" in aerial.json()["error"]
+    unknown = _upload(rig, "goto.nmis", "auv-1=NOBODY")
+    assert unknown.status_code == 400 and "NOBODY" in unknown.json()["error"]
+    missing = _upload(rig, "goto.nmis", "")
+    assert missing.status_code == 400 and "give the vehicles" in missing.json()["error"]
+    garbled = rig.command({"command": "start", "plan_file": "@@", "plan_name": "x.plan", "vehicles": "NTNU"})
+    assert garbled.status_code == 400 and "not base64" in garbled.json()["error"]
+    assert rig.station.manager.missions == {}

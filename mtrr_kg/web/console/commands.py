@@ -2,7 +2,11 @@
 
 ``POST /console/api/command`` takes a JSON object ``{"command": NAME, ...}``:
 
-- ``start``: ``plan`` (Turtle text), optional ``fleet`` (Turtle text) and ``mode`` (task, full);
+- ``start``: ``plan`` (Turtle text), optional ``fleet`` (Turtle text) and ``mode`` (task, full); or,
+  instead of ``plan``, a QGroundControl / Neptus file as ``plan_file`` (base64), ``plan_name`` (its
+  file name, which gives the format) and ``vehicles`` (``CODENAME`` for a ``.plan``,
+  ``NEPTUS_ID=CODENAME, …`` for Neptus), converted as ``mtrr import`` converts it
+  (docs/interchange.md) — vehicle IRIs from the uploaded fleet, else from the fleet registry;
 - ``pause`` / ``resume``: ``mission``;
 - ``abort``: ``mission``, optional ``vehicle`` (only that vehicle's plan);
 - ``reassign``: ``mission``, ``vehicle`` (whose work), optional ``to`` (the chosen vehicle) or
@@ -20,9 +24,12 @@ upload above the plan limit, 504 when the manager did not answer in time.
 from __future__ import annotations
 
 import asyncio
+import base64
+import binascii
 import itertools
 import json
 import logging
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -31,6 +38,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse
 
 from mtrr_kg.audit import AuditLog
+from mtrr_kg.errors import InputError
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.protocol import OperatorCommand
 from mtrr_kg.web.console.sessions import Refused, Sessions
@@ -113,6 +121,41 @@ def channel_command(body: Mapping[str, Any]) -> OperatorCommand:
     return OperatorCommand(f"console-{next(_ids)}", str(name), mission, args)
 
 
+def convert_upload(body: dict[str, Any], registry: Mapping[str, str]) -> None:
+    """Turn an uploaded QGroundControl / Neptus ``plan_file`` of a start into ``plan`` (Turtle), in
+    place; ``registry`` maps the manager's codenames to IRIs (the uploaded ``fleet`` wins).
+
+    Raises:
+        Refused: 400 naming what is wrong (the importer's own explanation for a file it refuses).
+    """
+    encoded = body.pop("plan_file", None)
+    if encoded is None:
+        return
+    from mtrr_kg.interchange import fleet_codenames, is_foreign_plan, load_plan
+    from mtrr_kg.plan import read_rdf
+
+    name = _text(body, "plan_name", required=True) or ""
+    if not is_foreign_plan(name):
+        raise Refused(400, f"plan_name {name!r}: expected a .plan, .nmisz or .nmis file")
+    if not isinstance(encoded, str):
+        raise Refused(400, "field 'plan_file' must be base64 text")
+    vehicles = [v for v in re.split(r"[,\s]+", _text(body, "vehicles") or "") if v]
+    if not vehicles:
+        raise Refused(400, f"{name}: give the vehicles (CODENAME, or NEPTUS_ID=CODENAME for Neptus)")
+    try:
+        data = base64.b64decode(encoded, validate=True)
+        fleet_text = _text(body, "fleet")
+        fleet = fleet_codenames(read_rdf(fleet_text, name="fleet")) if fleet_text else dict(registry)
+        graph = load_plan(data, name, vehicles=vehicles, fleet=fleet)
+    except binascii.Error:
+        raise Refused(400, "field 'plan_file' is not base64") from None
+    except InputError as exc:
+        raise Refused(400, str(exc)) from None
+    body["plan"] = graph.serialize(format="turtle")
+    body.pop("plan_name", None)
+    body.pop("vehicles", None)
+
+
 class Commands:
     """The command endpoint's logic, over one station's channel, audit and console state."""
 
@@ -137,6 +180,9 @@ class Commands:
             body = await read_json(request, self.max_body)
             if body.get("command") == "acknowledge":
                 return await run_in_threadpool(self._acknowledge, operator, body)
+            if body.get("command") == "start" and "plan_file" in body:
+                registry = {str(r["codename"]): str(r["iri"]) for r in self.channel.manager.fleet_list()}
+                await run_in_threadpool(convert_upload, body, registry)
             command = channel_command(body)
         except Refused as exc:
             return refused(exc)

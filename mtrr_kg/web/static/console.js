@@ -457,7 +457,18 @@
     const plan = $("plan-file").files[0];
     if (!plan) return showResult(false, "choose a plan file (Turtle) first");
     const fleet = $("fleet-file").files[0];
-    const body = { command: "start", plan: await plan.text() };
+    const body = { command: "start" };
+    if (/\.(plan|nmisz|nmis)$/i.test(plan.name)) {
+      // A QGroundControl or Neptus file (a .nmisz is a zip): sent as base64, converted by the server.
+      const bytes = new Uint8Array(await plan.arrayBuffer());
+      let binary = "";
+      for (let i = 0; i < bytes.length; i += 0x8000) binary += String.fromCharCode(...bytes.subarray(i, i + 0x8000));
+      body.plan_file = btoa(binary);
+      body.plan_name = plan.name;
+      body.vehicles = $("plan-vehicles").value;
+    } else {
+      body.plan = await plan.text();
+    }
     if (fleet) body.fleet = await fleet.text();
     if ($("mode").value) body.mode = $("mode").value;
     ask(`Start the mission of ${plan.name}${fleet ? " with fleet " + fleet.name : ""}?`, body);
