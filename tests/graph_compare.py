@@ -5,7 +5,9 @@ The reference is built from a copy of the crashed run's history (the journal of 
 accepted), on a fresh embedded graph, by one :class:`~mtrr_kg.store.writer.GraphWriter` that knows the
 fleet's vehicle IRIs from the start and writes the whole journal in one go: no crash, no restart, no
 replay. What a start stores itself (the plan and the vehicle descriptions: each mission's
-``plan_text`` in history) is left out on both sides; everything the journal produced must be equal.
+``plan_text`` in history) is left out on both sides, and so are the two graphs written beside the
+journal: the ontology (loaded from its files when a station opens) and the audit of operator commands;
+everything the journal produced must be equal.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
 
 _DATETIME = "http://www.w3.org/2001/XMLSchema#dateTime"
+#: Named graphs not written by the journal (mtrr_kg/ontology_graph.py, mtrr_kg/audit.py).
+BESIDE_THE_JOURNAL = {"<https://w3id.org/mtrr/graph/ontology>", "<https://w3id.org/mtrr/graph/operators>"}
 
 
 def _term(term: object) -> str:
@@ -35,7 +39,7 @@ def normalized_quads(nquads: bytes, leave_out: set[str]) -> set[str]:
     out: set[str] = set()
     for quad in ox.parse(nquads, format=ox.RdfFormat.N_QUADS):
         triple = f"{quad.subject} {quad.predicate} {quad.object}"
-        if triple not in leave_out:
+        if triple not in leave_out and str(quad.graph_name) not in BESIDE_THE_JOURNAL:
             out.add(f"{_term(quad.subject)} {quad.predicate} {_term(quad.object)} {quad.graph_name}")
     return out
 
