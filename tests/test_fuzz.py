@@ -212,6 +212,10 @@ def test_malformed_reports_are_refused_cleanly_and_write_nothing(
         # nothing written, one notification per burst of such refusals.
         assert running.counts() == before, "a report of an unregistered vehicle wrote something"
         assert refused in (refused_before, refused_before + 1)
+    elif len(payload) > running.manager.limits.max_message_bytes:
+        # Oversized: refused before parsing, one limit_exceeded per burst of them (mtrr_kg/gate.py).
+        assert running.counts() == before, "an oversized report wrote something"
+        assert refused in (refused_before, refused_before + 1)
     elif not parses(topic, payload):
         assert running.counts() == before, "a refused report wrote something"
         assert refused == refused_before + 1
