@@ -259,7 +259,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         flush=True,
     )
     with tempfile.TemporaryDirectory() as tmp, running_mosquitto(Path(tmp)) as broker:
-        serve = ServeProcess(broker, Path(tmp) / "data", f"127.0.0.1:{free_port()}")
+        # The benchmark's vehicles are synthetic codenames, in no fleet: accepted as announced.
+        serve = ServeProcess(broker, Path(tmp) / "data", f"127.0.0.1:{free_port()}", "--accept-unregistered")
         try:
             for n in (4, 100):
                 row = latency(broker, serve, n, args.seconds)
