@@ -83,6 +83,8 @@ def _mission_xml(data: bytes, label: str) -> bytes:
                 )
             with archive.open(info) as member:
                 xml = member.read(MAX_MEMBER_BYTES + 1)
+    # zipfile raises NotImplementedError for a compression method it lacks (e.g. an archive written
+    # with a newer method): that is an unreadable file, not unfinished code of ours.
     except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError) as exc:
         raise InputError(f"{label}: not a readable .nmisz archive: {exc}") from None
     if len(xml) > MAX_MEMBER_BYTES:
