@@ -28,6 +28,8 @@ BUDGET: dict[str, list[str]] = {
     "bench_store": ["--vectors", "20000", "--seed-sample", "2000", "--read-vectors", "200000"],
     # Bulk-loading 1,000,000 vectors alone takes minutes on the shared machine.
     "bench_endpoint": ["--vectors", "200000"],
+    # Ten minutes of 10,000 vehicles is the soak; make bench runs its first three.
+    "bench_soak": ["--seconds", "180"],
 }
 
 

@@ -129,3 +129,31 @@ def test_bench_start_runs_a_start_in_a_tree_of_its_own() -> None:
     laps = result["laps"]
     assert isinstance(laps, dict) and {"validate", "store_plan", "parse_vehicles"} <= laps.keys()
     assert float(result["ms"]) > 0  # type: ignore[arg-type]
+
+
+def test_soak_latency_is_the_first_poll_that_holds_the_probe() -> None:
+    from benchmarks.bench_soak import latencies, verdicts
+
+    polls = [(10.000, 0), (10.010, 40), (10.020, 100), (10.030, 150)]
+    # probe 50 sent at 10.005: first held at 10.020; probe 150 sent at 10.021: at 10.030; 200 never.
+    assert latencies(polls, [(150, 10.021), (50, 10.005), (200, 10.025)]) == pytest.approx([15.0, 9.0])
+    flat = [{"t": float(t), "backlog": 10.0, "rss_mib": 100.0 + t % 2, "stored": 0.0} for t in range(10)]
+    ok = verdicts(flat, [5.0] * 99 + [120.0], n=100)
+    assert ok["rss_flat"] and not ok["backlog_grows"] and ok["p99_ms"] == 120.0
+    growing = [{**s, "backlog": 1000.0 * s["t"], "rss_mib": 100.0 * (1 + s["t"])} for s in flat]
+    bad = verdicts(growing, [5.0], n=100)
+    assert bad["backlog_grows"] and not bad["rss_flat"]
+
+
+@pytest.mark.real
+def test_soak_runs_through_a_real_serve_and_broker(tmp_path: Path) -> None:
+    from benchmarks import bench_soak
+
+    result = bench_soak.main(
+        ["--vehicles", "5", "--seconds", "3", "--sample", "1", "--probe-every", "2", "--out", str(tmp_path)]
+    )
+    summary = result["summary"]
+    assert summary["sent"] == 15 and summary["stored"] == 15
+    assert summary["probes"] >= 5
+    assert (tmp_path / "soak.png").stat().st_size > 10_000
+    assert "| report latency p99 | ≤ 100 ms |" in (tmp_path / "soak.md").read_text()
