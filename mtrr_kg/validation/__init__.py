@@ -1,0 +1,82 @@
+"""Plan and fleet validation: SHACL shapes, geometry checks and mission preconditions, explained.
+
+What is checked lives in ``shapes/`` (plan.ttl, fleet.ttl) and in the ontology (which capabilities
+and vehicle classes a task type needs); this package runs it and explains the outcome in plan terms.
+
+* :mod:`~mtrr_kg.validation.shacl` — the data graph (plan, fleet, ontology extract) and the shapes:
+  core SHACL in pySHACL, the shapes' SPARQL constraints on Oxigraph.
+* :mod:`~mtrr_kg.validation.geometry` — WKT parses, the area is a polygon, targets inside it (shapely).
+* :mod:`~mtrr_kg.validation.order` — ``mtrr:dependsOn`` and the vehicles' sequence order never
+  deadlock; the cross-vehicle dependencies a full-mode mission refuses.
+* :mod:`~mtrr_kg.validation.preconditions` — from the manager's state: mission id unused, vehicles free.
+* :mod:`~mtrr_kg.validation.report` — every finding becomes a :class:`Problem` and a
+  ``sh:ValidationResult`` in the report graph.
+"""
+
+from __future__ import annotations
+
+from rdflib import Graph
+
+from mtrr_kg.validation.geometry import geometry_checks
+from mtrr_kg.validation.order import cross_vehicle_dependencies, dependency_order_checks
+from mtrr_kg.validation.preconditions import PreconditionState, precondition_checks
+from mtrr_kg.validation.report import MTRRSH, SH, Problem, ValidationReport, report_of
+from mtrr_kg.validation.shacl import ontology_extract, shapes_of
+from mtrr_kg.validation.shacl import run_shapes as _run_shapes  # looked up here: tests patch it
+
+__all__ = [
+    "MTRRSH",
+    "SH",
+    "PreconditionState",
+    "Problem",
+    "ValidationReport",
+    "cross_vehicle_dependencies",
+    "plan_data_graph",
+    "validate_fleet",
+    "validate_plan",
+]
+
+_PLAN_SHAPES = ("plan.ttl", "fleet.ttl")
+_FLEET_SHAPES = ("fleet.ttl",)
+
+
+def plan_data_graph(plan: Graph, fleet: Graph | None = None) -> Graph:
+    """The data graph the shapes run on: the ontology extract, the fleet and the plan (a new graph;
+    the inputs are not modified)."""
+    data = Graph()
+    data += ontology_extract()
+    if fleet is not None:
+        data += fleet
+    data += plan
+    return data
+
+
+def validate_plan(
+    plan: Graph, fleet: Graph | None = None, *, state: PreconditionState | None = None
+) -> ValidationReport:
+    """Validate a mission plan against the shapes, the fleet and (optionally) the manager's state.
+
+    Args:
+        plan: the plan graph (one ``mtrr:Mission`` with its ``mtrr:MissionPlan`` and actions).
+        fleet: the fleet description; without it, the plan itself must describe its vehicles.
+        state: the manager's state for the start preconditions (mission id unused, vehicles free).
+
+    Returns:
+        The report; ``conforms`` is false when any violation was found. Never raises on bad plan
+        content: every problem is reported.
+    """
+    data = plan_data_graph(plan, fleet)
+    results = _run_shapes(data, shapes_of(_PLAN_SHAPES))
+    results += geometry_checks(data)
+    results += dependency_order_checks(data)
+    if state is not None:
+        results += precondition_checks(data, state)
+    return report_of(data, results)
+
+
+def validate_fleet(fleet: Graph) -> ValidationReport:
+    """Validate a fleet description: codenames (one, unique), maxDepth (decimal ≥ 0), capabilities."""
+    data = Graph()
+    data += ontology_extract()
+    data += fleet
+    return report_of(data, _run_shapes(data, shapes_of(_FLEET_SHAPES)))
