@@ -1,164 +1,35 @@
-"""Reasoner-driven events: rules over the vehicles' current state and the mission graphs.
+"""The inference engine: evaluates the rules per mission and keeps the open events.
 
-Each rule is a named query in ``queries/rules/`` evaluated per mission with bound parameters; where a
-condition is geometric or compares with the manager's clock, the query returns the facts and a small
-predicate here finishes the test (shapely for the operating area; seconds since the last report; the
-duration expected from distance and speed). Rules read the ``mtrr:currentState`` pointer and the
-mission's plan and task states, never the history of observations, so their cost per evaluation grows
-with the number of vehicles, not of vectors (``benchmarks/bench_inference.py``).
-
-State. An ongoing condition is one *open* event per (mission, vehicle, event class): it is raised
-once, when the condition starts to hold, and cleared once (``mtrr:clearedAt``) when it stops, or when
-its vehicle's plan or its mission ends. Open events live in the graph, so a restarted engine reads
-them back (``queries/rules/open-events.rq``) and does not raise them again.
-
-Graph layout of an inferred event, in the mission's named graph::
-
-    <event> a mtrr:LowBattery ;                  # one class of vocab.INFERRED_EVENT_CLASSES
-        mtrr:aboutVehicle <vehicle> ; mtrr:inMission <mission> ;
-        mtrr:time "…"^^xsd:dateTime ; mtrr:severity "warning" ; mtrr:description "…" ;
-        prov:wasDerivedFrom <state vector | status report | dispatch | area> ;
-        mtrr:clearedAt "…"^^xsd:dateTime .        # once the condition ended
-
-``<event>`` is ``data_iri("inferred", mission id, codename, class, raise time)``.
+See :mod:`mtrr_kg.inference` for the rules, the open-event state and the graph layout.
 """
 
 from __future__ import annotations
 
-import itertools
-import math
 import threading
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
-from functools import lru_cache
-from typing import Literal as TypingLiteral
+from typing import Literal
 
-from rdflib import Literal, URIRef
-from rdflib.term import Node
-from shapely import wkt as shapely_wkt
-from shapely.errors import ShapelyError
 from shapely.geometry import Point
-from shapely.geometry.base import BaseGeometry
 
 from mtrr_kg import vocab
-from mtrr_kg.event_listing import EventRow, events_from_graph, events_from_history
-from mtrr_kg.fleet import VirtualVehicle
-from mtrr_kg.model import Mission, Task
+from mtrr_kg.inference.events import (
+    SEVERITY,
+    EventChange,
+    Finding,
+    InferenceConfig,
+    InferredEvent,
+    MissionScope,
+    clear_quad,
+    event_quads,
+)
+from mtrr_kg.inference.measures import date_time, expected_seconds, geometry, number
 from mtrr_kg.queries import run_select
 from mtrr_kg.rule_changes import ChangeTracker, Dirty, bound_rule, restricted
 from mtrr_kg.store.base import GraphStore, Quad, Row
 
-__all__ = [
-    "EventChange",
-    "EventRow",
-    "InferenceConfig",
-    "InferenceEngine",
-    "InferredEvent",
-    "MissionScope",
-    "Severity",
-    "events_from_graph",
-    "events_from_history",
-]
-
-Severity = TypingLiteral["info", "warning", "critical"]
-
-#: Severity of each event class (the operator's display orders by it).
-SEVERITY: dict[str, Severity] = {
-    "LowBattery": "warning",
-    "OutOfOperatingArea": "critical",
-    "DepthLimitExceeded": "critical",
-    "LostContact": "critical",
-    "TaskOverdue": "warning",
-    "PlumeDetected": "info",
-    "VehicleUnableToFulfill": "critical",
-}
-
-_EARTH_RADIUS_M = 6_371_000.0
 _NO_BOX = (1.0, 0.0, 1.0, 0.0)  # south > north: an empty box, every position is returned
-
-
-@dataclass(frozen=True)
-class InferenceConfig:
-    """Thresholds of the rules; per-vehicle values in the fleet graph take precedence where noted.
-
-    Attributes:
-        battery_threshold: percent; LowBattery below it (``mtrr:batteryThreshold`` per vehicle).
-        contact_timeout: seconds without a state vector before LostContact (``mtrr:contactTimeout``).
-        overdue_factor: a task is overdue past ``factor × expected + overdue_slack`` seconds.
-        overdue_slack: seconds added to the expected duration (turns, dives, acoustic delays).
-        default_speed: m/s, for tasks whose action gives no speed.
-        salinity_background: PSU, the water outside any plume.
-        salinity_anomaly: PSU; PlumeDetected when the salinity differs from the background by this much.
-        settle: seconds after a vehicle's last arrival (or a change of a mission's task states) during
-            which an incremental evaluation still reads it again: the graph writer may lag the intake
-            (:mod:`mtrr_kg.rule_changes`).
-        refresh: seconds between two evaluations that read every vehicle of a mission again whatever
-            changed (bounds the staleness left by a graph that fell further behind than ``settle``).
-    """
-
-    battery_threshold: float = 20.0
-    contact_timeout: float = 120.0
-    overdue_factor: float = 2.0
-    overdue_slack: float = 60.0
-    default_speed: float = 1.0
-    salinity_background: float = 33.0
-    salinity_anomaly: float = 1.0
-    settle: float = 5.0
-    refresh: float = 60.0
-
-
-@dataclass(frozen=True)
-class MissionScope:
-    """What the engine evaluates of one mission: its plan record and its vehicles' plan controllers
-    (vehicle IRI → virtual vehicle). ``active`` is False once the mission is over: its open events are
-    then cleared after a last pass of the report rules (a FAILED task that ended the mission).
-
-    ``heard`` is vehicle IRI → when the last message from it *arrived*, on the evaluating clock (the
-    manager's registry): LostContact measures silence from it, so a vehicle's own clock, ahead or
-    behind, never delays or hastens the event. A vehicle absent from it has not been heard since the
-    mission was first evaluated. None (a library caller without arrival times) falls back on the time
-    of the vehicle's current state vector, never later than the evaluation's ``now``."""
-
-    mission: Mission
-    vehicles: Mapping[str, VirtualVehicle]
-    active: bool = True
-    heard: Mapping[str, datetime] | None = None
-
-
-@dataclass(frozen=True)
-class InferredEvent:
-    """An inferred event as the engine holds it (and as ``mtrr events`` shows it)."""
-
-    iri: str
-    cls: str  # local name of the class, a key of vocab.INFERRED_EVENT_CLASSES
-    mission_id: str
-    vehicle_iri: str
-    vehicle: str  # codename
-    time: datetime
-    severity: Severity
-    description: str
-    evidence: tuple[str, ...] = ()
-    cleared: datetime | None = None
-
-    @property
-    def key(self) -> tuple[str, str, str]:
-        return (self.mission_id, self.vehicle_iri, self.cls)
-
-
-@dataclass(frozen=True)
-class EventChange:
-    """One outcome of an evaluation: an event raised (``kind`` ``raised``) or cleared."""
-
-    kind: TypingLiteral["raised", "cleared"]
-    event: InferredEvent
-    reason: str | None = None  # why a clearing happened, when not because the condition stopped
-
-
-@dataclass(frozen=True)
-class _Finding:
-    description: str
-    evidence: tuple[str, ...]
 
 
 @dataclass
@@ -167,6 +38,19 @@ class _Timing:
 
     per_rule: dict[str, float] = field(default_factory=dict)
     total_ms: float = 0.0
+
+
+@dataclass
+class _Pass:
+    """What one evaluation saw: conditions holding, missions evaluated (and ended), vehicles still
+    running a plan, codenames and mission IRIs."""
+
+    holding: dict[tuple[str, str, str], Finding] = field(default_factory=dict)
+    evaluated: set[str] = field(default_factory=set)
+    codenames: dict[str, str] = field(default_factory=dict)
+    live_vehicles: set[tuple[str, str]] = field(default_factory=set)
+    mission_iris: dict[str, str] = field(default_factory=dict)
+    ended: list[str] = field(default_factory=list)
 
 
 class InferenceEngine:
@@ -189,7 +73,7 @@ class InferenceEngine:
         self._changes = ChangeTracker(settle=self.config.settle, refresh=self.config.refresh)
         # Inputs kept between evaluations, per (mission, vehicle) or mission: the findings of the
         # current-state rules, the last-contact rows, the open tasks, the report findings.
-        self._point: dict[tuple[str, str], list[tuple[tuple[str, str, str], _Finding]]] = {}
+        self._point: dict[tuple[str, str], list[tuple[tuple[str, str, str], Finding]]] = {}
         self._contact: dict[tuple[str, str], list[Row]] = {}
         self._tasks: dict[tuple[str, str], list[tuple[datetime, Row]]] = {}
         self._reports: dict[tuple[str, str], list[Row]] = {}
@@ -219,7 +103,7 @@ class InferenceEngine:
                 mission_id=str(row["missionId"]),
                 vehicle_iri=vehicle_iri,
                 vehicle=str(row.get("codename", vehicle_iri)),
-                time=_datetime(row["time"]),
+                time=date_time(row["time"]),
                 severity=SEVERITY[cls],
                 description=str(row.get("description", "")),
             )
@@ -260,84 +144,13 @@ class InferenceEngine:
             self._load()
         started = _time.perf_counter()
         self.timing.per_rule.clear()
-        holding: dict[tuple[str, str, str], _Finding] = {}
-        evaluated: set[str] = set()
-        codenames: dict[str, str] = {}
-        live_vehicles: set[tuple[str, str]] = set()
-        mission_iris: dict[str, str] = {}
-        ended: list[str] = []
+        seen = _Pass()
         for scope in scopes:
-            mid = scope.mission.mission_id
-            if mid in self._finished:
-                continue
-            evaluated.add(mid)
-            mission_iris[mid] = scope.mission.iri
-            self._since.setdefault(mid, now)
-            for iri, vv in scope.vehicles.items():
-                codenames[iri] = vv.codename
-                if scope.active and not vv.finished:
-                    live_vehicles.add((mid, iri))
-            self._fleet_size = len(scope.vehicles)
-            dirty = (
-                self._changes.dirty(mid, scope.vehicles, scope.heard, now, changed)
-                if self.incremental
-                else None
-            )
-            for found, finding in self._report_rules(scope, dirty):
-                holding[found] = finding
-            if scope.active:
-                for found, finding in self._state_rules(scope, now, dirty):
-                    holding[found] = finding
-            else:
-                ended.append(mid)
+            self._run_rules(seen, scope, now, changed)
         changes: list[EventChange] = []
         quads: list[Quad] = []
-        for key in sorted(holding):
-            mid, vehicle_iri, cls = key
-            if key in self.open:
-                continue
-            if cls != "VehicleUnableToFulfill" and (mid, vehicle_iri) not in live_vehicles:
-                continue  # a state condition of a vehicle whose plan is over is not news
-            finding = holding[key]
-            event = InferredEvent(
-                iri=str(
-                    vocab.data_iri(
-                        "inferred", mid, codenames.get(vehicle_iri, vehicle_iri), cls, now.isoformat()
-                    )
-                ),
-                cls=cls,
-                mission_id=mid,
-                vehicle_iri=vehicle_iri,
-                vehicle=codenames.get(vehicle_iri, vehicle_iri),
-                time=now,
-                severity=SEVERITY[cls],
-                description=finding.description,
-                evidence=finding.evidence,
-            )
-            quads.extend(_event_quads(event, mission_iris[mid]))
-            changes.append(EventChange("raised", event))
-        for key, event in sorted(self.open.items()):
-            mid, vehicle_iri, cls = key
-            reason: str | None = None
-            if mid not in evaluated:
-                if mid in self._finished:
-                    continue
-                reason = "mission over"
-            elif mid in ended:
-                reason = "mission over"
-            elif cls != "VehicleUnableToFulfill" and (mid, vehicle_iri) not in live_vehicles:
-                reason = "vehicle plan over"
-            elif key in holding:
-                continue
-            cleared = replace(event, cleared=now)
-            quads.append(_clear_quad(cleared))
-            changes.append(EventChange("cleared", cleared, reason))
-        # Events raised in an ended mission's last pass clear at once (the mission is over).
-        for change in list(changes):
-            if change.kind == "raised" and change.event.mission_id in ended:
-                cleared = replace(change.event, cleared=now)
-                quads.append(_clear_quad(cleared))
-                changes.append(EventChange("cleared", cleared, "mission over"))
+        self._raise(seen, now, changes, quads)
+        self._clear(seen, now, changes, quads)
         if quads:
             self.graph.add(quads)
         for change in changes:
@@ -345,11 +158,88 @@ class InferenceEngine:
                 self.open[change.event.key] = change.event
             else:
                 self.open.pop(change.event.key, None)
-        self._finished.update(ended)
-        for mid in ended:  # never evaluated again: what was kept for it is dead weight
+        self._finished.update(seen.ended)
+        for mid in seen.ended:  # never evaluated again: what was kept for it is dead weight
             self._forget(mid)
         self.timing.total_ms = (_time.perf_counter() - started) * 1000.0
         return changes
+
+    def _run_rules(self, seen: _Pass, scope: MissionScope, now: datetime, changed: frozenset[str]) -> None:
+        """Run the rules of one mission (none once it was seen ended) and note what they found."""
+        mid = scope.mission.mission_id
+        if mid in self._finished:
+            return
+        seen.evaluated.add(mid)
+        seen.mission_iris[mid] = scope.mission.iri
+        self._since.setdefault(mid, now)
+        for iri, vv in scope.vehicles.items():
+            seen.codenames[iri] = vv.codename
+            if scope.active and not vv.finished:
+                seen.live_vehicles.add((mid, iri))
+        self._fleet_size = len(scope.vehicles)
+        dirty = (
+            self._changes.dirty(mid, scope.vehicles, scope.heard, now, changed) if self.incremental else None
+        )
+        for found, finding in self._report_rules(scope, dirty):
+            seen.holding[found] = finding
+        if scope.active:
+            for found, finding in self._state_rules(scope, now, dirty):
+                seen.holding[found] = finding
+        else:
+            seen.ended.append(mid)
+
+    def _raise(self, seen: _Pass, now: datetime, changes: list[EventChange], quads: list[Quad]) -> None:
+        """An event for each condition found holding that is not open yet and is news."""
+        for key in sorted(seen.holding):
+            mid, vehicle_iri, cls = key
+            if key in self.open:
+                continue
+            if cls != "VehicleUnableToFulfill" and (mid, vehicle_iri) not in seen.live_vehicles:
+                continue  # a state condition of a vehicle whose plan is over is not news
+            finding = seen.holding[key]
+            codename = seen.codenames.get(vehicle_iri, vehicle_iri)
+            event = InferredEvent(
+                iri=str(vocab.data_iri("inferred", mid, codename, cls, now.isoformat())),
+                cls=cls,
+                mission_id=mid,
+                vehicle_iri=vehicle_iri,
+                vehicle=codename,
+                time=now,
+                severity=SEVERITY[cls],
+                description=finding.description,
+                evidence=finding.evidence,
+            )
+            quads.extend(event_quads(event, seen.mission_iris[mid]))
+            changes.append(EventChange("raised", event))
+
+    def _clear(self, seen: _Pass, now: datetime, changes: list[EventChange], quads: list[Quad]) -> None:
+        """A clearing for each open event whose condition stopped or whose plan or mission is over;
+        events raised in an ended mission's last pass clear at once (the mission is over)."""
+        for key, event in sorted(self.open.items()):
+            reason = self._clearing_reason(seen, key)
+            if reason is False:
+                continue
+            cleared = replace(event, cleared=now)
+            quads.append(clear_quad(cleared))
+            changes.append(EventChange("cleared", cleared, reason))
+        for change in list(changes):
+            if change.kind == "raised" and change.event.mission_id in seen.ended:
+                cleared = replace(change.event, cleared=now)
+                quads.append(clear_quad(cleared))
+                changes.append(EventChange("cleared", cleared, "mission over"))
+
+    def _clearing_reason(self, seen: _Pass, key: tuple[str, str, str]) -> str | Literal[False] | None:
+        """Why open event ``key`` clears (None: its condition stopped), or False when it stays open."""
+        mid, vehicle_iri, cls = key
+        if mid not in seen.evaluated:
+            return False if mid in self._finished else "mission over"
+        if mid in seen.ended:
+            return "mission over"
+        if cls != "VehicleUnableToFulfill" and (mid, vehicle_iri) not in seen.live_vehicles:
+            return "vehicle plan over"
+        if key in seen.holding:
+            return False
+        return None
 
     def _timed(self, name: str, rows: list[Row], started: float) -> list[Row]:
         import time as _time
@@ -372,7 +262,7 @@ class InferenceEngine:
         rows = self._select("operating-area", missionGraph=vocab.mission_graph(mid))
         if len(rows) != 1:
             return _NO_BOX
-        area = _geometry(str(rows[0]["wkt"]))
+        area = geometry(str(rows[0]["wkt"]))
         if area is None or area.geom_type != "Polygon" or not area.equals(area.envelope):
             return _NO_BOX
         west, south, east, north = area.bounds
@@ -399,7 +289,7 @@ class InferenceEngine:
 
     def _report_rules(
         self, scope: MissionScope, dirty: Dirty | None = None
-    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+    ) -> Iterable[tuple[tuple[str, str, str], Finding]]:
         mid = scope.mission.mission_id
         only = None if dirty is None else dirty.reports
         if only is None or only:
@@ -419,12 +309,12 @@ class InferenceEngine:
             ]
             yield (
                 (mid, vehicle_iri, "VehicleUnableToFulfill"),
-                _Finding("; ".join(causes), tuple(str(r["report"]) for r in rows)),
+                Finding("; ".join(causes), tuple(str(r["report"]) for r in rows)),
             )
 
     def _state_rules(
         self, scope: MissionScope, now: datetime, dirty: Dirty | None = None
-    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+    ) -> Iterable[tuple[tuple[str, str, str], Finding]]:
         mid = scope.mission.mission_id
         mine = scope.vehicles
         only = None if dirty is None else dirty.vehicles
@@ -444,7 +334,7 @@ class InferenceEngine:
 
     def _point_rules(
         self, scope: MissionScope, only: frozenset[str] | None
-    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+    ) -> Iterable[tuple[tuple[str, str, str], Finding]]:
         """The rules over each vehicle's current state alone (read again when it changed)."""
         cfg = self.config
         mid = scope.mission.mission_id
@@ -458,8 +348,8 @@ class InferenceEngine:
             if str(row["vehicle"]) in mine:
                 yield (
                     (mid, str(row["vehicle"]), "LowBattery"),
-                    _Finding(
-                        f"battery {_num(row['battery']):.1f} % below {_num(row['limit']):.1f} %",
+                    Finding(
+                        f"battery {number(row['battery']):.1f} % below {number(row['limit']):.1f} %",
                         (str(row["sv"]),),
                     ),
                 )
@@ -467,8 +357,8 @@ class InferenceEngine:
             if str(row["vehicle"]) in mine:
                 yield (
                     (mid, str(row["vehicle"]), "DepthLimitExceeded"),
-                    _Finding(
-                        f"depth {_num(row['depth']):.1f} m beyond the maximum {_num(row['max']):.1f} m",
+                    Finding(
+                        f"depth {number(row['depth']):.1f} m beyond the maximum {number(row['max']):.1f} m",
                         (str(row["sv"]),),
                     ),
                 )
@@ -483,8 +373,8 @@ class InferenceEngine:
             if str(row["vehicle"]) in mine:
                 yield (
                     (mid, str(row["vehicle"]), "PlumeDetected"),
-                    _Finding(
-                        f"salinity {_num(row['salinity']):.2f} PSU against a background of "
+                    Finding(
+                        f"salinity {number(row['salinity']):.2f} PSU against a background of "
                         f"{cfg.salinity_background:.2f} PSU",
                         (str(row["sv"]),),
                     ),
@@ -501,14 +391,14 @@ class InferenceEngine:
             innerEast=east,
         ):
             vehicle_iri = str(row["vehicle"])
-            area = _geometry(str(row["wkt"]))
+            area = geometry(str(row["wkt"]))
             if vehicle_iri not in mine or area is None:
                 continue
-            lat, lon = _num(row["lat"]), _num(row["lon"])
+            lat, lon = number(row["lat"]), number(row["lon"])
             if not area.covers(Point(lon, lat)):  # WKT order is (lon lat)
                 yield (
                     (mid, vehicle_iri, "OutOfOperatingArea"),
-                    _Finding(
+                    Finding(
                         f"position ({lat:.5f}, {lon:.5f}) outside the operating area",
                         (str(row["sv"]), str(row["area"])),
                     ),
@@ -516,19 +406,27 @@ class InferenceEngine:
 
     def _clock_rules(
         self, scope: MissionScope, now: datetime, dirty: Dirty | None
-    ) -> Iterable[tuple[tuple[str, str, str], _Finding]]:
+    ) -> Iterable[tuple[tuple[str, str, str], Finding]]:
         """The rules that compare with the clock: tested at every evaluation, on inputs read again
         only when their vehicle (last contact) or mission (open tasks) changed."""
+        yield from self._lost_contact(scope, now)
+        yield from self._overdue(scope, now, dirty)
+
+    def _lost_contact(
+        self, scope: MissionScope, now: datetime
+    ) -> Iterable[tuple[tuple[str, str, str], Finding]]:
+        """LostContact: silence since the last arrival (or state vector, or mission start) beyond the
+        vehicle's timeout."""
         cfg = self.config
         mid = scope.mission.mission_id
         mine = scope.vehicles
         for row in (r for iri in mine for r in self._contact.get((mid, iri), ())):
             vehicle_iri = str(row["vehicle"])
-            timeout = _num(row["timeout"]) if "timeout" in row else cfg.contact_timeout
+            timeout = number(row["timeout"]) if "timeout" in row else cfg.contact_timeout
             if scope.heard is not None:
                 last = scope.heard.get(vehicle_iri)
             else:
-                last = min(_datetime(row["time"]), now) if "time" in row else None
+                last = min(date_time(row["time"]), now) if "time" in row else None
             since = last if last is not None else self._since[mid]
             silent = (now - since).total_seconds()
             if silent > timeout:
@@ -539,18 +437,27 @@ class InferenceEngine:
                 )
                 yield (
                     (mid, vehicle_iri, "LostContact"),
-                    _Finding(
+                    Finding(
                         f"{what} ({silent:.0f} s, timeout {timeout:.0f} s)",
                         (str(row["sv"]),) if "sv" in row else (),
                     ),
                 )
+
+    def _overdue(
+        self, scope: MissionScope, now: datetime, dirty: Dirty | None
+    ) -> Iterable[tuple[tuple[str, str, str], Finding]]:
+        """TaskOverdue: the latest dispatch of each open action running past ``factor × expected +
+        slack`` seconds."""
+        cfg = self.config
+        mid = scope.mission.mission_id
+        mine = scope.vehicles
         only = None if dirty is None else dirty.tasks
         if only is None or only:
             for iri in mine if only is None else only:
                 self._tasks[(mid, iri)] = []
             for row in self._select("open-tasks", only, missionGraph=vocab.mission_graph(mid)):
                 if (key := (mid, str(row["vehicle"]))) in self._tasks:
-                    self._tasks[key].append((_datetime(row["sent"]), row))
+                    self._tasks[key].append((date_time(row["sent"]), row))
         latest: dict[str, tuple[datetime, Row]] = {}
         for sent, row in (r for iri in mine for r in self._tasks.get((mid, iri), ())):
             seen = latest.get(str(row["action"]))
@@ -564,120 +471,18 @@ class InferenceEngine:
             action = str(row["action"])
             cached = (mid, action)
             if cached not in self._expected:  # plan-derived: the same every evaluation
-                self._expected[cached] = _expected_seconds(vv, action, scope.mission, cfg.default_speed)
+                self._expected[cached] = expected_seconds(vv, action, scope.mission, cfg.default_speed)
             expected = self._expected[cached]
             if expected is None:
                 continue
             limit = cfg.overdue_factor * expected + cfg.overdue_slack
-            elapsed = (now - _datetime(row["sent"])).total_seconds()
+            elapsed = (now - date_time(row["sent"])).total_seconds()
             if elapsed > limit:
                 yield (
                     (mid, vehicle_iri, "TaskOverdue"),
-                    _Finding(
+                    Finding(
                         f"task {row['action']} running {elapsed:.0f} s, expected {expected:.0f} s "
                         f"(limit {limit:.0f} s)",
                         (str(row["dispatch"]),),
                     ),
                 )
-
-
-# ---------------------------------------------------------------------- graph terms
-def _event_quads(event: InferredEvent, mission_iri: str) -> list[Quad]:
-    g = vocab.mission_graph(event.mission_id)
-    s = URIRef(event.iri)
-    quads: list[Quad] = [
-        (s, vocab.RDF.type, vocab.INFERRED_EVENT_CLASSES[event.cls], g),
-        (s, vocab.aboutVehicle, URIRef(event.vehicle_iri), g),
-        (s, vocab.inMission, URIRef(mission_iri), g),
-        (s, vocab.time, Literal(event.time.astimezone(UTC)), g),
-        (s, vocab.severity, Literal(event.severity), g),
-        (s, vocab.description, Literal(event.description), g),
-    ]
-    quads.extend((s, vocab.PROV.wasDerivedFrom, URIRef(e), g) for e in event.evidence)
-    return quads
-
-
-def _clear_quad(event: InferredEvent) -> Quad:
-    assert event.cleared is not None
-    return (
-        URIRef(event.iri),
-        vocab.clearedAt,
-        Literal(event.cleared.astimezone(UTC)),
-        vocab.mission_graph(event.mission_id),
-    )
-
-
-# ---------------------------------------------------------------------- small predicates
-def _num(term: Node) -> float:
-    if isinstance(term, Literal):
-        return float(term.toPython())
-    raise ValueError(f"not a number: {term!r}")
-
-
-def _datetime(term: Node) -> datetime:
-    if isinstance(term, Literal):
-        value = term.toPython()
-        if isinstance(value, datetime):
-            return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
-    raise ValueError(f"not a dateTime: {term!r}")
-
-
-@lru_cache(maxsize=8192)
-def _geometry(text: str) -> BaseGeometry | None:
-    # Cached: every evaluation meets the same area and targets again (shapely geometries are immutable).
-    try:
-        return shapely_wkt.loads(text)
-    except (ShapelyError, ValueError):
-        return None
-
-
-def _metres(a: BaseGeometry, b: BaseGeometry) -> float:
-    """Distance in metres between two geometries in (lon lat) degrees, on a local equirectangular
-    projection: exact enough for the few kilometres of a mission area."""
-    pa, pb = a.centroid, b.centroid
-    lat0 = math.radians((pa.y + pb.y) / 2)
-    dx = math.radians(pb.x - pa.x) * math.cos(lat0)
-    dy = math.radians(pb.y - pa.y)
-    return _EARTH_RADIUS_M * math.hypot(dx, dy)
-
-
-def _path_metres(geom: BaseGeometry) -> float:
-    """Length in metres of an area's boundary (a survey covers at least that), 0 for a point."""
-    if geom.geom_type in ("Point", "MultiPoint"):
-        return 0.0
-    boundary = geom.boundary if geom.geom_type.endswith("Polygon") else geom
-    coords = list(boundary.coords) if hasattr(boundary, "coords") else []
-    total = 0.0
-    for (x1, y1), (x2, y2) in itertools.pairwise(coords):
-        total += _metres(Point(x1, y1), Point(x2, y2))
-    return total
-
-
-def _expected_seconds(
-    vv: VirtualVehicle, action: str, mission: Mission, default_speed: float
-) -> float | None:
-    """Seconds a task should take: from the previous task's target (or the mission's reference point)
-    to this task's target, plus an area target's boundary, at the task's speed. None when the task has
-    no target or no start point is known (HOVER, RELAY: their duration is not a matter of distance)."""
-    tasks: Sequence[Task] = vv.tasks
-    index = next((i for i, t in enumerate(tasks) if t.task == action), None)
-    if index is None:
-        return None
-    task = tasks[index]
-    target_text = task.params.get("target")
-    if not isinstance(target_text, str):
-        return None
-    target = _geometry(target_text)
-    start_text: object = None
-    for previous in reversed(tasks[:index]):
-        if isinstance(previous.params.get("target"), str):
-            start_text = previous.params["target"]
-            break
-    if start_text is None:
-        start_text = mission.reference_wkt
-    start = _geometry(start_text) if isinstance(start_text, str) else None
-    if target is None or start is None:
-        return None
-    speed = task.params.get("speed")
-    v = float(speed) if isinstance(speed, (int, float)) and speed > 0 else default_speed
-    return (_metres(start, target) + _path_metres(target)) / v
