@@ -79,6 +79,10 @@ class BridgeConfig:
             raise ConfigError(f"{where}: abort_action {self.abort_action!r}: expected rtl or hold")
         if self.depth_source not in DEPTH_SOURCES:
             raise ConfigError(f"{where}: depth_source {self.depth_source!r}: expected altitude or pressure")
+        self._check_numbers(where)
+
+    def _check_numbers(self, where: str) -> None:
+        """Rates, times and counts in range (ConfigError naming the field otherwise)."""
         for name in ("state_rate_hz", "hover_seconds"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{where}: {name} {getattr(self, name)}: must be >= 0")
@@ -150,12 +154,36 @@ def load_config(path: Path) -> tuple[dict[str, Any], list[BridgeConfig]]:
     Each ``[[vehicle]]`` table takes the fields of :class:`BridgeConfig`. ConfigError names the file,
     the vehicle and the key for anything unknown or of the wrong type.
     """
+    data = _read_toml(path)
+    top = _top_level(path, data)
+    tables = data.get("vehicle")
+    if not isinstance(tables, list) or not tables:
+        raise ConfigError(f"{path}: no [[vehicle]] table")
+    base = path.parent
+    fleet = base / top["fleet"] if "fleet" in top else None
+    state_dir = base / top["state_dir"] if "state_dir" in top else None
+    configs: list[BridgeConfig] = []
+    for i, table in enumerate(tables, 1):
+        config = _vehicle_config(path, i, table, state_dir)
+        configs.append(describe_from_fleet(config, fleet) if fleet is not None else config)
+    names = [c.codename for c in configs]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ConfigError(f"{path}: codename(s) {', '.join(dupes)} appear more than once")
+    return top, configs
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _top_level(path: Path, data: dict[str, Any]) -> dict[str, str]:
+    """The top-level keys (broker, fleet, state_dir): known, and strings."""
     top = {k: v for k, v in data.items() if k != "vehicle"}
     unknown = set(top) - {"broker", "fleet", "state_dir"}
     if unknown:
@@ -163,41 +191,33 @@ def load_config(path: Path) -> tuple[dict[str, Any], list[BridgeConfig]]:
     for key in top:
         if not isinstance(top[key], str):
             raise ConfigError(f"{path}: {key}: expected a string")
-    tables = data.get("vehicle")
-    if not isinstance(tables, list) or not tables:
-        raise ConfigError(f"{path}: no [[vehicle]] table")
-    base = path.parent
-    fleet = base / top["fleet"] if "fleet" in top else None
-    state_dir = base / top["state_dir"] if "state_dir" in top else None
+    return top
+
+
+def _vehicle_config(path: Path, i: int, table: object, state_dir: Path | None) -> BridgeConfig:
+    """The ``i``-th ``[[vehicle]]`` table as a config: known keys of the right type, the state file
+    relative to the configuration file (or ``state_dir``/codename.json)."""
+    name = table.get("codename", f"#{i}") if isinstance(table, dict) else f"#{i}"
+    where = f"{path}: vehicle {name}"
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table")
     fields = _fields()
-    configs: list[BridgeConfig] = []
-    for i, table in enumerate(tables, 1):
-        name = table.get("codename", f"#{i}") if isinstance(table, dict) else f"#{i}"
-        where = f"{path}: vehicle {name}"
-        if not isinstance(table, dict):
-            raise ConfigError(f"{where}: expected a table")
-        kwargs: dict[str, Any] = {}
-        for key, value in table.items():
-            if key not in fields or key == "capabilities":
-                raise ConfigError(f"{where}: unknown key {key!r}")
-            kwargs[key] = _typed(where, key, value, fields[key])
-        if "state_file" in kwargs:
-            kwargs["state_file"] = base / kwargs["state_file"]
-        elif state_dir is not None and "codename" in kwargs:
-            kwargs["state_file"] = state_dir / f"{kwargs['codename']}.json"
-        for required in ("codename", "connect"):
-            if required not in kwargs:
-                raise ConfigError(f"{where}: {required}: missing")
-        try:
-            config = BridgeConfig(**kwargs)
-        except ConfigError as exc:
-            raise ConfigError(f"{path}: {exc}") from None
-        configs.append(describe_from_fleet(config, fleet) if fleet is not None else config)
-    names = [c.codename for c in configs]
-    dupes = sorted({n for n in names if names.count(n) > 1})
-    if dupes:
-        raise ConfigError(f"{path}: codename(s) {', '.join(dupes)} appear more than once")
-    return top, configs
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        if key not in fields or key == "capabilities":
+            raise ConfigError(f"{where}: unknown key {key!r}")
+        kwargs[key] = _typed(where, key, value, fields[key])
+    if "state_file" in kwargs:
+        kwargs["state_file"] = path.parent / kwargs["state_file"]
+    elif state_dir is not None and "codename" in kwargs:
+        kwargs["state_file"] = state_dir / f"{kwargs['codename']}.json"
+    for required in ("codename", "connect"):
+        if required not in kwargs:
+            raise ConfigError(f"{where}: {required}: missing")
+    try:
+        return BridgeConfig(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def _typed(where: str, key: str, value: Any, spec: dataclasses.Field[Any]) -> Any:

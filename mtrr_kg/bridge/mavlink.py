@@ -30,11 +30,9 @@ Behaviour:
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
@@ -43,13 +41,16 @@ from pymavlink.dialects.v20 import common as mavlink2
 from mtrr_kg import protocol
 from mtrr_kg.bridge.commands import CommandExchange
 from mtrr_kg.bridge.config import BridgeConfig
-from mtrr_kg.bridge.health import Severity, StatusTexts, status_failure
+from mtrr_kg.bridge.health import StatusTexts, status_failure
 from mtrr_kg.bridge.items import TaskRefused, items_for_task, placeholder_home
 from mtrr_kg.bridge.mission_upload import MissionUpload
+from mtrr_kg.bridge.reports import Outgoing, Reports
 from mtrr_kg.bridge.state import FINAL_PHASES, BridgeState, Phase, TaskRecord, task_key
 from mtrr_kg.bridge.telemetry import TELEMETRY_TYPES, Telemetry
 from mtrr_kg.errors import MessageError
-from mtrr_kg.model import EventReport, TaskStatus, TaskStatusReport
+from mtrr_kg.model import TaskStatus
+
+__all__ = ["CONTROL_COMMANDS", "START_CHECK_SECONDS", "MavlinkBridge", "Outgoing", "kind_of_mav_type"]
 
 log = logging.getLogger(__name__)
 
@@ -71,16 +72,6 @@ def _enum_name(enum: str, value: int) -> str:
     return entry.name if entry is not None else f"{enum} {value}"
 
 
-@dataclass(frozen=True)
-class Outgoing:
-    """A protocol message for the broker; ``msg_id`` set for those kept until acknowledged."""
-
-    topic: str
-    payload: dict[str, Any]
-    qos: int
-    msg_id: str | None = None
-
-
 class MavlinkBridge:
     """The bridge for one vehicle. Not thread-safe: the runner serialises every call."""
 
@@ -97,6 +88,8 @@ class MavlinkBridge:
         self.state = state if state is not None else BridgeState.load(config.state_file)
         self.wall = wall
         self.run_id = run_id or f"{int(wall().timestamp() * 1000) % 2**40:010x}"
+        # Through self.wall, which a test may replace after construction.
+        self.reports = Reports(config.codename, self.run_id, self.state, lambda: self.wall())
         self.mav = mavlink2.MAVLink(
             None, srcSystem=config.source_system, srcComponent=config.source_component
         )
@@ -122,14 +115,12 @@ class MavlinkBridge:
         #: Seconds each accepted upload took, MISSION_COUNT to MISSION_ACK.
         self.upload_times: list[float] = []
         self._to_vehicle: list[Any] = []
-        self._to_broker: list[Outgoing] = []
         self._next_state = 0.0
         self._next_gcs_beat = 0.0
         self._position_time: datetime | None = None
         self._acks_unsaved = False
         self._confirm_start = False
         self._linked_at = 0.0
-        self._n = 0
         self._replay = dict(self.state.unacked)
         self._restore()
 
@@ -142,8 +133,7 @@ class MavlinkBridge:
 
     def take_for_broker(self) -> list[Outgoing]:
         """Protocol messages to publish, in order (and forget them)."""
-        out, self._to_broker = self._to_broker, []
-        return out
+        return self.reports.take()
 
     def acknowledged(self, msg_id: str) -> None:
         """The broker has acknowledged report ``msg_id``: it no longer needs publishing again.
@@ -245,13 +235,8 @@ class MavlinkBridge:
             self.counters["bad_data"] += 1
             return
         self.counters["messages"] += 1
-        src = msg.get_srcSystem()
-        autopilot = kind == "HEARTBEAT" and msg.type not in _NOT_VEHICLES
-        autopilot = autopilot and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
-        if autopilot and self.system_id is None:
-            self.system_id = src
-        if src != self.system_id:
-            self.counters["other_system"] += 1
+        autopilot = self._of_our_system(msg, kind)
+        if autopilot is None:
             return
         if kind == "HEARTBEAT":
             # Only the autopilot's heartbeat counts: a camera or a companion computer of the same
@@ -262,15 +247,36 @@ class MavlinkBridge:
                 self.counters["other_component"] += 1
             return
         if kind in TELEMETRY_TYPES:
-            moved = self.telemetry.update(msg)
-            if moved:
-                self._position_time = self.wall()
-            if moved and self.link_up and self.config.state_rate_hz > 0 and now >= self._next_state:
-                self._next_state = now + 1.0 / self.config.state_rate_hz
-                self._send_state(now)
+            self._telemetry(msg, now)
             return
-        if not self.link_up:
-            return
+        if self.link_up:
+            self._on_link(msg, kind, now)
+
+    def _of_our_system(self, msg: Any, kind: str) -> bool | None:
+        """None for a message of another system (counted); else whether it is an autopilot's
+        HEARTBEAT. The first autopilot heard chooses the system when the configuration did not."""
+        src = msg.get_srcSystem()
+        autopilot = kind == "HEARTBEAT" and msg.type not in _NOT_VEHICLES
+        autopilot = autopilot and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
+        if autopilot and self.system_id is None:
+            self.system_id = src
+        if src != self.system_id:
+            self.counters["other_system"] += 1
+            return None
+        return bool(autopilot)
+
+    def _telemetry(self, msg: Any, now: float) -> None:
+        """Telemetry: the state kept up to date, a state vector at most ``state_rate_hz``."""
+        moved = self.telemetry.update(msg)
+        if moved:
+            self._position_time = self.wall()
+        if moved and self.link_up and self.config.state_rate_hz > 0 and now >= self._next_state:
+            self._next_state = now + 1.0 / self.config.state_rate_hz
+            self._send_state(now)
+
+    def _on_link(self, msg: Any, kind: str, now: float) -> None:
+        """A message of the vehicle while the link is up: the exchanges in flight, status texts,
+        mission progress; then the work moves on."""
         if self.upload is not None:
             self._to_vehicle += self.upload.handle(msg, now)
         if self.command is not None:
@@ -278,7 +284,7 @@ class MavlinkBridge:
         if kind == "STATUSTEXT":
             said = self.status_texts.event(msg, now)
             if said is not None:
-                self._event("MAVLINK_STATUSTEXT", said[0], said[1], None)
+                self.reports.event("MAVLINK_STATUSTEXT", said[0], said[1], None)
         elif kind == "MISSION_CURRENT":
             self._mission_current(msg)
         elif kind == "MISSION_ITEM_REACHED":
@@ -327,9 +333,9 @@ class MavlinkBridge:
             # arrive is ignored by the manager.
             for key, (topic, payload) in self._replay.items():
                 if key in self.state.unacked:
-                    self._to_broker.append(Outgoing(topic, payload, 1, key))
+                    self.reports.queue.append(Outgoing(topic, payload, 1, key))
             self._replay = {}
-            self._event(
+            self.reports.event(
                 "MAVLINK_LINK",
                 "info",
                 f"MAVLink system {self.system_id} ({_enum_name('MAV_TYPE', int(msg.type))}, "
@@ -352,7 +358,7 @@ class MavlinkBridge:
         if severity == "critical" and cur is not None and cur.phase in ("starting", "running"):
             self._finish(cur, "failed", TaskStatus.FAILED, f"the autopilot reports a failure: {text}")
         else:
-            self._event("MAVLINK_FAILURE", severity, text, None)
+            self.reports.event("MAVLINK_FAILURE", severity, text, None)
 
     def _link_lost(self) -> None:
         self.link_up = False
@@ -393,7 +399,7 @@ class MavlinkBridge:
         running = (mavlink2.MISSION_STATE_ACTIVE, mavlink2.MISSION_STATE_PAUSED)
         if msg is not None and msg.mission_state in running and msg.total == rec.items - rec.first:
             rec.phase, rec.progress = "running", 0.0
-            self._status(rec, TaskStatus.RUNNING, 0.0, None)  # same id as a copy sent before
+            self.reports.status(rec, TaskStatus.RUNNING, 0.0, None)  # same id as a copy sent before
             self._save()
         else:
             self._command("start", mavlink2.MAV_CMD_MISSION_START, (float(rec.first), float(rec.items - 1)))
@@ -463,12 +469,12 @@ class MavlinkBridge:
         cur.phase = "starting"
         self._save()
         ms = (upload.elapsed or 0.0) * 1000
-        self._event(
+        self.reports.event(
             "MISSION_UPLOADED",
             "info",
             f"task {cur.task}: {upload.items_sent} of {len(upload.items)} mission items in {ms:.1f} ms "
             f"({upload.resent} repeated after a timeout)",
-            self._report_id(cur, "uploaded", 0),
+            self.reports.report_id(cur, "uploaded", 0),
         )
         self._command("start", mavlink2.MAV_CMD_MISSION_START, (float(cur.first), float(cur.items - 1)))
 
@@ -501,7 +507,7 @@ class MavlinkBridge:
             if done.state == "accepted":
                 cur.phase = "running"
                 cur.progress = 0.0
-                self._status(cur, TaskStatus.RUNNING, 0.0, None)
+                self.reports.status(cur, TaskStatus.RUNNING, 0.0, None)
                 self._save()
             else:
                 self._finish(cur, "failed", TaskStatus.FAILED, f"mission start refused: {done.reason}")
@@ -509,14 +515,14 @@ class MavlinkBridge:
             if done.state == "accepted":
                 self._finish(cur, "aborted", TaskStatus.ABORTED, None)
             else:
-                self._event(
+                self.reports.event(
                     "MAVLINK_FAILURE",
                     "critical",
                     f"ABORT of task {cur.task} not carried out: {done.reason}",
-                    self._report_id(cur, "abort-failed", 0),
+                    self.reports.report_id(cur, "abort-failed", 0),
                 )
         elif done.state == "failed":
-            self._event("MAVLINK_FAILURE", "warning", f"{done.purpose.upper()}: {done.reason}", None)
+            self.reports.event("MAVLINK_FAILURE", "warning", f"{done.purpose.upper()}: {done.reason}", None)
 
     def _mission_current(self, msg: Any) -> None:
         cur = self._current()
@@ -545,7 +551,7 @@ class MavlinkBridge:
             # Not saved: after a restart MISSION_CURRENT gives the progress again, and the report
             # its same id.
             cur.progress = progress
-            self._status(cur, TaskStatus.RUNNING, progress, None)
+            self.reports.status(cur, TaskStatus.RUNNING, progress, None)
 
     def _item_reached(self, seq: int) -> None:
         cur = self._current()
@@ -556,53 +562,21 @@ class MavlinkBridge:
         rec.phase = phase
         rec.params = {}  # a finished task is remembered by its key only: the state file stays small
         progress = 100.0 if status is TaskStatus.COMPLETED else max(rec.progress, 0.0)
-        self._status(rec, status, progress, reason)
+        self.reports.status(rec, status, progress, reason)
         if reason is not None:
-            self._event("MAVLINK_FAILURE", "warning", reason, self._report_id(rec, "failure", 0))
+            self.reports.event(
+                "MAVLINK_FAILURE", "warning", reason, self.reports.report_id(rec, "failure", 0)
+            )
         if self.state.current == rec.key:
             self.state.current = None
         self._save()
 
-    # --- internals: reports ----------------------------------------------------------------------
-
-    def _report_id(self, rec: TaskRecord, what: str, progress: float) -> str:
-        """The same report of the same task always has the same id (a repeat after a restart is one)."""
-        digest = hashlib.sha1(rec.key.encode()).hexdigest()[:12]
-        return f"{self.codename}-{digest}-{what}-{progress:g}"
-
-    def _status(self, rec: TaskRecord, status: TaskStatus, progress: float, reason: str | None) -> None:
-        msg_id = self._report_id(rec, status.value, progress)
-        report = TaskStatusReport(self.codename, rec.mission, rec.task, status, self.wall(), msg_id, progress)
-        payload = protocol.status_message(report)
-        if reason is not None:
-            payload["reason"] = reason[: protocol.MAX_TEXT_LENGTH]
-        self._publish(protocol.status_topic(self.codename), payload, msg_id)
-
-    def _event(self, kind: str, severity: Severity, text: str, msg_id: str | None) -> None:
-        msg_id = msg_id or self._next_id()
-        report = EventReport(
-            self.codename, self.wall(), kind, severity, text[: protocol.MAX_TEXT_LENGTH], msg_id
-        )
-        self._publish(protocol.events_topic(self.codename), protocol.event_message(report), msg_id)
-
-    def _publish(self, topic: str, payload: dict[str, Any], msg_id: str) -> None:
-        self.state.unacked[msg_id] = (topic, payload)
-        self._to_broker.append(Outgoing(topic, payload, 1, msg_id))
-
-    def _next_id(self) -> str:
-        self._n += 1
-        return f"{self.codename}-{self.run_id}-{self._n}"
-
     def _send_state(self, now: float) -> None:
         # The time is the position's: an answer to REPORT_STATE does not make an old fix look new.
         vector = self.telemetry.state_vector(
-            self.codename, self._position_time or self.wall(), self._next_id()
+            self.codename, self._position_time or self.wall(), self.reports.next_id()
         )
         if vector is None:
             return
         self.counters["state_vectors"] += 1
-        self._to_broker.append(
-            Outgoing(
-                protocol.state_topic(self.codename), protocol.state_message(vector), protocol.QOS["state"]
-            )
-        )
+        self.reports.state_vector(vector)

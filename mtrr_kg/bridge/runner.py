@@ -21,7 +21,8 @@ from typing import Any
 
 from mtrr_kg import protocol
 from mtrr_kg.bridge.config import BridgeConfig
-from mtrr_kg.bridge.mavlink import MavlinkBridge, Outgoing
+from mtrr_kg.bridge.mavlink import MavlinkBridge
+from mtrr_kg.bridge.reports import Outgoing
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import ConfigError, MessageError
 from mtrr_kg.transport.base import Subscription, Transport
