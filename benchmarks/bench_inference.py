@@ -148,73 +148,92 @@ def vectors(vehicles: list[Vehicle], rounds: int, start: int = 0) -> list[StateV
     return out
 
 
-def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
-    folder = Path(tempfile.mkdtemp(dir=workdir))
-    graph = open_graph_store("memory:" if store == "memory" else f"oxigraph:{folder / 'graph'}")
-    history = History(f"sqlite:///{folder / 'history.sqlite'}")
-    mission, vehicles = setup(graph, history, n)
-    iris = {v.codename: iri for iri, v in vehicles.items()}
-    writer = GraphWriter(history, graph, vehicle_iris=iris, batch_size=CHUNK)
-    vvs = build_virtual_vehicles(graph, MISSION, vehicles)
-    with history.batch() as b:  # every first task dispatched: TaskOverdue has work to do
-        for vv in vvs.values():
-            task = vv.mark_dispatched()
-            b.record_dispatch(MISSION, vv.vehicle.iri, task, T0)
-            b.set_task_state(MISSION, task.task, TaskState.DISPATCHED, T0)
-    writer.flush()
-    scope_vvs = vvs
-    rounds = max(1, total // n)
-    fleet = list(vehicles.values())
-    heard: dict[str, datetime] = {}  # arrival times, as the manager's registry gives them
+class _Bench:
+    """One fleet's store, history and writer, with a full and an incremental engine over it."""
 
-    full = InferenceEngine(graph, incremental=False)  # the path before incremental rules
-    fast = InferenceEngine(graph)
-    engines = {"full": full, "fast": fast}
+    def __init__(self, n: int, store: str, workdir: Path) -> None:
+        folder = Path(tempfile.mkdtemp(dir=workdir))
+        self.graph = open_graph_store("memory:" if store == "memory" else f"oxigraph:{folder / 'graph'}")
+        self.history = History(f"sqlite:///{folder / 'history.sqlite'}")
+        self.mission, vehicles = setup(self.graph, self.history, n)
+        self.iris = {v.codename: iri for iri, v in vehicles.items()}
+        self.writer = GraphWriter(self.history, self.graph, vehicle_iris=self.iris, batch_size=CHUNK)
+        self.vvs = build_virtual_vehicles(self.graph, MISSION, vehicles)
+        with self.history.batch() as b:  # every first task dispatched: TaskOverdue has work to do
+            for vv in self.vvs.values():
+                task = vv.mark_dispatched()
+                b.record_dispatch(MISSION, vv.vehicle.iri, task, T0)
+                b.set_task_state(MISSION, task.task, TaskState.DISPATCHED, T0)
+        self.writer.flush()
+        self.fleet = list(vehicles.values())
+        self.heard: dict[str, datetime] = {}  # arrival times, as the manager's registry gives them
+        self.full = InferenceEngine(self.graph, incremental=False)  # the path before incremental rules
+        self.fast = InferenceEngine(self.graph)
+        self.engines = {"full": self.full, "fast": self.fast}
 
-    def evaluate_both(now: datetime, turn: int, cpu: dict[str, list[float]]) -> None:
+    def scope(self) -> MissionScope:
+        return MissionScope(self.mission, self.vvs, heard=dict(self.heard))
+
+    def evaluate_both(self, now: datetime, turn: int, cpu: dict[str, list[float]]) -> None:
         # Both engines after the same flush, in alternating order, timed in process CPU time: the
         # load of a shared machine changes from one second to the next and inflates wall time.
-        scope = MissionScope(mission, scope_vvs, heard=dict(heard))
+        scope = self.scope()
         for name in ("full", "fast") if turn % 2 == 0 else ("fast", "full"):
             c0 = time.process_time()
-            engines[name].evaluate([scope], now)
+            self.engines[name].evaluate([scope], now)
             cpu[name].append((time.process_time() - c0) * 1000.0)
 
-    def intake(with_rules: bool, start: int, count: int) -> tuple[float, dict[str, list[float]]]:
+    def _store(self, chunk: list[StateVector]) -> None:
+        self.history.append_state_vectors([(v, MISSION) for v in chunk])
+        for v in chunk:
+            self.heard[self.iris[v.vehicle]] = v.time
+        while self.writer.pump(CHUNK):  # as the writer thread does: no forced checkpoint
+            pass
+
+    def intake(self, with_rules: bool, start: int, count: int) -> tuple[float, dict[str, list[float]]]:
         """Vectors through history and writer; returns the intake rate without the rules' time."""
-        data = vectors(fleet, count, start)
+        data = vectors(self.fleet, count, start)
         cpu: dict[str, list[float]] = {"full": [], "fast": []}
         spent = 0.0
         for turn, k in enumerate(range(0, len(data), CHUNK)):
             chunk = data[k : k + CHUNK]
             t = time.perf_counter()
-            history.append_state_vectors([(v, MISSION) for v in chunk])
-            for v in chunk:
-                heard[iris[v.vehicle]] = v.time
-            while writer.pump(CHUNK):  # as the writer thread does: no forced checkpoint
-                pass
+            self._store(chunk)
             spent += time.perf_counter() - t
             if with_rules:
-                evaluate_both(chunk[-1].time, turn, cpu)
+                self.evaluate_both(chunk[-1].time, turn, cpu)
         return len(data) / spent, cpu
 
-    def sparse(start: int, changed: int, repeat: int) -> dict[str, list[float]]:
+    def sparse(self, start: int, changed: int, repeat: int) -> dict[str, list[float]]:
         """Evaluations a second apart, ``changed`` vehicles having reported in between."""
         cpu: dict[str, list[float]] = {"full": [], "fast": []}
         for r in range(repeat):
             now = T0 + timedelta(seconds=start + r)
-            chunk = [replace(v, time=now) for v in vectors(fleet[:changed], 1, start + r)]
-            history.append_state_vectors([(v, MISSION) for v in chunk])
-            for v in chunk:
-                heard[iris[v.vehicle]] = v.time
-            while writer.pump(CHUNK):
-                pass
-            evaluate_both(now, r, cpu)
+            self._store([replace(v, time=now) for v in vectors(self.fleet[:changed], 1, start + r)])
+            self.evaluate_both(now, r, cpu)
         return cpu
 
-    intake(False, 0, 1)  # warm-up: first evaluations read everything
-    evaluate_both(T0 + timedelta(seconds=1), 0, {"full": [], "fast": []})
-    plain_rate, cpu = intake(True, 1, rounds)
+    def rule_shares(self, now: datetime) -> dict[str, float]:
+        """Per cent of the full engine's time per rule, over a few more full evaluations."""
+        shares: dict[str, float] = dict.fromkeys(self.full.timing.per_rule, 0.0)
+        for _ in range(3):
+            self.full.evaluate([self.scope()], now)
+            for name, ms in self.full.timing.per_rule.items():
+                shares[name] = shares.get(name, 0.0) + ms
+        total_ms = sum(shares.values()) or 1.0
+        return {k: 100.0 * v / total_ms for k, v in sorted(shares.items(), key=lambda kv: -kv[1])}
+
+    def close(self) -> None:
+        self.history.close()
+        self.graph.close()
+
+
+def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
+    bench = _Bench(n, store, workdir)
+    rounds = max(1, total // n)
+    bench.intake(False, 0, 1)  # warm-up: first evaluations read everything
+    bench.evaluate_both(T0 + timedelta(seconds=1), 0, {"full": [], "fast": []})
+    plain_rate, cpu = bench.intake(True, 1, rounds)
     # Intake with the rules run after each flush, in this thread: its time plus the rules' CPU time.
     vec = rounds * n
     full_rate = vec / (vec / plain_rate + sum(cpu["full"]) / 1000.0)
@@ -222,18 +241,10 @@ def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
     full_eval, fast_eval = cpu["full"], cpu["fast"]
     base = rounds + 20  # past every vector so far: nothing is in its settle time any more
     sparse_changed = max(1, n // 100)
-    sp = sparse(base, sparse_changed, 6)
+    sp = bench.sparse(base, sparse_changed, 6)
     full_sparse, fast_sparse = sp["full"][1:], sp["fast"][1:]  # the first one reads the settled ones
-    shares: dict[str, float] = dict.fromkeys(full.timing.per_rule, 0.0)
-    for _ in range(3):  # a few more full evaluations for the per-rule split
-        full.evaluate(
-            [MissionScope(mission, scope_vvs, heard=dict(heard))], T0 + timedelta(seconds=base + 30)
-        )
-        for name, ms in full.timing.per_rule.items():
-            shares[name] = shares.get(name, 0.0) + ms
-    total_ms = sum(shares.values()) or 1.0
-    history.close()
-    graph.close()
+    shares = bench.rule_shares(T0 + timedelta(seconds=base + 30))
+    bench.close()
     return {
         "vehicles": n,
         "vectors": rounds * n,
@@ -246,8 +257,8 @@ def run(n: int, total: int, store: str, workdir: Path) -> dict[str, object]:
         "plain_rate": plain_rate,
         "full_rate": full_rate,
         "fast_rate": fast_rate,
-        "shares": {k: 100.0 * v / total_ms for k, v in sorted(shares.items(), key=lambda kv: -kv[1])},
-        "events_open": len(fast.open),
+        "shares": shares,
+        "events_open": len(bench.fast.open),
     }
 
 

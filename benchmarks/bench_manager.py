@@ -196,85 +196,9 @@ def main(argv: list[str] | None = None) -> None:
     try:
         for name, rig in rigs.items():
             results[name] = measure(rig, starts_n, missions_n)
-        say(
-            f"# Manager speed (issue 4; {'quick' if args.quick else 'full'} run, "
-            f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC)"
-        )
-        say()
-        say("Embedded graph (pyoxigraph) and SQLite history (WAL, synchronous=FULL), in-process bus; the")
-        say("stores in a folder on disk, and the same on tmpfs (/dev/shm: an fsync costs nothing) in the")
-        say("same run. CPU = the process's CPU time (time.process_time), which the other work on a shared")
-        say("machine does not inflate; wall = elapsed.")
-        say()
-        say("| figure | stores | target | median | p95 / p99 | min / max | n | holds |")
-        say("|---|---|---|---:|---:|---:|---:|---|")
-        for name, r in results.items():
-            t, c, h = r["start_ms"], r["start_cpu_ms"], r["handover_ms"]
-            med = statistics.median(t)
-            say(
-                f"| start, 62 actions / 4 vehicles, warm, validation included (wall) | {name} | ≤ 60 ms | "
-                f"{med:.1f} ms | p95 {pct(t, 0.95):.1f} | {min(t):.1f} / {max(t):.1f} | {len(t)} | "
-                f"{'yes' if med <= 60 else 'no'} |"
-            )
-            say(
-                f"| start, same (CPU) | {name} | ≤ 60 ms | {statistics.median(c):.1f} ms | "
-                f"p95 {pct(c, 0.95):.1f} | {min(c):.1f} / {max(c):.1f} | {len(c)} | "
-                f"{'yes' if statistics.median(c) <= 60 else 'no'} |"
-            )
-            p99 = pct(h, 0.99)
-            say(
-                f"| COMPLETED → next task published (wall) | {name} | p99 ≤ 1 ms | "
-                f"{statistics.median(h):.3f} ms | "
-                f"p99 {p99:.3f} | {min(h):.3f} / {max(h):.3f} | {len(h)} | {'yes' if p99 <= 1.0 else 'no'} |"
-            )
-        say()
-        for name, r in results.items():
-            laps = r["laps"]
-            say(f"Start on {name}, median ms per sub-activity (the manager's own laps):")
-            say()
-            subs = sorted(laps[0], key=lambda k: -statistics.median(lp.get(k, 0.0) for lp in laps))
-            say("| " + " | ".join(subs) + " |")
-            say("|" + "---:|" * len(subs))
-            say(
-                "| "
-                + " | ".join(f"{statistics.median(lp.get(k, 0.0) for lp in laps):.1f}" for k in subs)
-                + " |"
-            )
-            say()
-        disk = rigs["disk"]
-        r0 = results["disk"]
-        if statistics.median(r0["start_ms"]) > 60:
-
-            def one_start() -> None:
-                m, _, _ = disk.start()
-                disk.manager.abort(m)
-
-            say(
-                "Start missed its target; cProfile of one warm start on disk "
-                "(cumulative; profiling inflates):"
-            )
-            say()
-            say("```")
-            say(profile(one_start, 22))
-            say("```")
-            say()
-        if pct(r0["handover_ms"], 0.99) > 1.0:
-            mid, _, _ = disk.start()
-            say("The handover missed its target; cProfile of one mission's COMPLETED reports on disk (the")
-            say("writer is pumped apart, outside the handover):")
-            say()
-            rt = disk.manager.missions[mid]
-
-            def handovers() -> None:
-                while rt.state.is_active:
-                    for vv in list(rt.vehicles.values()):
-                        if not vv.finished and vv.dispatched:
-                            disk.complete(mid, vv.codename)
-
-            say("```")
-            say(profile(handovers, 22))
-            say("```")
-            say()
+        _summary(say, results, args.quick)
+        _laps(say, results)
+        _profiles(say, rigs["disk"], results["disk"])
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text("\n".join(lines) + "\n")
         (args.out.with_suffix(".json")).write_text(json.dumps(results))
@@ -283,6 +207,88 @@ def main(argv: list[str] | None = None) -> None:
             rig.close()
         shutil.rmtree(root, ignore_errors=True)
         shutil.rmtree(ram, ignore_errors=True)
+
+
+def _summary(say: Callable[..., None], results: dict[str, dict[str, Any]], quick: bool) -> None:
+    """The title, the set-up and the table of figures against their targets."""
+    say(
+        f"# Manager speed (issue 4; {'quick' if quick else 'full'} run, "
+        f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC)"
+    )
+    say()
+    say("Embedded graph (pyoxigraph) and SQLite history (WAL, synchronous=FULL), in-process bus; the")
+    say("stores in a folder on disk, and the same on tmpfs (/dev/shm: an fsync costs nothing) in the")
+    say("same run. CPU = the process's CPU time (time.process_time), which the other work on a shared")
+    say("machine does not inflate; wall = elapsed.")
+    say()
+    say("| figure | stores | target | median | p95 / p99 | min / max | n | holds |")
+    say("|---|---|---|---:|---:|---:|---:|---|")
+    for name, r in results.items():
+        t, c, h = r["start_ms"], r["start_cpu_ms"], r["handover_ms"]
+        med = statistics.median(t)
+        say(
+            f"| start, 62 actions / 4 vehicles, warm, validation included (wall) | {name} | ≤ 60 ms | "
+            f"{med:.1f} ms | p95 {pct(t, 0.95):.1f} | {min(t):.1f} / {max(t):.1f} | {len(t)} | "
+            f"{'yes' if med <= 60 else 'no'} |"
+        )
+        say(
+            f"| start, same (CPU) | {name} | ≤ 60 ms | {statistics.median(c):.1f} ms | "
+            f"p95 {pct(c, 0.95):.1f} | {min(c):.1f} / {max(c):.1f} | {len(c)} | "
+            f"{'yes' if statistics.median(c) <= 60 else 'no'} |"
+        )
+        p99 = pct(h, 0.99)
+        say(
+            f"| COMPLETED → next task published (wall) | {name} | p99 ≤ 1 ms | "
+            f"{statistics.median(h):.3f} ms | "
+            f"p99 {p99:.3f} | {min(h):.3f} / {max(h):.3f} | {len(h)} | {'yes' if p99 <= 1.0 else 'no'} |"
+        )
+    say()
+
+
+def _laps(say: Callable[..., None], results: dict[str, dict[str, Any]]) -> None:
+    """Per stores, the start's median time per sub-activity."""
+    for name, r in results.items():
+        laps = r["laps"]
+        say(f"Start on {name}, median ms per sub-activity (the manager's own laps):")
+        say()
+        subs = sorted(laps[0], key=lambda k: -statistics.median(lp.get(k, 0.0) for lp in laps))
+        say("| " + " | ".join(subs) + " |")
+        say("|" + "---:|" * len(subs))
+        say("| " + " | ".join(f"{statistics.median(lp.get(k, 0.0) for lp in laps):.1f}" for k in subs) + " |")
+        say()
+
+
+def _profiles(say: Callable[..., None], disk: Rig, r0: dict[str, Any]) -> None:
+    """A cProfile of what missed its target on disk (a start, the handovers), if anything did."""
+    if statistics.median(r0["start_ms"]) > 60:
+
+        def one_start() -> None:
+            m, _, _ = disk.start()
+            disk.manager.abort(m)
+
+        say("Start missed its target; cProfile of one warm start on disk (cumulative; profiling inflates):")
+        say()
+        say("```")
+        say(profile(one_start, 22))
+        say("```")
+        say()
+    if pct(r0["handover_ms"], 0.99) > 1.0:
+        mid, _, _ = disk.start()
+        say("The handover missed its target; cProfile of one mission's COMPLETED reports on disk (the")
+        say("writer is pumped apart, outside the handover):")
+        say()
+        rt = disk.manager.missions[mid]
+
+        def handovers() -> None:
+            while rt.state.is_active:
+                for vv in list(rt.vehicles.values()):
+                    if not vv.finished and vv.dispatched:
+                        disk.complete(mid, vv.codename)
+
+        say("```")
+        say(profile(handovers, 22))
+        say("```")
+        say()
 
 
 if __name__ == "__main__":
