@@ -332,29 +332,15 @@ def edit_change(
     if kind not in EDIT_KINDS:
         raise MissionError(f"unknown edit {kind!r} (known: {', '.join(EDIT_KINDS)})")
     node = change_node(mission_id, number)
-    plan_node = _plan_node(plan, mission_iri)
-    veh = URIRef(vehicle)
+    edit = _Edit(plan, _plan_node(plan, mission_iri), mission_id, vehicle, node)
     added = _provenance(node, vocab.PlanEdit, mission_iri, number, "operator", time, reason, None, vehicle)
     added.append((node, vocab.editKind, RdfLiteral(kind)))
     removed: list[Triple] = []
     withdrawn: list[str] = []
-
-    def high_action(iri: str, what: str) -> URIRef:
-        a = URIRef(iri)
-        if (plan_node, vocab.hasAction, a) not in plan:
-            raise MissionError(f"{what} {iri} is not an action of mission {mission_id!r}")
-        if (a, RDF.type, vocab.HighLevelAction) not in plan:
-            raise MissionError(f"{what} {iri} is a low-level action: edits name high-level actions")
-        if (a, vocab.assignedTo, veh) not in plan:
-            raise MissionError(f"{what} {iri} is not assigned to {vehicle}")
-        if (a, PROV.wasInvalidatedBy, None) in plan:
-            raise MissionError(f"{what} {iri} was already withdrawn by an earlier change")
-        return a
-
     if kind in ("skip", "replace"):
         if target is None:
             raise MissionError(f"a {kind} edit names the action it {kind}s")
-        old = high_action(target, "action")
+        old = edit.high_action(target, "action")
         for a in [old, *plan.subjects(vocab.parentAction, old)]:
             added.append((a, PROV.wasInvalidatedBy, node))
             withdrawn.append(str(a))
@@ -366,40 +352,10 @@ def edit_change(
             assert target is not None
             anchor_seq = _sequence(plan, URIRef(target))
         elif after is not None:
-            anchor_seq = _sequence(plan, high_action(after, "--after action"))
+            anchor_seq = _sequence(plan, edit.high_action(after, "--after action"))
         else:
-            anchor_seq = _max_sequence(plan, veh, vocab.HighLevelAction)
-        triples, highs, lows = _insertion(insert, mission_id, number, vehicle)
-        known = set(plan.subjects(RDF.type, None))
-        clash = sorted(str(a) for a in [*highs, *lows] if a in known)
-        if clash:
-            raise MissionError(
-                f"action {clash[0]} is already in mission {mission_id!r}: new actions need new IRIs"
-            )
-        # Move the vehicle's later high-level actions down by the number inserted (withdrawn ones too,
-        # so sequence numbers stay unique per vehicle and level, as the shapes require).
-        for a in list(plan.subjects(vocab.assignedTo, veh)):
-            if (a, RDF.type, vocab.HighLevelAction) not in plan:
-                continue
-            seq = _sequence(plan, URIRef(str(a)))
-            if seq > anchor_seq:
-                removed.append((a, vocab.sequence, RdfLiteral(seq)))
-                added.append((a, vocab.sequence, RdfLiteral(seq + len(highs))))
-        next_low = _max_sequence(plan, veh, vocab.LowLevelAction)
-        renumber: dict[Node, int] = {h: anchor_seq + i + 1 for i, h in enumerate(highs)}
-        for low in lows:
-            next_low += 1
-            renumber[low] = next_low
-        for s, p, o in triples:
-            if p == vocab.sequence and s in renumber:
-                continue
-            added.append((s, p, o))
-        for a, seq in renumber.items():
-            added.append((a, vocab.sequence, RdfLiteral(seq)))
-            added.append((a, PROV.wasGeneratedBy, node))
-            added.append((plan_node, vocab.hasAction, a))
-            if (a, vocab.assignedTo, None) not in insert:
-                added.append((a, vocab.assignedTo, veh))
+            anchor_seq = _max_sequence(plan, edit.veh, vocab.HighLevelAction)
+        highs, lows = edit.insert(insert, number, anchor_seq, added, removed)
         if kind == "replace":
             for h in highs:
                 added.append((h, PROV.wasRevisionOf, URIRef(str(target))))
@@ -426,6 +382,78 @@ def edit_change(
         tuple(withdrawn),
         detail,
     )
+
+
+@dataclass(frozen=True)
+class _Edit:
+    """One operator edit of one vehicle's plan, being formed: ``node`` is the change's node."""
+
+    plan: Graph
+    plan_node: Node
+    mission_id: str
+    vehicle: str
+    node: URIRef
+
+    @property
+    def veh(self) -> URIRef:
+        return URIRef(self.vehicle)
+
+    def high_action(self, iri: str, what: str) -> URIRef:
+        """Action ``iri`` of the plan, high-level, the vehicle's and still standing; MissionError
+        naming it (as ``what``) otherwise."""
+        a, plan = URIRef(iri), self.plan
+        if (self.plan_node, vocab.hasAction, a) not in plan:
+            raise MissionError(f"{what} {iri} is not an action of mission {self.mission_id!r}")
+        if (a, RDF.type, vocab.HighLevelAction) not in plan:
+            raise MissionError(f"{what} {iri} is a low-level action: edits name high-level actions")
+        if (a, vocab.assignedTo, self.veh) not in plan:
+            raise MissionError(f"{what} {iri} is not assigned to {self.vehicle}")
+        if (a, PROV.wasInvalidatedBy, None) in plan:
+            raise MissionError(f"{what} {iri} was already withdrawn by an earlier change")
+        return a
+
+    def insert(
+        self, insert: Graph, number: int, anchor_seq: int, added: list[Triple], removed: list[Triple]
+    ) -> tuple[list[Node], list[Node]]:
+        """Add to ``added`` (and ``removed``) the triples that insert the actions of ``insert`` after
+        sequence number ``anchor_seq`` of the vehicle; return the new high- and low-level actions."""
+        plan, veh = self.plan, self.veh
+        triples, highs, lows = _insertion(insert, self.mission_id, number, self.vehicle)
+        known = set(plan.subjects(RDF.type, None))
+        clash = sorted(str(a) for a in [*highs, *lows] if a in known)
+        if clash:
+            raise MissionError(
+                f"action {clash[0]} is already in mission {self.mission_id!r}: new actions need new IRIs"
+            )
+        self._move_down(anchor_seq, len(highs), added, removed)
+        next_low = _max_sequence(plan, veh, vocab.LowLevelAction)
+        renumber: dict[Node, int] = {h: anchor_seq + i + 1 for i, h in enumerate(highs)}
+        for low in lows:
+            next_low += 1
+            renumber[low] = next_low
+        for s, p, o in triples:
+            if p == vocab.sequence and s in renumber:
+                continue
+            added.append((s, p, o))
+        for a, seq in renumber.items():
+            added.append((a, vocab.sequence, RdfLiteral(seq)))
+            added.append((a, PROV.wasGeneratedBy, self.node))
+            added.append((self.plan_node, vocab.hasAction, a))
+            if (a, vocab.assignedTo, None) not in insert:
+                added.append((a, vocab.assignedTo, veh))
+        return highs, lows
+
+    def _move_down(self, anchor_seq: int, by: int, added: list[Triple], removed: list[Triple]) -> None:
+        """Move the vehicle's high-level actions after ``anchor_seq`` down by ``by`` (withdrawn ones
+        too, so sequence numbers stay unique per vehicle and level, as the shapes require)."""
+        plan = self.plan
+        for a in list(plan.subjects(vocab.assignedTo, self.veh)):
+            if (a, RDF.type, vocab.HighLevelAction) not in plan:
+                continue
+            seq = _sequence(plan, URIRef(str(a)))
+            if seq > anchor_seq:
+                removed.append((a, vocab.sequence, RdfLiteral(seq)))
+                added.append((a, vocab.sequence, RdfLiteral(seq + by)))
 
 
 def _removed(plan: Graph, removed: Sequence[Triple]) -> Graph:
@@ -470,9 +498,19 @@ def _insertion(
     highs, lows = ordered(vocab.HighLevelAction), ordered(vocab.LowLevelAction)
     if not highs:
         raise MissionError("the actions to insert hold no mtrr:HighLevelAction")
+    _check_insertion(g, triples, highs, lows, set(names.values()), vehicle)
+    return triples, highs, lows
+
+
+def _check_insertion(
+    g: Graph, triples: list[Triple], highs: list[Node], lows: list[Node], blanks: set[URIRef], vehicle: str
+) -> None:
+    """MissionError unless the inserted triples describe only the new actions (and their own blank
+    nodes, ``blanks``), write no provenance, assign nothing to another vehicle, and every low-level
+    action is a step of an inserted high-level one."""
     # An insert adds actions: it may describe only them and their own (blank) nodes, never change
     # what the plan holds already, nor write the provenance the manager writes.
-    own = set(highs) | set(lows) | set(names.values())
+    own = set(highs) | set(lows) | blanks
     for s_, p_, _o in triples:
         if s_ not in own:
             raise MissionError(
@@ -491,7 +529,6 @@ def _insertion(
             raise MissionError(
                 f"inserted low-level action {low} is not a step of an inserted high-level action"
             )
-    return triples, highs, lows
 
 
 def sequence_key(term: Node | None) -> int:
