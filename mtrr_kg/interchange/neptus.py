@@ -266,6 +266,21 @@ def _maneuver_leg(
         # IMC: a duration of 0 holds until the next command.
         step = Step("HOVER", at, speed, depth, altitude, duration or None)
         return Leg("HOVER", (step,), origin, key, needs=needs)
+    return _rows_leg(man, where, opts, point, speed, origin, key, needs)
+
+
+def _rows_leg(
+    man: ET.Element,
+    where: str,
+    opts: _Options,
+    point: tuple[Position, float | None, float | None],
+    speed: float | None,
+    origin: str,
+    key: str,
+    needs: frozenset[str],
+) -> Leg | None:
+    """A RowsManeuver as a SURVEY leg (None, with a finding, for what it cannot express)."""
+    at, depth, altitude = point
     width = _float(_text(man, "width"), where, "width")
     length = _float(_text(man, "length"), where, "length")
     hstep = _float(_text(man, "hstep"), where, "hstep")
@@ -306,29 +321,13 @@ def _sequence(plan: ET.Element, plan_id: str) -> tuple[list[ET.Element], list[st
     graph = plan.find("graph")
     if graph is None:
         raise InputError(f"plan {plan_id}: no maneuver graph")
-    nodes: dict[str, ET.Element] = {}
-    for node in graph.findall("node"):
-        node_id = _text(node, "id")
-        if not node_id:
-            raise InputError(f"plan {plan_id}: a node without an id")
-        if node_id in nodes:
-            raise InputError(f"plan {plan_id}: node id {node_id!r} is used twice")
-        nodes[node_id] = node
-    if not nodes:
-        raise InputError(f"plan {plan_id}: the plan has no maneuver")
+    nodes = _nodes(graph, plan_id)
     starts = [i for i, n in nodes.items() if (n.get("start") or "").lower() == "true"]
     if len(starts) != 1:
         raise InputError(
             f"plan {plan_id}: {len(starts)} start nodes ({', '.join(starts) or 'none'}), expected one"
         )
-    edges: dict[str, list[str]] = {}
-    for edge in graph.findall("edge"):
-        source, target = _text(edge, "source"), _text(edge, "target")
-        if source not in nodes or target not in nodes:
-            raise InputError(
-                f"plan {plan_id}: transition {_text(edge, 'id')} joins unknown nodes {source} → {target}"
-            )
-        edges.setdefault(source, []).append(target)
+    edges = _edges(graph, plan_id, nodes)
     order, seen, current = [], set(), starts[0]
     while True:
         if current in seen:
@@ -343,6 +342,34 @@ def _sequence(plan: ET.Element, plan_id: str) -> tuple[list[ET.Element], list[st
             break
         current = out[0]
     return order, [i for i in nodes if i not in seen]
+
+
+def _nodes(graph: ET.Element, plan_id: str) -> dict[str, ET.Element]:
+    """The maneuver graph's nodes by id (each with an id of its own; at least one)."""
+    nodes: dict[str, ET.Element] = {}
+    for node in graph.findall("node"):
+        node_id = _text(node, "id")
+        if not node_id:
+            raise InputError(f"plan {plan_id}: a node without an id")
+        if node_id in nodes:
+            raise InputError(f"plan {plan_id}: node id {node_id!r} is used twice")
+        nodes[node_id] = node
+    if not nodes:
+        raise InputError(f"plan {plan_id}: the plan has no maneuver")
+    return nodes
+
+
+def _edges(graph: ET.Element, plan_id: str, nodes: dict[str, ET.Element]) -> dict[str, list[str]]:
+    """The transitions, source id → target ids in file order (between known nodes only)."""
+    edges: dict[str, list[str]] = {}
+    for edge in graph.findall("edge"):
+        source, target = _text(edge, "source"), _text(edge, "target")
+        if source not in nodes or target not in nodes:
+            raise InputError(
+                f"plan {plan_id}: transition {_text(edge, 'id')} joins unknown nodes {source} → {target}"
+            )
+        edges.setdefault(source, []).append(target)
+    return edges
 
 
 def read_neptus(

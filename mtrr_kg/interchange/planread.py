@@ -108,52 +108,11 @@ def vehicle_plan(graph: Graph, codename: str) -> VehiclePlan:
     for a in mine:
         if a.level == "low":
             by_parent.setdefault(a.parent, []).append(a)
-    legs: list[Leg] = []
-    for high in highs:
-        node = URIRef(high.iri)
-        if high.task_type not in LEG_TASKS:
-            raise InputError(
-                f"action {high.iri}: task type {high.task_type} has no equivalent in QGroundControl or "
-                f"Neptus plans (exported: {', '.join(LEG_TASKS)})"
-            )
-        children = sorted(by_parent.pop(high.iri, []), key=lambda a: a.sequence)
-        steps: list[Step] = []
-        for child in children:
-            if child.task_type not in STEP_TASKS:
-                raise InputError(
-                    f"action {child.iri}: task type {child.task_type} has no equivalent in QGroundControl "
-                    f"or Neptus plans (exported: {', '.join(STEP_TASKS)})"
-                )
-            steps.append(_step(graph, child, child.task_type))
-        if not steps:
-            if high.task_type == "SURVEY":
-                raise InputError(f"action {high.iri}: a SURVEY without low-level rows cannot be exported")
-            steps.append(_step(graph, high, "GOTO_WAYPOINT" if high.task_type == "TRANSIT" else "HOVER"))
-        geom = _geometry(high.target_wkt, f"action {high.iri}")
-        legs.append(
-            Leg(
-                task=high.task_type,
-                steps=tuple(steps),
-                origin=f"action {high.iri}",
-                key=local_name(high.iri),
-                area=_ring(geom) if isinstance(geom, Polygon) else None,
-                needs=frozenset(local_name(str(c)) for c in graph.objects(node, V.needsCapability)),
-            )
-        )
-    # Low-level actions whose parent is not one of this vehicle's high-level actions: a leg each.
-    for parent, orphans in sorted(by_parent.items(), key=lambda kv: str(kv[0])):
-        for orphan in sorted(orphans, key=lambda a: a.sequence):
-            if orphan.task_type not in STEP_TASKS:
-                raise InputError(f"action {orphan.iri}: task type {orphan.task_type} cannot be exported")
-            step = _step(graph, orphan, orphan.task_type)
-            legs.append(
-                Leg(
-                    task="HOVER" if step.task == "HOVER" else "TRANSIT",
-                    steps=(step,),
-                    origin=f"action {orphan.iri} (parent {parent})",
-                    key=local_name(orphan.iri),
-                )
-            )
+    legs = [
+        _high_leg(graph, high, sorted(by_parent.pop(high.iri, []), key=lambda a: a.sequence))
+        for high in highs
+    ]
+    legs += _orphan_legs(graph, by_parent)
     ref = _geometry(mission.reference_wkt, f"mission {mission.mission_id} reference point")
     area = _geometry(mission.area_wkt, f"mission {mission.mission_id} operating area")
     kind = None
@@ -170,6 +129,56 @@ def vehicle_plan(graph: Graph, codename: str) -> VehiclePlan:
         reference=Position(lat=ref.y, lon=ref.x) if isinstance(ref, Point) else None,
         area=_ring(area) if isinstance(area, Polygon) else None,
     )
+
+
+def _high_leg(graph: Graph, high: Action, children: list[Action]) -> Leg:
+    """The leg of high-level action ``high``: its low-level ``children`` as steps, or itself as one
+    step (a SURVEY needs its rows)."""
+    if high.task_type not in LEG_TASKS:
+        raise InputError(
+            f"action {high.iri}: task type {high.task_type} has no equivalent in QGroundControl or "
+            f"Neptus plans (exported: {', '.join(LEG_TASKS)})"
+        )
+    steps: list[Step] = []
+    for child in children:
+        if child.task_type not in STEP_TASKS:
+            raise InputError(
+                f"action {child.iri}: task type {child.task_type} has no equivalent in QGroundControl "
+                f"or Neptus plans (exported: {', '.join(STEP_TASKS)})"
+            )
+        steps.append(_step(graph, child, child.task_type))
+    if not steps:
+        if high.task_type == "SURVEY":
+            raise InputError(f"action {high.iri}: a SURVEY without low-level rows cannot be exported")
+        steps.append(_step(graph, high, "GOTO_WAYPOINT" if high.task_type == "TRANSIT" else "HOVER"))
+    geom = _geometry(high.target_wkt, f"action {high.iri}")
+    return Leg(
+        task=high.task_type,
+        steps=tuple(steps),
+        origin=f"action {high.iri}",
+        key=local_name(high.iri),
+        area=_ring(geom) if isinstance(geom, Polygon) else None,
+        needs=frozenset(local_name(str(c)) for c in graph.objects(URIRef(high.iri), V.needsCapability)),
+    )
+
+
+def _orphan_legs(graph: Graph, by_parent: dict[str | None, list[Action]]) -> list[Leg]:
+    """Low-level actions whose parent is not one of this vehicle's high-level actions: a leg each."""
+    legs: list[Leg] = []
+    for parent, orphans in sorted(by_parent.items(), key=lambda kv: str(kv[0])):
+        for orphan in sorted(orphans, key=lambda a: a.sequence):
+            if orphan.task_type not in STEP_TASKS:
+                raise InputError(f"action {orphan.iri}: task type {orphan.task_type} cannot be exported")
+            step = _step(graph, orphan, orphan.task_type)
+            legs.append(
+                Leg(
+                    task="HOVER" if step.task == "HOVER" else "TRANSIT",
+                    steps=(step,),
+                    origin=f"action {orphan.iri} (parent {parent})",
+                    key=local_name(orphan.iri),
+                )
+            )
+    return legs
 
 
 def stored_mission(store: GraphStore, mission_id: str) -> Graph:

@@ -225,37 +225,48 @@ class _Reader:
             self.change_speed(params, where)
             return None
         if command in (16, 17, 19):
-            if command == 16 and params[0] not in (None, 0):
-                self.findings.unsupported(where, f"a hold of {params[0]} s at a waypoint (use a loiter)")
-                return None
-            at = _position(params[4], params[5], where)
-            vertical = self.vertical(item.get("frame"), params[6], where)
-            if vertical is None:
-                return None
-            depth, altitude = vertical
-            if command == 16:
-                step = Step("GOTO_WAYPOINT", at, self.speed, depth, altitude)
-                return Leg("TRANSIT", (step,), where.split(" (")[0], key)
-            duration = None
-            if command == 19:
-                duration = _number(params[0], where, "loiter time (params[0])")
-                if duration < 0:
-                    raise InputError(f"{where}: loiter time {duration:g} s is negative")
-            step = Step("HOVER", at, self.speed, depth, altitude, duration)
-            return Leg("HOVER", (step,), where.split(" (")[0], key)
+            return self._waypoint(command, item, params, where, key)
         if command == 20:
             if self.home is None:
                 raise InputError(f"{where}: a return to launch needs the plannedHomePosition")
             at = _position(self.home[0], self.home[1], f"{self.label}: plannedHomePosition")
             step = Step("GOTO_WAYPOINT", at, self.speed, 0.0 if self.submarine else None)
             return Leg("TRANSIT", (step,), where.split(" (")[0], key)
+        self._unmapped(command, where)
+        return None
+
+    def _waypoint(
+        self, command: int, item: dict[str, Any], params: list[Any], where: str, key: str
+    ) -> Leg | None:
+        """NAV_WAYPOINT (a transit; a hold there is not imported), NAV_LOITER_UNLIM or NAV_LOITER_TIME
+        (a hover, the time in params[0])."""
+        if command == 16 and params[0] not in (None, 0):
+            self.findings.unsupported(where, f"a hold of {params[0]} s at a waypoint (use a loiter)")
+            return None
+        at = _position(params[4], params[5], where)
+        vertical = self.vertical(item.get("frame"), params[6], where)
+        if vertical is None:
+            return None
+        depth, altitude = vertical
+        if command == 16:
+            step = Step("GOTO_WAYPOINT", at, self.speed, depth, altitude)
+            return Leg("TRANSIT", (step,), where.split(" (")[0], key)
+        duration = None
+        if command == 19:
+            duration = _number(params[0], where, "loiter time (params[0])")
+            if duration < 0:
+                raise InputError(f"{where}: loiter time {duration:g} s is negative")
+        step = Step("HOVER", at, self.speed, depth, altitude, duration)
+        return Leg("HOVER", (step,), where.split(" (")[0], key)
+
+    def _unmapped(self, command: int, where: str) -> None:
+        """A finding for a command the importer does not map, saying why."""
         if command in _NO_MARINE_MEANING:
             self.findings.unsupported(where, _NO_MARINE_MEANING[command])
         elif command in _CAMERA:
             self.findings.unsupported(where, "a camera command outside a survey has no marine meaning")
         else:
             self.findings.unsupported(where, "not a command this importer maps (docs/interchange.md)")
-        return None
 
     def survey(self, item: dict[str, Any], where: str) -> Leg | None:
         kind = item.get("complexItemType")
@@ -274,6 +285,30 @@ class _Reader:
                 "QGroundControl generates for it): the file is incomplete; save it again in QGroundControl"
             )
         angle = _number(item.get("angle", 0), where, "angle")
+        read = self._survey_points(items, where)
+        if read is None:
+            return None
+        points, camera = read
+        if not points:
+            raise InputError(f"{where}: the survey's items hold no waypoint")
+        if camera:
+            self.findings.note(
+                f"{where}: the survey's camera commands are dropped (the sonar records the rows)"
+            )
+        steps = [Step("GOTO_WAYPOINT", points[0][0], *points[0][1:])]
+        for (prev, *_), (at, speed, depth, altitude) in itertools.pairwise(points):
+            steps.append(
+                Step("FOLLOW_ROW" if _along(prev, at, angle) else "GOTO_WAYPOINT", at, speed, depth, altitude)
+            )
+        return Leg(
+            "SURVEY", tuple(steps), where.split(" (")[0], where.split(" (")[0].replace(" ", ""), area=ring
+        )
+
+    def _survey_points(
+        self, items: list[Any], where: str
+    ) -> tuple[list[tuple[Position, float | None, float | None, float | None]], bool] | None:
+        """The survey's waypoints (position, speed, depth, altitude) and whether it held camera
+        commands; None when an item cannot be imported (a finding says why)."""
         points: list[tuple[Position, float | None, float | None, float | None]] = []
         camera = False
         for n, sub in enumerate(items, start=1):
@@ -299,20 +334,7 @@ class _Reader:
             else:
                 self.findings.unsupported(sub_where, f"{MAV_CMD.get(command, str(command))} inside a survey")
                 return None
-        if not points:
-            raise InputError(f"{where}: the survey's items hold no waypoint")
-        if camera:
-            self.findings.note(
-                f"{where}: the survey's camera commands are dropped (the sonar records the rows)"
-            )
-        steps = [Step("GOTO_WAYPOINT", points[0][0], *points[0][1:])]
-        for (prev, *_), (at, speed, depth, altitude) in itertools.pairwise(points):
-            steps.append(
-                Step("FOLLOW_ROW" if _along(prev, at, angle) else "GOTO_WAYPOINT", at, speed, depth, altitude)
-            )
-        return Leg(
-            "SURVEY", tuple(steps), where.split(" (")[0], where.split(" (")[0].replace(" ", ""), area=ring
-        )
+        return points, camera
 
 
 def _along(a: Position, b: Position, angle: float) -> bool:
