@@ -114,26 +114,42 @@ def read_rdf(
         RdfSyntaxError: the input does not parse; the message names the source, the line and
             the parser's own message.
     """
+    data, label, fmt = _source(source, format, name, max_bytes)
+    text = _text(data, label, max_bytes)
+    _check_input(text, label, fmt, max_list_items=max_list_items, allow_remote_context=allow_remote_context)
+    return _parse(text, label, fmt, max_triples)
+
+
+def _source(
+    source: Path | str, format: str | None, name: str | None, max_bytes: int | None
+) -> tuple[bytes, str, str]:
+    """(bytes, label for messages, rdflib format) of text given with its ``name``, or of a file."""
     if isinstance(source, str) and name is not None:
-        data = source.encode("utf-8")
-        label = name
-        fmt = format or "turtle"
-    else:
-        path = Path(source)
-        label = str(path)
-        fmt = format or _FORMATS.get(path.suffix.lower(), "turtle")
-        data = _read_file(path, max_bytes)
+        return source.encode("utf-8"), name, format or "turtle"
+    path = Path(source)
+    return _read_file(path, max_bytes), str(path), format or _FORMATS.get(path.suffix.lower(), "turtle")
+
+
+def _text(data: bytes, label: str, max_bytes: int | None) -> str:
+    """The input as text: within ``max_bytes``, not blank, valid UTF-8."""
     if max_bytes is not None and len(data) > max_bytes:
         raise _too_large(label, len(data), max_bytes)
     if not data.strip():
         raise InputError(f"{label}: the input is empty (expected RDF, e.g. Turtle)")
     try:
-        text = data.decode("utf-8")
+        return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise RdfSyntaxError(
             f"{label}: not RDF text: invalid UTF-8 at byte {exc.start}",
             hint="is this a binary file?",
         ) from None
+
+
+def _check_input(
+    text: str, label: str, fmt: str, *, max_list_items: int | None, allow_remote_context: bool
+) -> None:
+    """Refuse, before parsing, an unknown format and what would make the parser reach the network
+    or work out of proportion (remote contexts, entity declarations, overlong Turtle lists)."""
     try:
         plugin.get(fmt, Parser)
     except plugin.PluginException:
@@ -154,6 +170,10 @@ def read_rdf(
             "max_list_items",
             hint="a plan needs no long lists; raise --max-list-items (MTRR_MAX_LIST_ITEMS) if intended",
         )
+
+
+def _parse(text: str, label: str, fmt: str, max_triples: int | None) -> Graph:
+    """The parsed graph, at most ``max_triples`` and at least one triple."""
     store = CappedMemory(max_triples)
     graph = Graph(store=store)
     try:
