@@ -191,6 +191,20 @@ def _timeline(
     codenames: dict[str, str],
     dispatches: list[DispatchRecord],
 ) -> None:
+    """The picture's timeline from the history: task spans, plan changes, pauses, start and end."""
+    _task_spans(history, mission_id, picture, codenames, dispatches)
+    _plan_changes(history, mission_id, picture, codenames)
+    _pauses(history, mission_id, picture)
+
+
+def _task_spans(
+    history: History,
+    mission_id: str,
+    picture: MissionPicture,
+    codenames: dict[str, str],
+    dispatches: list[DispatchRecord],
+) -> None:
+    """The tasks' spans per vehicle: one per state held, DISPATCHED and RUNNING until the next."""
     owner = {d.task.task: codenames.get(d.vehicle_iri, d.vehicle_iri) for d in dispatches}
     label = {d.task.task: f"{d.task.seq} {d.task.type}" for d in dispatches}
     opened: dict[str, tuple[str, datetime]] = {}
@@ -214,6 +228,12 @@ def _timeline(
     for action, (state, start) in opened.items():
         picture.spans.append(Span(owner[action], action, label[action], state, start, None))
     picture.spans.sort(key=lambda s: (s.vehicle, s.start))
+
+
+def _plan_changes(
+    history: History, mission_id: str, picture: MissionPicture, codenames: dict[str, str]
+) -> None:
+    """Each plan change, when and what (a reassignment's vehicles, an edit's kind and vehicle)."""
     for plan_change in history.plan_changes(mission_id):
         what = plan_change.kind
         detail = plan_change.detail
@@ -224,6 +244,10 @@ def _timeline(
         elif plan_change.kind == "edit":
             what = f"edit: {detail.get('edit', '')} {detail.get('vehicle', '')}".strip()
         picture.changes.append((plan_change.time, what))
+
+
+def _pauses(history: History, mission_id: str, picture: MissionPicture) -> None:
+    """The mission's pauses (an open one ends with None), its start and, once final, its end."""
     paused_at: datetime | None = None
     log = history.mission_state_log(mission_id)
     for entry in log:
