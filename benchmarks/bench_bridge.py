@@ -42,8 +42,8 @@ from mtrr_kg.bridge.runner import open_link
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.model import Task
 from mtrr_kg.sim.mavlink_vehicle import MavlinkFaults, MavlinkVehicle, MavlinkVehicleRunner
+from mtrr_kg.testing.mosquitto import running_mosquitto
 from mtrr_kg.transport.mqtt import MqttTransport
-from tests.mosquitto import running_mosquitto  # run from the repository root
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = Path(__file__).resolve().parent / "results"

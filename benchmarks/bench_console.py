@@ -125,7 +125,8 @@ def _stored(db: Path) -> int:
 
 
 def latency(broker: Any, serve: Any, n: int, seconds: float) -> dict[str, float]:
-    from tests.browser import chrome, marker_positions, wait_for
+    from mtrr_kg.testing.browser import chrome, marker_positions
+    from mtrr_kg.testing.waiting import wait_for
 
     ctx = multiprocessing.get_context("spawn")
     stream: list[float] = []  # the same path up to the push stream, read here (no browser)
@@ -248,9 +249,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.quick:
         args.seconds, args.flood, args.rounds = 5.0, 2000, 1
     sys.path.insert(0, str(REPO))
-    from tests.browser import ServeProcess
-    from tests.conftest import free_port
-    from tests.mosquitto import running_mosquitto
+    from mtrr_kg.testing.browser import ServeProcess
+    from mtrr_kg.testing.mosquitto import running_mosquitto
+    from mtrr_kg.testing.network import free_port
 
     out: dict[str, Any] = {"latency": [], "intake": {}, "cpu": feed_cost(2000 if args.quick else 20000)}
     print(

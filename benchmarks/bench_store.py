@@ -163,7 +163,7 @@ def seed_architecture(server_http: str, folder: Path, vectors: list[StateVector]
 
 @contextmanager
 def oxigraph_server(folder: Path) -> Iterator[Any]:
-    from tests.servers import find_oxigraph, start_oxigraph
+    from mtrr_kg.testing.servers import find_oxigraph, start_oxigraph
 
     binary = find_oxigraph()
     if binary is None:

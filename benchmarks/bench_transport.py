@@ -30,8 +30,8 @@ from mtrr_kg import protocol
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.model import TaskStatus, TaskStatusReport, Vehicle
 from mtrr_kg.sim import SimFleet
+from mtrr_kg.testing.mosquitto import running_mosquitto
 from mtrr_kg.transport.mqtt import MqttTransport
-from tests.mosquitto import running_mosquitto  # run from the repository root: python -m benchmarks...
 
 
 def _percentile(values: list[float], q: float) -> float:

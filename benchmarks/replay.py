@@ -294,7 +294,7 @@ def seed_replay(server_http: str, folder: Path, payloads: list[tuple[int, str, d
 # ---------------------------------------------------------------------------- main
 @contextmanager
 def oxigraph_server(folder: Path) -> Iterator[Any]:
-    from tests.servers import find_oxigraph, start_oxigraph
+    from mtrr_kg.testing.servers import find_oxigraph, start_oxigraph
 
     binary = find_oxigraph()
     if binary is None:

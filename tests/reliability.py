@@ -18,7 +18,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 from mtrr_kg import vocab
@@ -52,15 +52,6 @@ def plan_text(mission_id: str, source: Path = FIG4) -> str:
     """The example plan with its mission id replaced (a fresh mission per test)."""
     text = source.read_text()
     return text.replace('mtrr:missionId "fig4"', f'mtrr:missionId "{mission_id}"')
-
-
-def wait_until(condition: Callable[[], bool], timeout: float, what: str, step: float = 0.05) -> None:
-    """Poll ``condition`` until it holds; AssertionError naming ``what`` after ``timeout`` seconds."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(step)
 
 
 class ServeProcess:

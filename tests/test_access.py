@@ -20,6 +20,7 @@ from mtrr_kg.model import Notification
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock, wait_until
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.transport.mqtt import MqttTransport
 from tests.conftest import EXAMPLES, unavailable
@@ -31,8 +32,7 @@ from tests.mosquitto import (
     password_file,
     running_mosquitto,
 )
-from tests.reliability import ServeProcess, SimThread, history_ids, wait_until
-from tests.scripted import FakeClock
+from tests.reliability import ServeProcess, SimThread, history_ids
 
 USER, SECRET = "mtrr", "s3cret-pass"
 

@@ -22,10 +22,11 @@ from mtrr_kg.errors import MessageError
 from mtrr_kg.operator import OperatorClient
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.station import Station
+from mtrr_kg.testing import wait_until
 from mtrr_kg.transport.mqtt import MqttTransport
 from tests.conftest import REPO, unavailable
 from tests.mosquitto import Broker, mosquitto_binary, password_file, running_mosquitto
-from tests.reliability import FLEET, plan_text, wait_until
+from tests.reliability import FLEET, plan_text
 
 USERS = {
     "mtrr-manager": "manager-pass",

@@ -21,9 +21,9 @@ from mtrr_kg.sim.fleet import Faults
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import EXAMPLES
-from tests.scripted import ScriptedFleet
 
 FLEET = EXAMPLES / "fleet.ttl"
 FIG4 = EXAMPLES / "plan-fig4.ttl"

@@ -18,11 +18,11 @@ from mtrr_kg.model import MissionState, Notification
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.validation import validate_fleet, validate_plan
 from tests.conftest import EXAMPLES
 from tests.reliability import FLEET, plan_text
-from tests.scripted import FakeClock
 
 FIG4_SPEED = 'mtrr:speed "1.5"^^xsd:decimal'
 

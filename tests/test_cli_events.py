@@ -14,9 +14,9 @@ from mtrr_kg.cli import main
 from mtrr_kg.manager import MissionManager
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock, ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import DATA, EXAMPLES
-from tests.scripted import FakeClock, ScriptedFleet
 
 
 def mtrr(*args: str) -> tuple[int, str, str]:

@@ -15,10 +15,10 @@ from click.testing import CliRunner
 
 from mtrr_kg.cli import main
 from mtrr_kg.station import Station
+from mtrr_kg.testing import ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.web.server import URL_FILE, WebContext, WebServer, WebSettings, create_app
 from tests.conftest import EXAMPLES
-from tests.scripted import ScriptedFleet
 
 
 @dataclass

@@ -23,9 +23,10 @@ from mtrr_kg.operator import CommandChannel, OperatorClient
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import Reply
 from mtrr_kg.station import Station
+from mtrr_kg.testing import wait_until
 from mtrr_kg.transport.mqtt import MqttTransport
 from tests.mosquitto import Broker, mosquitto
-from tests.reliability import FLEET, plan_text, wait_until
+from tests.reliability import FLEET, plan_text
 
 __all__ = ["mosquitto"]
 

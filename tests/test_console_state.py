@@ -13,11 +13,11 @@ from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import MissionState, Notification, StateVector
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock, ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.web.console.feed import ConsoleFeed, geometry, mission_view
 from mtrr_kg.web.console.state import ConsoleState, severity
 from tests.conftest import EXAMPLES
-from tests.scripted import FakeClock, ScriptedFleet
 
 T0 = datetime(2026, 12, 15, 12, 0, tzinfo=UTC)
 

@@ -21,12 +21,12 @@ from mtrr_kg.cli import main
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.queries import run_select
 from mtrr_kg.station import Station
+from mtrr_kg.testing import ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.web.access import OperatorTokens
 from mtrr_kg.web.console.sessions import Refused, Sessions
 from mtrr_kg.web.server import WebContext, WebServer, WebSettings, create_app
 from tests.conftest import DATA, EXAMPLES
-from tests.scripted import ScriptedFleet
 
 ALICE = "alice-token-0123456789"
 BOB = "bob-token-9876543210ab"

@@ -24,10 +24,10 @@ from mtrr_kg.model import Notification
 from mtrr_kg.queries import run_select
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import EXAMPLES
 from tests.reliability import FLEET, figure, plan_text, size
-from tests.scripted import FakeClock
 
 REPORTS = size(150, 8_000)
 VALIDATE_RUNS: list[int] = []

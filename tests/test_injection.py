@@ -19,9 +19,9 @@ from mtrr_kg.queries import load_query, run_query, run_select
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock
 from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET, LONG, figure, plan_text, store_digest
-from tests.scripted import FakeClock
 
 HOSTILE = [
     "'",

@@ -20,9 +20,9 @@ from mtrr_kg.protocol import OperatorCommand
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.store.history import schema as hs
+from mtrr_kg.testing import FakeClock
 from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET, plan_text
-from tests.scripted import FakeClock
 
 T0 = datetime(2026, 12, 12, 10, 0, tzinfo=UTC)
 

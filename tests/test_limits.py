@@ -19,9 +19,9 @@ from mtrr_kg.model import Notification
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock
 from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET, plan_text, store_digest
-from tests.scripted import FakeClock
 
 
 class Rig:

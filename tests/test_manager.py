@@ -16,9 +16,9 @@ from mtrr_kg.model import MissionState, Notification, TaskState
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock, ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import DATA, EXAMPLES
-from tests.scripted import FakeClock, ScriptedFleet
 
 FLEET = EXAMPLES / "fleet.ttl"
 FIG4 = EXAMPLES / "plan-fig4.ttl"

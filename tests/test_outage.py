@@ -12,9 +12,10 @@ import httpx
 import pytest
 
 from mtrr_kg.store.graph import open_graph_store
+from mtrr_kg.testing import wait_until
 from tests.conftest import free_port, unavailable
 from tests.mosquitto import Broker, mosquitto
-from tests.reliability import ServeProcess, SimThread, figure, history_ids, size, sv_counts, wait_until
+from tests.reliability import ServeProcess, SimThread, figure, history_ids, size, sv_counts
 from tests.servers import find_oxigraph
 from tests.test_crash import start_mission
 

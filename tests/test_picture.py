@@ -24,9 +24,9 @@ from mtrr_kg.picture import charts, draw
 from mtrr_kg.picture.mission import MissionPicture, gather
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock, ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import EXAMPLES
-from tests.scripted import FakeClock, ScriptedFleet
 
 HOSTILE = "</script><script>alert('x')</script>"
 

@@ -14,9 +14,9 @@ from mtrr_kg.manager import MissionManager
 from mtrr_kg.reasoning import available_reasoner, vehicle_classes, vehicle_module
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock, ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import EXAMPLES
-from tests.scripted import FakeClock, ScriptedFleet
 
 F = Namespace("https://example.org/trondheim/fleet/")
 REASONERS = ["owlrl", *(["reasonable"] if available_reasoner() == "reasonable" else [])]

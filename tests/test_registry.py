@@ -22,9 +22,9 @@ from mtrr_kg.registry import Availability, AvailabilityPolicy, AvailabilityTrack
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import DATA, EXAMPLES
-from tests.scripted import ScriptedFleet
 
 FLEET = EXAMPLES / "fleet.ttl"
 RELAY = EXAMPLES / "plan-relay.ttl"  # NTNU and MAROB

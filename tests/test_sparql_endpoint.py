@@ -19,11 +19,11 @@ from rdflib import Graph, URIRef
 
 from mtrr_kg import vocab
 from mtrr_kg.station import Station
+from mtrr_kg.testing import ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.web.access import OperatorTokens
 from mtrr_kg.web.server import WebContext, WebServer, WebSettings, create_app
 from tests.conftest import EXAMPLES
-from tests.scripted import ScriptedFleet
 
 D1 = "http://example.org/protocol/data1"
 D2 = "http://example.org/protocol/data2"

@@ -14,9 +14,9 @@ from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import Notification, TaskState, TaskStatus, TaskStatusReport
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock
 from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET, plan_text
-from tests.scripted import FakeClock
 
 T0 = datetime(2026, 12, 12, 10, tzinfo=UTC)
 
