@@ -20,7 +20,7 @@ from mtrr_kg.model import Notification
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock, wait_until
+from mtrr_kg.testing import FakeClock, state_vector, wait_until
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.transport.mqtt import MqttTransport
 from tests.conftest import EXAMPLES, unavailable
@@ -38,17 +38,7 @@ USER, SECRET = "mtrr", "s3cret-pass"
 
 
 def spoofed(claimed: str, msg_id: str = "spoof-1") -> dict[str, object]:
-    return {
-        "vehicle": claimed,
-        "time": "2026-12-12T10:00:00Z",
-        "lat": 63.44,
-        "lon": 10.35,
-        "depth": 5.0,
-        "altitude": 20.0,
-        "speed": 1.5,
-        "heading": 90.0,
-        "msg_id": msg_id,
-    }
+    return state_vector(claimed, time="2026-12-12T10:00:00Z", msg_id=msg_id)
 
 
 def test_a_report_claiming_another_vehicle_is_refused(tmp_path: Path) -> None:

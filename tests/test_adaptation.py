@@ -3,26 +3,27 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from contextlib import ExitStack
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import Any
 
 import pytest
 from rdflib import Graph, Literal, URIRef
 
 from mtrr_kg import vocab
+from mtrr_kg.clock import Clock
 from mtrr_kg.demo import run_demo
 from mtrr_kg.errors import MissionError
 from mtrr_kg.manager import Adaptation, MissionManager
-from mtrr_kg.model import MissionState, Notification, TaskState
+from mtrr_kg.model import MissionState, TaskState
 from mtrr_kg.queries import run_select
 from mtrr_kg.sim.fleet import Faults
-from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import ScriptedFleet
-from mtrr_kg.transport import InProcessBus
+from mtrr_kg.testing import FakeClock, ManagerRig
 from tests.conftest import EXAMPLES
 
 FLEET = EXAMPLES / "fleet.ttl"
@@ -32,73 +33,31 @@ M4 = "https://example.org/trondheim/mission/fig4/"
 MTRR = vocab.MTRR_NS
 
 
-class SlowClock:
+class SlowClock(FakeClock):
     """Advances 10 ms per reading: strictly increasing, and vehicles stay fresh (60 s window)."""
 
     def __init__(self) -> None:
-        self.now = datetime(2026, 12, 12, 10, 0, tzinfo=UTC)
-
-    def __call__(self) -> datetime:
-        self.now += timedelta(milliseconds=10)
-        return self.now
+        super().__init__(step=timedelta(milliseconds=10))
 
 
-@dataclass
-class Rig:
-    graph: GraphStore
-    history: History
-    bus: InProcessBus
-    manager: MissionManager
-    fleet: ScriptedFleet
-    notes: list[Notification]
-
-    def kinds(self) -> list[str]:
-        return [n.kind for n in self.notes]
-
-    def of(self, kind: str) -> list[Notification]:
-        return [n for n in self.notes if n.kind == kind]
-
-    def finish(self, codename: str, limit: int = 20) -> None:
-        """``codename`` completes whatever it is sent until its plan is over."""
-        rt = next(iter(self.manager.missions.values()))
-        vv = rt.by_codename(codename)
-        assert vv is not None
-        for _ in range(limit):
-            if vv.finished or not vv.dispatched:
-                return
-            self.fleet.report(codename, "COMPLETED")
-        raise AssertionError(f"{codename} did not finish")
-
-    def restart(self, adaptation: Adaptation) -> MissionManager:
-        self.manager.detach()
-        m = MissionManager(self.graph, self.history, self.bus, clock=SlowClock(), adaptation=adaptation)
-        m.observe(self.notes.append)
-        m.attach()
-        self.manager = m
-        return m
+class Rig(ManagerRig):
+    def restart(
+        self, adaptation: Adaptation | None = None, *, clock: Clock | None = None, **options: Any
+    ) -> MissionManager:
+        """A new manager with ``adaptation``, on its own SlowClock (see ManagerRig.restart)."""
+        return super().restart(clock=clock or SlowClock(), adaptation=adaptation, **options)
 
 
 @pytest.fixture
 def make_rig(tmp_path: Path) -> Iterator[Callable[[Adaptation], Rig]]:
-    made: list[Rig] = []
+    with ExitStack() as stack:
+        made = itertools.count()
 
-    def make(adaptation: Adaptation) -> Rig:
-        graph = open_graph_store("memory:")
-        history = History(f"sqlite:///{tmp_path / f'history-{len(made)}.sqlite'}")
-        bus = InProcessBus()
-        fleet = ScriptedFleet(bus)
-        manager = MissionManager(graph, history, bus, clock=SlowClock(), adaptation=adaptation)
-        notes: list[Notification] = []
-        manager.observe(notes.append)
-        manager.attach()
-        rig = Rig(graph, history, bus, manager, fleet, notes)
-        made.append(rig)
-        return rig
+        def make(adaptation: Adaptation) -> Rig:
+            folder = tmp_path / f"rig-{next(made)}"
+            return stack.enter_context(Rig.open(folder, clock=SlowClock(), adaptation=adaptation))
 
-    yield make
-    for rig in made:
-        rig.history.close()
-        rig.graph.close()
+        yield make
 
 
 def fig4_with(*triples: tuple[str, str, str]) -> Graph:

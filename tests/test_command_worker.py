@@ -23,7 +23,7 @@ from mtrr_kg.operator import CommandChannel, OperatorClient
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import Reply
 from mtrr_kg.station import Station
-from mtrr_kg.testing import wait_until
+from mtrr_kg.testing import state_vector, wait_until
 from mtrr_kg.transport.mqtt import MqttTransport
 from tests.mosquitto import Broker, mosquitto
 from tests.reliability import FLEET, plan_text
@@ -33,17 +33,7 @@ __all__ = ["mosquitto"]
 
 def vector(codename: str, n: int) -> bytes:
     return json.dumps(
-        {
-            "vehicle": codename,
-            "time": f"2026-12-12T10:00:{n:02d}Z",
-            "lat": 63.44,
-            "lon": 10.35,
-            "depth": 5.0,
-            "altitude": 20.0,
-            "speed": 1.5,
-            "heading": 90.0,
-            "msg_id": f"{codename}-{n}",
-        }
+        state_vector(codename, time=f"2026-12-12T10:00:{n:02d}Z", msg_id=f"{codename}-{n}")
     ).encode()
 
 

@@ -24,7 +24,7 @@ from mtrr_kg.model import Notification
 from mtrr_kg.queries import run_select
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock
+from mtrr_kg.testing import FakeClock, state_vector
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import EXAMPLES
 from tests.reliability import FLEET, figure, plan_text, size
@@ -90,17 +90,7 @@ def running(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Running]:
 
 
 def valid_vector(msg_id: str) -> dict[str, Any]:
-    return {
-        "vehicle": "NTNU",
-        "time": "2026-12-12T10:00:00Z",
-        "lat": 63.44,
-        "lon": 10.35,
-        "depth": 5.0,
-        "altitude": 20.0,
-        "speed": 1.5,
-        "heading": 90.0,
-        "msg_id": msg_id,
-    }
+    return state_vector("NTNU", time="2026-12-12T10:00:00Z", msg_id=msg_id)
 
 
 BASES = {

@@ -25,6 +25,7 @@ from mtrr_kg import protocol
 from mtrr_kg import vocab as V
 from mtrr_kg.model import MissionState
 from mtrr_kg.station import Station
+from mtrr_kg.testing import state_vector
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.validation import validate_plan
 from tests.reliability import figure, size
@@ -149,17 +150,7 @@ def started_plans(draw: st.DrawFn) -> tuple[str, str, str, str]:
 
 
 def vector(codename: str, n: int) -> dict[str, object]:
-    return {
-        "vehicle": codename,
-        "time": f"2026-12-12T10:00:{n:02d}Z",
-        "lat": 63.44,
-        "lon": 10.35,
-        "depth": 5.0,
-        "altitude": 20.0,
-        "speed": 1.5,
-        "heading": 90.0,
-        "msg_id": f"fuzz-{n}",
-    }
+    return state_vector(codename, time=f"2026-12-12T10:00:{n:02d}Z", msg_id=f"fuzz-{n}")
 
 
 def stores_a_vector(station: Station, bus: InProcessBus, codename: str, n: int) -> bool:

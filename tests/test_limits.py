@@ -19,7 +19,7 @@ from mtrr_kg.model import Notification
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock
+from mtrr_kg.testing import FakeClock, state_vector
 from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET, plan_text, store_digest
 
@@ -65,18 +65,7 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
 
 def vector(codename: str, n: int, **extra: object) -> bytes:
     return json.dumps(
-        {
-            "vehicle": codename,
-            "time": "2026-12-12T10:00:00Z",
-            "lat": 63.44,
-            "lon": 10.35,
-            "depth": 5.0,
-            "altitude": 20.0,
-            "speed": 1.5,
-            "heading": 90.0,
-            "msg_id": f"{codename}-{n}",
-            **extra,
-        }
+        state_vector(codename, time="2026-12-12T10:00:00Z", msg_id=f"{codename}-{n}", **extra)
     ).encode()
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -12,12 +11,8 @@ import pytest
 from mtrr_kg import protocol, vocab
 from mtrr_kg.errors import MissionError, UnknownMission
 from mtrr_kg.manager import MissionManager
-from mtrr_kg.model import MissionState, Notification, TaskState
-from mtrr_kg.store.base import GraphStore
-from mtrr_kg.store.graph import open_graph_store
-from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock, ScriptedFleet
-from mtrr_kg.transport import InProcessBus
+from mtrr_kg.model import MissionState, TaskState
+from mtrr_kg.testing import FakeClock, ManagerRig
 from tests.conftest import DATA, EXAMPLES
 
 FLEET = EXAMPLES / "fleet.ttl"
@@ -28,41 +23,16 @@ F = "https://example.org/trondheim/fleet/"
 M4 = "https://example.org/trondheim/mission/fig4/"
 
 
-@dataclass
-class Rig:
-    graph: GraphStore
-    history: History
-    bus: InProcessBus
-    manager: MissionManager
-    fleet: ScriptedFleet
-    notes: list[Notification]
-
-    def kinds(self) -> list[str]:
-        return [n.kind for n in self.notes]
-
+class Rig(ManagerRig):
     def new_manager(self) -> MissionManager:
         """A second manager on the same stores and bus: a restart."""
-        self.manager.detach()
-        m = MissionManager(self.graph, self.history, self.bus, clock=FakeClock())
-        m.observe(self.notes.append)
-        m.attach()
-        self.manager = m
-        return m
+        return self.restart(clock=FakeClock())
 
 
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[Rig]:
-    graph = open_graph_store("memory:")
-    history = History(f"sqlite:///{tmp_path / 'history.sqlite'}")
-    bus = InProcessBus()
-    fleet = ScriptedFleet(bus)
-    manager = MissionManager(graph, history, bus, clock=FakeClock())
-    notes: list[Notification] = []
-    manager.observe(notes.append)
-    manager.attach()
-    yield Rig(graph, history, bus, manager, fleet, notes)
-    history.close()
-    graph.close()
+    with Rig.open(tmp_path) as r:
+        yield r
 
 
 def run_to_end(rig: Rig, mission: str, limit: int = 200) -> None:

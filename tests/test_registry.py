@@ -22,7 +22,7 @@ from mtrr_kg.registry import Availability, AvailabilityPolicy, AvailabilityTrack
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import ScriptedFleet
+from mtrr_kg.testing import FakeClock, ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import DATA, EXAMPLES
 
@@ -33,18 +33,11 @@ F = "https://example.org/trondheim/fleet/"
 T0 = datetime(2026, 12, 12, 10, 0, tzinfo=UTC)
 
 
-class Clock:
+class Clock(FakeClock):
     """A clock that stands still until told to move."""
 
     def __init__(self) -> None:
-        self.now = T0
-
-    def __call__(self) -> datetime:
-        return self.now
-
-    def advance(self, seconds: float) -> datetime:
-        self.now += timedelta(seconds=seconds)
-        return self.now
+        super().__init__(T0, step=0)
 
 
 @dataclass

@@ -13,6 +13,7 @@ from mtrr_kg.model import StateVector
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.station import Station
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import state_vector
 from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET
 
@@ -23,19 +24,16 @@ REPORTED_BY = f"""SELECT ?report ?vehicle WHERE {{
 
 
 def _vector(n: int) -> bytes:
-    return json.dumps(
-        {
-            "vehicle": "NTNU",
-            "time": f"2026-12-12T10:00:{n:02d}Z",
-            "lat": 63.4,
-            "lon": 10.4,
-            "depth": 5.0,
-            "altitude": 0.0,
-            "speed": 1.0,
-            "heading": 90.0,
-            "msg_id": f"sv-{n}",
-        }
-    ).encode()
+    payload = state_vector(
+        "NTNU",
+        time=f"2026-12-12T10:00:{n:02d}Z",
+        msg_id=f"sv-{n}",
+        lat=63.4,
+        lon=10.4,
+        altitude=0.0,
+        speed=1.0,
+    )
+    return json.dumps(payload).encode()
 
 
 def _event() -> bytes:

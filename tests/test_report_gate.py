@@ -17,7 +17,7 @@ from mtrr_kg.model import Notification
 from mtrr_kg.plan import read_rdf
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock
+from mtrr_kg.testing import FakeClock, state_vector
 from mtrr_kg.transport import InProcessBus
 from tests.reliability import FLEET
 
@@ -85,18 +85,9 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
 
 
 def vector(codename: str, n: int) -> bytes:
+    time = f"2026-12-12T10:{n // 60 % 60:02d}:{n % 60:02d}Z"
     return json.dumps(
-        {
-            "vehicle": codename,
-            "time": f"2026-12-12T10:{n // 60 % 60:02d}:{n % 60:02d}Z",
-            "lat": 63.4,
-            "lon": 10.4,
-            "depth": 5.0,
-            "altitude": 0.0,
-            "speed": 1.0,
-            "heading": 90.0,
-            "msg_id": f"sv-{n}",
-        }
+        state_vector(codename, time=time, msg_id=f"sv-{n}", lat=63.4, lon=10.4, altitude=0.0, speed=1.0)
     ).encode()
 
 

@@ -16,6 +16,7 @@ import sqlalchemy as sa
 from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
 
 from mtrr_kg.store.history import History
+from mtrr_kg.testing import state_vector
 from tests.conftest import EXAMPLES, unavailable
 from tests.mosquitto import Broker, mosquitto  # noqa: F401  (fixture)
 from tests.test_serve import Serve
@@ -24,19 +25,16 @@ pytestmark = pytest.mark.real
 
 
 def _vector(codename: str, n: int) -> bytes:
-    return json.dumps(
-        {
-            "vehicle": codename,
-            "time": f"2026-12-12T10:00:{n:02d}Z",
-            "lat": 63.4,
-            "lon": 10.4,
-            "depth": 5.0,
-            "altitude": 0.0,
-            "speed": 1.0,
-            "heading": 90.0,
-            "msg_id": f"q1-{n}",
-        }
-    ).encode()
+    payload = state_vector(
+        codename,
+        time=f"2026-12-12T10:00:{n:02d}Z",
+        msg_id=f"q1-{n}",
+        lat=63.4,
+        lon=10.4,
+        altitude=0.0,
+        speed=1.0,
+    )
+    return json.dumps(payload).encode()
 
 
 def _publish_qos1(broker: Broker, topic: str, payloads: list[bytes]) -> None:

@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import Notification
@@ -69,15 +69,49 @@ class ManagerRig:
             self.fleet.report(codename, "COMPLETED")
         raise AssertionError(f"{codename} did not finish in {limit} reports")
 
-    def restart(self, **options: Any) -> MissionManager:
-        """A new manager on the same stores, bus and clock (a restart: it restores the missions it
-        finds); the old one is detached. ``options`` go to :class:`MissionManager`."""
+    def restart(self, *, clock: Callable[[], datetime] | None = None, **options: Any) -> MissionManager:
+        """A new manager on the same stores and bus (a restart: call its ``restore()`` to take the
+        missions it finds back); the old one is detached. It reads ``clock`` when given (which
+        becomes :attr:`clock`), else the same clock; ``options`` go to :class:`MissionManager`."""
         self.manager.detach()
+        if clock is not None:
+            self.clock = clock
         manager = MissionManager(self.graph, self.history, self.bus, clock=self.clock, **options)
         manager.observe(self.notes.append)
         manager.attach()
         self.manager = manager
         return manager
+
+    @classmethod
+    @contextmanager
+    def open(
+        cls,
+        folder: Path | None = None,
+        *,
+        clock: Callable[[], datetime] | None = None,
+        fleet: Path | str | None = None,
+        **options: Any,
+    ) -> Iterator[Self]:
+        """A rig (of this class: a test may add its own helpers) for the ``with`` block; see
+        :func:`manager_rig`."""
+        if folder is not None:
+            folder.mkdir(parents=True, exist_ok=True)
+        graph = open_graph_store("memory:")
+        history = History(f"sqlite:///{folder / 'history.sqlite'}" if folder is not None else "sqlite://")
+        bus = InProcessBus()
+        scripted = ScriptedFleet(bus)
+        the_clock = clock or FakeClock()
+        manager = MissionManager(graph, history, bus, clock=the_clock, **options)
+        notes: list[Notification] = []
+        manager.observe(notes.append)
+        if fleet is not None:
+            manager.load_fleet(read_rdf(fleet))
+        manager.attach()
+        try:
+            yield cls(graph, history, bus, manager, scripted, the_clock, notes)
+        finally:
+            history.close()
+            graph.close()
 
 
 @contextmanager
@@ -98,19 +132,5 @@ def manager_rig(
         options: more keyword arguments of :class:`MissionManager` (``inference=``,
             ``adaptation=``, ``availability=``, …).
     """
-    graph = open_graph_store("memory:")
-    history = History(f"sqlite:///{folder / 'history.sqlite'}" if folder is not None else "sqlite://")
-    bus = InProcessBus()
-    scripted = ScriptedFleet(bus)
-    the_clock = clock or FakeClock()
-    manager = MissionManager(graph, history, bus, clock=the_clock, **options)
-    notes: list[Notification] = []
-    manager.observe(notes.append)
-    if fleet is not None:
-        manager.load_fleet(read_rdf(fleet))
-    manager.attach()
-    try:
-        yield ManagerRig(graph, history, bus, manager, scripted, the_clock, notes)
-    finally:
-        history.close()
-        graph.close()
+    with ManagerRig.open(folder, clock=clock, fleet=fleet, **options) as rig:
+        yield rig
