@@ -13,7 +13,7 @@ from rdflib import Graph, URIRef
 from rdflib.term import Node
 
 from mtrr_kg import vocab as V
-from mtrr_kg.validation.report import Result, check_iri
+from mtrr_kg.validation.report import Result, code_check
 
 
 def _wkt_of(data: Graph, node: Node, prop: URIRef) -> tuple[Node, str] | None:
@@ -41,13 +41,7 @@ def geometry_checks(data: Graph) -> list[Result]:
     missions = list(data.subjects(V.RDF.type, V.Mission))
     if not missions:
         results.append(
-            Result(
-                focus=URIRef("urn:mtrr:plan"),
-                message="the plan holds no mtrr:Mission node",
-                shape=check_iri("PlanHasMission"),
-                constraint=check_iri("PlanHasMission"),
-                component=check_iri("PlanHasMission"),
-            )
+            code_check("PlanHasMission", URIRef("urn:mtrr:plan"), "the plan holds no mtrr:Mission node")
         )
     parsed: dict[Node, Any] = {}
     for geometry, wkt in data.subject_objects(V.GEO.asWKT):
@@ -56,12 +50,10 @@ def geometry_checks(data: Graph) -> list[Result]:
             parsed[geometry] = _parse_wkt(str(wkt))
         except (shapely.errors.GEOSException, ValueError, TypeError) as exc:
             results.append(
-                Result(
-                    focus=owner,
-                    message=f"the WKT {str(wkt)!r} does not parse: {str(exc).splitlines()[0]}",
-                    shape=check_iri("WktParses"),
-                    constraint=check_iri("WktParses"),
-                    component=check_iri("WktParses"),
+                code_check(
+                    "WktParses",
+                    owner,
+                    f"the WKT {str(wkt)!r} does not parse: {str(exc).splitlines()[0]}",
                     path=V.GEO.asWKT,
                     value=wkt,
                 )
@@ -85,12 +77,10 @@ def geometry_checks(data: Graph) -> list[Result]:
                 # covers(): a target on the boundary is inside; the area is closed.
                 if target and target_shape is not None and not area_shape.covers(target_shape):
                     results.append(
-                        Result(
-                            focus=action,
-                            message=f"its target {target[1]} lies outside the mission's operating area",
-                            shape=check_iri("TargetInOperatingArea"),
-                            constraint=check_iri("TargetInOperatingArea"),
-                            component=check_iri("TargetInOperatingArea"),
+                        code_check(
+                            "TargetInOperatingArea",
+                            action,
+                            f"its target {target[1]} lies outside the mission's operating area",
                             path=V.target,
                         )
                     )
@@ -98,10 +88,4 @@ def geometry_checks(data: Graph) -> list[Result]:
 
 
 def _geo(mission: Node, message: str) -> Result:
-    return Result(
-        focus=mission,
-        message=message,
-        shape=check_iri("WktParses"),
-        constraint=check_iri("WktParses"),
-        component=check_iri("WktParses"),
-    )
+    return code_check("WktParses", mission, message)

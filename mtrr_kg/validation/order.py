@@ -20,7 +20,7 @@ from rdflib.term import Node
 from mtrr_kg import vocab as V
 from mtrr_kg.model import Action
 from mtrr_kg.revisions import standing_versions
-from mtrr_kg.validation.report import Result, check_iri, curie
+from mtrr_kg.validation.report import Result, code_check, curie
 
 #: Action → the actions that must be done before it starts.
 _Order = dict[Node, set[Node]]
@@ -38,15 +38,13 @@ def dependency_order_checks(data: Graph) -> list[Result]:
         return []
     names = " → ".join(curie(str(n)) for n in reversed(cycle))
     return [
-        Result(
-            focus=cycle[0],
-            message=(
+        code_check(
+            "DependencyOrderAcyclic",
+            cycle[0],
+            (
                 "its vehicle would wait forever: mtrr:dependsOn and the vehicles' sequence order "
                 f"form a cycle ({names}), so the mission could never finish"
             ),
-            shape=check_iri("DependencyOrderAcyclic"),
-            constraint=check_iri("DependencyOrderAcyclic"),
-            component=check_iri("DependencyOrderAcyclic"),
             path=V.dependsOn,
         )
     ]

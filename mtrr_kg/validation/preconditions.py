@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from rdflib import Graph
 
 from mtrr_kg import vocab as V
-from mtrr_kg.validation.report import Result, check_iri
+from mtrr_kg.validation.report import Result, code_check
 
 
 @dataclass(frozen=True)
@@ -31,12 +31,10 @@ def precondition_checks(data: Graph, state: PreconditionState) -> list[Result]:
         for mission_id in data.objects(mission, V.missionId):
             if str(mission_id) in state.used_mission_ids:
                 results.append(
-                    Result(
-                        focus=mission,
-                        message=f"mission id '{mission_id}' is already used",
-                        shape=check_iri("MissionIdUnused"),
-                        constraint=check_iri("MissionIdUnused"),
-                        component=check_iri("MissionIdUnused"),
+                    code_check(
+                        "MissionIdUnused",
+                        mission,
+                        f"mission id '{mission_id}' is already used",
                         value=mission_id,
                     )
                 )
@@ -45,12 +43,10 @@ def precondition_checks(data: Graph, state: PreconditionState) -> list[Result]:
             if holder is not None:
                 code = data.value(vehicle, V.codename)
                 results.append(
-                    Result(
-                        focus=vehicle,
-                        message=f"vehicle {code or vehicle} is busy in active mission '{holder}'",
-                        shape=check_iri("VehicleAvailable"),
-                        constraint=check_iri("VehicleAvailable"),
-                        component=check_iri("VehicleAvailable"),
+                    code_check(
+                        "VehicleAvailable",
+                        vehicle,
+                        f"vehicle {code or vehicle} is busy in active mission '{holder}'",
                     )
                 )
     return results

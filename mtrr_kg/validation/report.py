@@ -121,6 +121,17 @@ class Result:
     value: Node | None = None
 
 
+def code_check(
+    name: str, focus: Node, message: str, *, path: Node | None = None, value: Node | None = None
+) -> Result:
+    """A violation found by check ``name`` written in code (not a shape): ``mtrrsh:<name>`` is its
+    shape, constraint and constraint component alike."""
+    iri = check_iri(name)
+    return Result(
+        focus=focus, message=message, shape=iri, constraint=iri, component=iri, path=path, value=value
+    )
+
+
 def check_iri(name: str) -> URIRef:
     """The IRI of an mtrr-kg check that is code, not a shape (``mtrrsh:<name>``)."""
     return URIRef(MTRRSH + name)
