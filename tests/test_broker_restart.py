@@ -12,6 +12,7 @@ import pytest
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.testing import wait_until
 from tests.mosquitto import Broker, mosquitto
 from tests.reliability import (
     ServeProcess,
@@ -23,7 +24,6 @@ from tests.reliability import (
     size,
     status_counts,
     sv_counts,
-    wait_until,
 )
 from tests.test_crash import sent_status, start_mission
 

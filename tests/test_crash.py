@@ -24,6 +24,7 @@ from mtrr_kg.station import Station
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.testing import wait_until
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.transport.mqtt import MqttTransport
 from tests.graph_compare import compare_with_crash_free
@@ -41,7 +42,6 @@ from tests.reliability import (
     size,
     status_counts,
     sv_counts,
-    wait_until,
 )
 
 __all__ = ["mosquitto"]
