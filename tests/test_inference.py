@@ -19,7 +19,7 @@ from mtrr_kg.model import Notification
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock, ScriptedFleet
+from mtrr_kg.testing import FakeClock, ScriptedFleet, manager_rig
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import DATA, EXAMPLES
 
@@ -250,15 +250,8 @@ def test_a_task_well_past_its_expected_duration_is_overdue(rig: Rig) -> None:
 
 
 def test_a_failed_task_makes_the_vehicle_unable_to_fulfil(tmp_path: Path) -> None:
-    graph = open_graph_store("memory:")
-    history = History(f"sqlite:///{tmp_path / 'h.sqlite'}")
-    bus = InProcessBus()
-    fleet = ScriptedFleet(bus)
-    manager = MissionManager(graph, history, bus, clock=FakeClock())
-    notes: list[Notification] = []
-    manager.observe(notes.append)
-    manager.attach()
-    try:
+    with manager_rig(tmp_path) as rig:
+        manager, bus, fleet, notes = rig.manager, rig.bus, rig.fleet, rig.notes
         assert manager.start_mission(EXAMPLES / "plan-fig4.ttl", FLEET).accepted
         bus.pump()
         fleet.report("NTNU", "FAILED")
@@ -277,9 +270,6 @@ def test_a_failed_task_makes_the_vehicle_unable_to_fulfil(tmp_path: Path) -> Non
         ]
         assert [n.kind for n in mine] == ["event_inferred", "event_cleared"]
         assert mine[1].detail["reason"] == "mission over"
-    finally:
-        history.close()
-        graph.close()
 
 
 def test_a_failure_that_ends_the_mission_is_raised_and_cleared_at_its_end(rig: Rig) -> None:

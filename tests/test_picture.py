@@ -19,13 +19,10 @@ from PIL import Image
 
 from mtrr_kg import protocol
 from mtrr_kg.cli import main
-from mtrr_kg.manager import MissionManager
 from mtrr_kg.picture import charts, draw
 from mtrr_kg.picture.mission import MissionPicture, gather
-from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock, ScriptedFleet
-from mtrr_kg.transport import InProcessBus
+from mtrr_kg.testing import manager_rig
 from tests.conftest import EXAMPLES
 
 HOSTILE = "</script><script>alert('x')</script>"
@@ -40,42 +37,36 @@ class Played:
 @pytest.fixture(scope="module")
 def played(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Played]:
     data = tmp_path_factory.mktemp("picture")
-    graph = open_graph_store("memory:")
-    history = History(f"sqlite:///{data / 'history.sqlite'}")
-    bus = InProcessBus()
-    fleet = ScriptedFleet(bus)
-    manager = MissionManager(graph, history, bus, clock=FakeClock())
-    manager.attach()
-    assert manager.start_mission(EXAMPLES / "plan-fig4.ttl", EXAMPLES / "fleet.ttl").accepted
-    bus.pump()
-    for step in range(6):
-        for n, codename in enumerate(("NTNU", "PORTO1", "PORTO2")):
-            fleet.state(codename, lat=63.440 + 0.001 * step, lon=10.350 + 0.015 * n + 0.001 * step)
-        fleet.report("NTNU", "RUNNING")
-        fleet.report("PORTO1", "RUNNING")
-        fleet.report("PORTO1", "COMPLETED")
-        if step == 2:
-            manager.pause("fig4")
-            bus.pump()
-            manager.resume("fig4")
-            bus.pump()
-    event = {
-        "vehicle": "PORTO2",
-        "time": protocol.format_time(fleet._clock()),
-        "type": "leak",
-        "severity": "critical",
-        "description": HOSTILE,
-        "msg_id": "e1",
-    }
-    bus.publish(protocol.events_topic("PORTO2"), event)
-    bus.pump()
-    fleet.report("PORTO2", "FAILED")
-    manager.flush_intake()
-    manager.persist_timings()
-    yield Played(history, data)
-    manager.detach()
-    history.close()
-    graph.close()
+    with manager_rig(data) as rig:
+        history, bus, fleet, manager = rig.history, rig.bus, rig.fleet, rig.manager
+        assert manager.start_mission(EXAMPLES / "plan-fig4.ttl", EXAMPLES / "fleet.ttl").accepted
+        bus.pump()
+        for step in range(6):
+            for n, codename in enumerate(("NTNU", "PORTO1", "PORTO2")):
+                fleet.state(codename, lat=63.440 + 0.001 * step, lon=10.350 + 0.015 * n + 0.001 * step)
+            fleet.report("NTNU", "RUNNING")
+            fleet.report("PORTO1", "RUNNING")
+            fleet.report("PORTO1", "COMPLETED")
+            if step == 2:
+                manager.pause("fig4")
+                bus.pump()
+                manager.resume("fig4")
+                bus.pump()
+        event = {
+            "vehicle": "PORTO2",
+            "time": protocol.format_time(fleet._clock()),
+            "type": "leak",
+            "severity": "critical",
+            "description": HOSTILE,
+            "msg_id": "e1",
+        }
+        bus.publish(protocol.events_topic("PORTO2"), event)
+        bus.pump()
+        fleet.report("PORTO2", "FAILED")
+        manager.flush_intake()
+        manager.persist_timings()
+        yield Played(history, data)
+        manager.detach()
 
 
 def _pixels(path: Path) -> Image.Image:

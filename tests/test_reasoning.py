@@ -10,12 +10,8 @@ import pytest
 from rdflib import Graph, Namespace, URIRef
 
 from mtrr_kg import vocab
-from mtrr_kg.manager import MissionManager
 from mtrr_kg.reasoning import available_reasoner, vehicle_classes, vehicle_module
-from mtrr_kg.store.graph import open_graph_store
-from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock, ScriptedFleet
-from mtrr_kg.transport import InProcessBus
+from mtrr_kg.testing import manager_rig
 from tests.conftest import EXAMPLES
 
 F = Namespace("https://example.org/trondheim/fleet/")
@@ -84,13 +80,8 @@ def test_the_manager_stores_derived_classes_and_dispatch_reads_them(tmp_path: Pa
     fleet.add((ex.PlannerAUV, vocab.RDFS.subClassOf, vocab.PlanningVehicle))
     fleet.add((F.PORTO2, vocab.RDF.type, ex.PlannerAUV))
     assert (F.PORTO2, vocab.hasCapability, vocab.OnboardPlanning) not in fleet
-    graph = open_graph_store("memory:")
-    history = History(f"sqlite:///{tmp_path / 'h.sqlite'}")
-    bus = InProcessBus()
-    vehicles = ScriptedFleet(bus)
-    manager = MissionManager(graph, history, bus, clock=FakeClock())
-    manager.attach()
-    try:
+    with manager_rig(tmp_path) as rig:
+        graph, bus, vehicles, manager = rig.graph, rig.bus, rig.fleet, rig.manager
         result = manager.start_mission(EXAMPLES / "plan-fig4.ttl", fleet)
         bus.pump()
         assert result.accepted, result.explain()
@@ -101,6 +92,3 @@ def test_the_manager_stores_derived_classes_and_dispatch_reads_them(tmp_path: Pa
         levels = {vv.codename: vv.level for vv in manager.missions["fig4"].vehicles.values()}
         assert levels == {"NTNU": "high", "PORTO1": "low", "PORTO2": "high"}
         assert vehicles["PORTO2"].tasks[0]["level"] == "high"
-    finally:
-        history.close()
-        graph.close()
