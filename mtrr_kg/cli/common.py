@@ -15,13 +15,15 @@ from __future__ import annotations
 import functools
 import sys
 from collections.abc import Callable
-from typing import Any, NoReturn, TypeVar
+from typing import TYPE_CHECKING, Any, NoReturn, TypeVar
 
 import click
 
 from mtrr_kg import redaction
 from mtrr_kg.errors import ConfigError, InputError, MtrrError, UnknownName
-from mtrr_kg.protocol import Reply
+
+if TYPE_CHECKING:  # only for annotations: the wire protocol (its JSON Schemas) loads when a command needs it
+    from mtrr_kg.protocol import Reply
 
 F = TypeVar("F", bound=Callable[..., Any])
 

@@ -20,9 +20,10 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any, TypeAlias, TypeVar
 
 import click
-from rich.console import Console, RenderableType
-from rich.table import Table
-from rich.text import Text
+
+if TYPE_CHECKING:  # rich loads when a table is drawn, not for every command that has a --format
+    from rich.console import RenderableType
+    from rich.table import Table
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -142,13 +143,19 @@ def fit(table: Table, width: int) -> Table:
     return table
 
 
+def _plain(cell: object) -> str:
+    from rich.text import Text
+
+    return cell.plain if isinstance(cell, Text) else str(cell)
+
+
 def _cell_width(cell: object) -> int:
-    text = cell.plain if isinstance(cell, Text) else str(cell)
+    text = _plain(cell)
     return max((len(line) for line in text.splitlines()), default=0)
 
 
 def _longest_word(cell: object) -> int:
-    text = cell.plain if isinstance(cell, Text) else str(cell)
+    text = _plain(cell)
     return max((len(word) for word in text.split()), default=0)
 
 
@@ -171,6 +178,9 @@ def _water_fill(low: list[int], high: list[int], room: int) -> list[int]:
 
 def render(*items: RenderableType, width: int | None = None) -> str:
     """``items`` (tables fitted by :func:`fit`, text) as plain text ``width`` columns wide."""
+    from rich.console import Console
+    from rich.table import Table
+
     console = Console(
         file=io.StringIO(),
         width=width or terminal_width(),
