@@ -148,12 +148,7 @@ def command(
     """
     console = Console()
     if not keep:
-        for name in ("graph", "history.sqlite", "history.sqlite-wal", "history.sqlite-shm"):
-            target = data / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            elif target.exists():
-                target.unlink()
+        _clear(data)
     live = None if no_live or not console.is_terminal else Live(console=console, refresh_per_second=8)
     steps = [0]
 
@@ -184,6 +179,22 @@ def command(
     finally:
         if live is not None:
             live.stop()
+    _tell(summary, data)
+
+
+def _clear(data: Path) -> None:
+    """Remove an earlier demo's graph and history from ``data`` (anything else there is kept)."""
+    for name in ("graph", "history.sqlite", "history.sqlite-wal", "history.sqlite-shm"):
+        target = data / name
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+
+
+def _tell(summary: DemoSummary, data: Path) -> None:
+    """Print the refusals, the tables and what was stored; exit 1 naming each mission that was
+    refused or did not complete."""
     for m in summary.missions:
         if not m.accepted:
             click.echo(m.explanation)  # text: the refusal's reasons, one per line
