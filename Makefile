@@ -26,8 +26,9 @@ lint: $(STAMP)
 	$(BIN)/ruff check mtrr_kg tests benchmarks tools
 	$(BIN)/ruff format --check mtrr_kg tests benchmarks tools
 
+# mypy --strict-style on the library and the tests (the packages listed in pyproject.toml's [tool.mypy]).
 typecheck: $(STAMP)
-	$(BIN)/mypy
+	$(BIN)/mypy -p mtrr_kg -p tests
 
 pytest: $(STAMP)
 	$(BIN)/pytest $(PYTEST_ARGS)

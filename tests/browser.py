@@ -143,7 +143,7 @@ def chrome() -> Iterator[Any]:
     try:
         # Chromium opens its own new-tab page (chrome:// URLs, not network): leave it, forget its log.
         web.get("about:blank")
-        web.get_log("performance")
+        web.get_log("performance")  # type: ignore[no-untyped-call]  # selenium leaves it untyped
         yield web
     finally:
         web.quit()

@@ -13,6 +13,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -100,7 +101,7 @@ def rig(broker: Broker, tmp_path: Path) -> Iterator[Rig]:
     r.close()
 
 
-def command(request_id: str, name: str, **args: object) -> bytes:
+def command(request_id: str, name: str, **args: Any) -> bytes:
     return json.dumps(protocol.command_message(request_id, name, **args)).encode()
 
 

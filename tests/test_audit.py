@@ -6,9 +6,10 @@ from __future__ import annotations
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, cast
 
 import pytest
+from rdflib import Literal
 
 from mtrr_kg.audit import MAX_TEXT, AuditLog, outcome_text, summarize_args
 from mtrr_kg.errors import StoreError, StoreUnavailable
@@ -40,7 +41,9 @@ def test_commands_round_trip_on_every_back_end(db_url: str) -> None:  # noqa: F8
         assert rows[0].args == {"plan": f"<{len(plan.encode())} bytes>", "mode": "task"}
         assert len(rows[1].result) < 5000 and rows[1].result.startswith("x" * MAX_TEXT)
         found = run_select(graph, "analyst/operator-commands")
-        assert [(str(r["operator"]), str(r["command"]), r["succeeded"].toPython()) for r in found] == [
+        assert [
+            (str(r["operator"]), str(r["command"]), cast(Literal, r["succeeded"]).toPython()) for r in found
+        ] == [
             ("alice", "start", True),
             ("anonymous", "pause", False),
         ]

@@ -99,8 +99,7 @@ def _bypass_validation(monkeypatch: pytest.MonkeyPatch) -> None:
     """Let a plan the shapes refuse through (as an older mtrr-kg did), to reach the later failure."""
     import mtrr_kg.manager as manager_module
     import mtrr_kg.start_check as start_check_module
-
-    real = manager_module.validate_plan
+    from mtrr_kg.validation import validate_plan as real  # the function both modules call
 
     def conforming(plan: Graph, fleet: Graph, **kw: Any) -> Any:
         report = real(plan, fleet, **kw)

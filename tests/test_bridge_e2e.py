@@ -167,9 +167,11 @@ def test_one_bridge_process_serves_several_vehicles_from_a_config_file(
     seen: dict[str, float] = {}
     client = MqttTransport(BrokerSettings(url=mosquitto.url), client_id="test-bridges", clean_start=True)
     client.connect(5)
-    client.subscribe(
-        protocol.ALL_STATE, lambda t, p: seen.setdefault(protocol.parse_state_vector(t, p).vehicle, 0.0)
-    )
+
+    def on_state(topic: str, payload: bytes) -> None:
+        seen.setdefault(protocol.parse_state_vector(topic, payload).vehicle, 0.0)
+
+    client.subscribe(protocol.ALL_STATE, on_state)
     log = tmp_path / "bridges.log"
     bridges = subprocess.Popen(
         [*MTRR, "bridge", "mavlink", "--config", str(config)],

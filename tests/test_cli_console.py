@@ -29,7 +29,12 @@ def test_console_opens_the_page_or_prints_it(
 ) -> None:
     (tmp_path / "http.url").write_text("http://127.0.0.1:45678\n")
     asked: list[str] = []
-    monkeypatch.setattr("webbrowser.open", lambda url: asked.append(url) or opened)
+
+    def browser_open(url: str) -> bool:
+        asked.append(url)
+        return opened
+
+    monkeypatch.setattr("webbrowser.open", browser_open)
     result = CliRunner().invoke(main, ["console", "--data", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert result.stdout == "http://127.0.0.1:45678/console/\n"
@@ -58,7 +63,9 @@ def test_demo_with_http_serves_the_console_while_the_mission_runs(tmp_path: Path
     assert isinstance(missions, list) and [(m["mission"], m["state"]) for m in missions] == [
         ("trial", "ACTIVE")
     ]
-    assert {p["vehicle"] for p in state["positions"]} == {"NTNU", "PORTO1", "PORTO2", "MAROB"}  # type: ignore[union-attr]
+    positions = state["positions"]
+    assert isinstance(positions, list)
+    assert {p["vehicle"] for p in positions} == {"NTNU", "PORTO1", "PORTO2", "MAROB"}
     assert not (tmp_path / "http.url").exists()  # the server stopped with the demo
 
 

@@ -96,7 +96,7 @@ def test_export_to_stdout_in_trig_holds_every_graph(graph_url: str) -> None:
     mtrr("kg", "load", str(PLAN), "--graph-name", TRIAL, "--graph", graph_url)
     code, out, _ = mtrr("kg", "export", "--format", "trig", "--graph", graph_url)
     assert code == 0
-    graphs = {q.graph_name.value for q in ox.parse(out.encode(), ox.RdfFormat.TRIG)}  # type: ignore[union-attr]
+    graphs = {q.graph_name.value for q in ox.parse(out.encode(), ox.RdfFormat.TRIG)}
     assert graphs == {str(vocab.FLEET_GRAPH), TRIAL}
     assert "@prefix mtrr:" in out
 

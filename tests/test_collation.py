@@ -23,7 +23,8 @@ def history(db_url: str) -> Iterator[History]:  # noqa: F811
 
 
 def test_the_schema_is_at_revision_0004_or_later(history: History) -> None:
-    assert history.revision() >= "0004"
+    revision = history.revision()
+    assert revision is not None and revision >= "0004"
 
 
 def test_every_table_compares_bytes_on_mariadb(history: History) -> None:

@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -64,7 +65,7 @@ class Rig:
     def stored(self) -> int:
         return len(self.station.history.state_vectors(vehicle="NTNU"))
 
-    def request_in_background(self, command: str, **args: object) -> tuple[threading.Thread, list[Reply]]:
+    def request_in_background(self, command: str, **args: Any) -> tuple[threading.Thread, list[Reply]]:
         replies: list[Reply] = []
         thread = threading.Thread(target=lambda: replies.append(self.client.request(command, **args)))
         thread.start()

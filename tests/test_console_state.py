@@ -6,6 +6,7 @@ import json
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -124,8 +125,9 @@ def _manager(stores: tuple[object, History], bus: InProcessBus) -> MissionManage
     return m
 
 
-def _mission(state: ConsoleState, mission_id: str) -> dict[str, object]:
-    return next(m for m in state.snapshot()["missions"] if m["mission"] == mission_id)
+def _mission(state: ConsoleState, mission_id: str) -> dict[str, Any]:
+    found: dict[str, Any] = next(m for m in state.snapshot()["missions"] if m["mission"] == mission_id)
+    return found
 
 
 def _places(view: dict[str, object], vehicle: str) -> list[str]:
@@ -147,7 +149,7 @@ def test_feed_follows_a_mission_task_by_task_and_vehicle_by_vehicle(
     bus.pump()
     assert result.accepted, result.explain()
     view = view_started = _mission(state, "trial")
-    assert view["state"] == "ACTIVE" and view["area"]["type"] == "Polygon"  # type: ignore[index]
+    assert view["state"] == "ACTIVE" and view["area"]["type"] == "Polygon"
     places = _places(view, "NTNU")
     assert places[0] == "current" and set(places[1:]) == {"queued"}
     seq = state.seq
@@ -160,17 +162,17 @@ def test_feed_follows_a_mission_task_by_task_and_vehicle_by_vehicle(
     assert (pos["lat"], pos["lon"]) == (63.441, 10.351)
     manager.pause("trial")
     assert _mission(state, "trial")["state"] == "PAUSED"
-    ntnu = next(v for v in _mission(state, "trial")["vehicles"] if v["vehicle"] == "NTNU")  # type: ignore[attr-defined]
+    ntnu = next(v for v in _mission(state, "trial")["vehicles"] if v["vehicle"] == "NTNU")
     first, current = ntnu["tasks"][:2]
     assert first["since"] > view_started["timings"]["started"]  # completed after the start
     assert current["since"] >= first["since"]
-    assert _mission(state, "trial")["timings"]["ended"] is None  # type: ignore[index]
+    assert _mission(state, "trial")["timings"]["ended"] is None
     kinds = [a["kind"] for a in state.snapshot()["alerts"]]
     assert "mission_started" in kinds and "mission_paused" in kinds
     rows = {r["codename"]: r for r in state.snapshot()["fleet"]}
     assert rows["NTNU"]["availability"] == "available" and rows["NTNU"]["mission"] == "trial"
     manager.abort("trial")
-    assert _mission(state, "trial")["timings"]["ended"] is not None  # type: ignore[index]
+    assert _mission(state, "trial")["timings"]["ended"] is not None
     assert {r["codename"]: r for r in state.snapshot()["fleet"]}["NTNU"]["mission"] is None
 
 
@@ -187,7 +189,7 @@ def test_after_a_restart_the_console_shows_restored_missions_in_their_true_state
     fleet.report("NTNU", "COMPLETED")
     manager.pause("trial")
     manager.writer.flush()
-    started = _mission(state0, "trial")["timings"]["started"]  # type: ignore[index]
+    started = _mission(state0, "trial")["timings"]["started"]
     assert started is not None
     manager.detach()
     # A new manager on the same stores: the console built after its restore sees the truth.
@@ -199,7 +201,7 @@ def test_after_a_restart_the_console_shows_restored_missions_in_their_true_state
     assert view["state"] == MissionState.PAUSED.value
     assert _places(view, "NTNU")[:2] == ["done", "current"]
     fresh = mission_view(restarted.missions["trial"])
-    assert [[t["state"] for t in v["tasks"]] for v in view["vehicles"]] == [  # type: ignore[union-attr]
+    assert [[t["state"] for t in v["tasks"]] for v in view["vehicles"]] == [
         [t["state"] for t in v["tasks"]] for v in fresh["vehicles"]
     ]
     # The timings summary survives too: the start as the history recorded it (during the start,
@@ -207,7 +209,7 @@ def test_after_a_restart_the_console_shows_restored_missions_in_their_true_state
     record = stores[1].mission("trial")
     assert record is not None
     assert view["timings"] == {"started": record.created.isoformat().replace("+00:00", "Z"), "ended": None}
-    assert view["timings"]["started"] <= started  # type: ignore[index]
+    assert view["timings"]["started"] <= started
 
 
 def test_a_failing_console_never_fails_a_report(stores: tuple[object, History]) -> None:

@@ -8,12 +8,12 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import pytest
 from click.testing import CliRunner
-from rdflib import URIRef
+from rdflib import Literal, URIRef
 from starlette.requests import Request
 
 from mtrr_kg import protocol, vocab
@@ -220,7 +220,7 @@ def test_every_command_is_audited_in_history_and_graph_console_and_mqtt(rig: Rig
     assert "only an active mission pauses" in refused.result
     graph = rig.station.graph
     rows_g = run_select(graph, "analyst/operator-commands")
-    got = [(str(r["command"]), str(r["operator"]), r["succeeded"].toPython()) for r in rows_g]
+    got = [(str(r["command"]), str(r["operator"]), cast(Literal, r["succeeded"]).toPython()) for r in rows_g]
     assert got == [(c, o, ok) for o, _, c, _, ok in rows]
     mission_iri = URIRef(rig.station.manager.missions["trial"].mission.iri)
     assert all(r.get("mission") == mission_iri for r in rows_g)

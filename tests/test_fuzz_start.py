@@ -38,10 +38,10 @@ AREA = "POLYGON((10.33 63.43, 10.40 63.43, 10.40 63.46, 10.33 63.46, 10.33 63.43
 
 # Text MQTT topics and our identifiers allow: no topic separators or wildcards, no NUL or controls,
 # no lone surrogates (not UTF-8).
-_TEXT = st.characters(blacklist_categories=("Cs", "Cc"), blacklist_characters="/+#")
+_TEXT = st.characters(exclude_categories=("Cs", "Cc"), exclude_characters="/+#")
 codenames = st.text(_TEXT, min_size=1, max_size=24).filter(lambda s: s.strip() == s and s != "")
 mission_ids = st.text(_TEXT, min_size=1, max_size=40).filter(lambda s: s.strip() == s and s != "")
-labels = st.text(st.characters(blacklist_categories=("Cs",)), max_size=60)
+labels = st.text(st.characters(exclude_categories=["Cs"]), max_size=60)
 
 
 @st.composite
@@ -73,7 +73,7 @@ def list_items(draw: st.DrawFn, depth: int = 0) -> list[Node]:
         st.booleans().map(Literal),
         st.sampled_from([V.TRANSIT, V.SURVEY, F.nowhere]),
     ]
-    items = draw(st.lists(st.one_of(kinds), max_size=draw(st.sampled_from([0, 1, 3, 40]))))
+    items: list[Node] = draw(st.lists(st.one_of(kinds), max_size=draw(st.sampled_from([0, 1, 3, 40]))))
     if depth == 0 and draw(st.booleans()):
         items.append(NestedList(draw(list_items(depth=1))))
     return items
@@ -85,7 +85,7 @@ class NestedList(BNode):
     items: list[Node]
 
     def __new__(cls, items: list[Node]) -> NestedList:
-        node = super().__new__(cls)
+        node: NestedList = super().__new__(cls)
         node.items = items
         return node
 

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from mtrr_kg import protocol
+from mtrr_kg.errors import MessageError
 from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import EventReport, Notification, StateVector, TaskStatus, TaskStatusReport
 from mtrr_kg.operator import CommandChannel
@@ -117,12 +118,12 @@ def test_a_msg_id_the_history_cannot_keep_is_refused_before_it_is_acknowledged(r
     assert all("msg_id" in n.detail["reason"] and "255" in n.detail["reason"] for n in refused)
     rig.manager.flush_intake()
     assert rig.history.count("state_vectors") == 0 and rig.history.count("status_reports") == 0
-    with pytest.raises(protocol.MessageError):
+    with pytest.raises(MessageError):
         protocol.parse_state_vector(protocol.state_topic("NTNU"), json.dumps(vector).encode())
 
 
 def test_a_codename_longer_than_the_history_keeps_is_no_topic() -> None:
-    with pytest.raises(protocol.MessageError):
+    with pytest.raises(MessageError):
         protocol.state_topic("N" * (protocol.MAX_CODENAME_LENGTH + 1))
     assert protocol.state_topic("N" * protocol.MAX_CODENAME_LENGTH)
 

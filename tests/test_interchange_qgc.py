@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 from shapely.geometry import Point, Polygon
 
@@ -16,7 +18,7 @@ from tests.interchange_helpers import actions, fleet, fleet_iris
 QGC = DATA / "interchange" / "qgc"
 
 
-def load(name: str, vehicle: str = "SUB", **kw: object) -> list[dict[str, object]]:
+def load(name: str, vehicle: str = "SUB", **kw: object) -> list[dict[str, Any]]:
     result = import_plan(QGC / name, vehicles=[vehicle], fleet=fleet_iris(), **kw)  # type: ignore[arg-type]
     return actions(result.graph)
 

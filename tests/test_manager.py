@@ -6,8 +6,10 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import pytest
+from rdflib import Literal
 
 from mtrr_kg import protocol, vocab
 from mtrr_kg.errors import MissionError, UnknownMission
@@ -397,7 +399,7 @@ def test_state_vectors_reach_history_and_move_the_current_state_in_the_graph(rig
         "PREFIX mtrr: <https://w3id.org/mtrr#> SELECT ?v ?lat WHERE { GRAPH ?g { ?v mtrr:currentState ?s } "
         "GRAPH ?h { ?s mtrr:latitude ?lat } }"
     )
-    assert {str(r["v"]): float(r["lat"].toPython()) for r in rows} == {
+    assert {str(r["v"]): float(cast(Literal, r["lat"]).toPython()) for r in rows} == {
         F + "NTNU": 63.4402,
         F + "MAROB": 63.4403,
     }
@@ -471,9 +473,18 @@ SELECT ?state ?vehicle ?outcome ?done ?tasks WHERE {
 def _graph_outcomes(rig: Rig, mission: str) -> set[tuple[str, str, str, int, int]]:
     rig.manager.writer.flush()
     rows = rig.graph.select(_OUTCOMES, {"g": vocab.mission_graph(mission)})
-    local = lambda t: str(t).rsplit("#", 1)[-1].rsplit("/", 1)[-1]  # noqa: E731
+
+    def local(t: object) -> str:
+        return str(t).rsplit("#", 1)[-1].rsplit("/", 1)[-1]
+
     return {
-        (local(r["state"]), local(r["vehicle"]), local(r["outcome"]), int(r["done"]), int(r["tasks"]))
+        (
+            local(r["state"]),
+            local(r["vehicle"]),
+            local(r["outcome"]),
+            int(str(r["done"])),
+            int(str(r["tasks"])),
+        )
         for r in rows
     }
 

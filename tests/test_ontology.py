@@ -10,12 +10,14 @@ import tempfile
 from datetime import UTC, datetime
 from decimal import Decimal
 from pathlib import Path
+from typing import cast
 
 import pytest
 from owlready2 import OwlReadyInconsistentOntologyError, World, sync_reasoner_hermit
 from rdflib import BNode, Dataset, Graph, Literal, URIRef
 from rdflib.collection import Collection
 from rdflib.namespace import OWL, RDF, RDFS
+from rdflib.query import ResultRow
 
 from mtrr_kg import vocab
 from mtrr_kg.model import (
@@ -392,7 +394,7 @@ def test_competency_question(path: Path) -> None:
         bindings[name] = URIRef(iri)
     declared_params = {p.split()[0] for p in header.get("param", [])}
     assert set(bindings) <= declared_params, f"{path.name}: binds an undeclared parameter"
-    rows = [[_py(v) for v in row] for row in data.query(text, initBindings=bindings)]
+    rows = [[_py(v) for v in cast(ResultRow, row)] for row in data.query(text, initBindings=bindings)]
     assert rows == json.loads(header["expect"][0])
 
 

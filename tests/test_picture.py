@@ -218,7 +218,7 @@ def test_html_map_draws_in_a_real_browser_offline(played: Played, tmp_path: Path
 
     out = draw(played.history, "fig4", "map", tmp_path / "map.html")
     options = webdriver.ChromeOptions()
-    flags = ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1200,900")
+    flags: tuple[str, ...] = ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1200,900")
     # The page needs no network, and the browser gets none: no background services, and every
     # request that is not to loopback goes to a proxy that is not there.
     flags += ("--disable-background-networking", "--disable-component-update", "--disable-sync")
@@ -233,7 +233,7 @@ def test_html_map_draws_in_a_real_browser_offline(played: Played, tmp_path: Path
         badges = driver.execute_script(
             "return [...document.querySelectorAll('.target span')].map(e => e.textContent)"
         )
-        errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+        errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]  # type: ignore[no-untyped-call]
     finally:
         driver.quit()
     assert errors == []

@@ -155,9 +155,9 @@ def test_task_and_full_plan_round_trip() -> None:
 
 def test_control_round_trip() -> None:
     for command in ("ABORT", "REPORT_STATE"):
-        msg = protocol.control_message("m1", command)  # type: ignore[arg-type]
+        msg = protocol.control_message("m1", command)
         parsed = protocol.parse_control(protocol.control_topic("NTNU"), raw(msg))
-        assert parsed == protocol.ControlCommand("m1", command)  # type: ignore[arg-type]
+        assert parsed == protocol.ControlCommand("m1", command)
     with pytest.raises(ValueError, match="unknown control command"):
         protocol.control_message("m1", "SELF_DESTRUCT")  # type: ignore[arg-type]
 

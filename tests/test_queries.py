@@ -370,7 +370,8 @@ def test_where_is_everyone(mission_store: GraphStore) -> None:
     rows = run_select(mission_store, "analyst/where-is-everyone")
     assert [str(r["codename"]) for r in rows] == ["NTNU", "PORTO1"]
     ntnu = rows[0]
-    assert ntnu["time"].toPython() == T0 + dt.timedelta(seconds=1470)  # type: ignore[union-attr]
+    assert isinstance(ntnu["time"], Literal)
+    assert ntnu["time"].toPython() == T0 + dt.timedelta(seconds=1470)
     assert float(ntnu["latitude"]) == 63.4417123456 + 1470 * 1e-6  # type: ignore[arg-type]
     assert ntnu["mission"] == MISSION
     assert "battery" in ntnu
@@ -392,7 +393,8 @@ def test_track_queries_agree(mission_store: GraphStore, start: int, minutes: int
         end=end.isoformat(),
     )
     assert fast == plain
-    times = [r["time"].toPython() for r in plain]  # type: ignore[union-attr]
+    times = [r["time"].toPython() for r in plain if isinstance(r["time"], Literal)]
+    assert len(times) == len(plain)
     expected = [
         T0 + dt.timedelta(seconds=s + 5)
         for s in range(0, 1500, 30)

@@ -90,7 +90,7 @@ def test_a_state_vector_is_fifteen_triples_at_most_in_its_graph() -> None:
     quads = parse(text)
     assert len(quads) == 15
     assert {q.graph_name.value for q in quads} == {str(G)}  # type: ignore[union-attr]
-    assert {q.subject.value for q in quads} == {str(vocab.data_iri("sv", "AUV1", 'm"1'))}
+    assert {q.subject.value for q in quads} == {str(vocab.data_iri("sv", "AUV1", 'm"1'))}  # type: ignore[union-attr]
     bare = StateVector("AUV1", T0, 59.5, 10.25, 12.0, 3.0, 1.5, 90.0, "m2")
     assert len(parse(rdfmap.state_vector_nquads(bare, "urn:v", None, rdfmap.OBSERVATIONS_GRAPH))) == 11
 

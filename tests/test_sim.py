@@ -6,6 +6,7 @@ import itertools
 import json
 import math
 import threading
+from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Any
 
@@ -69,7 +70,9 @@ def test_vehicle_reaches_its_target_and_reports_running_then_completed() -> None
     reports = statuses(bus, "PORTO1")
     assert reports[0] == ("m:t1", "RUNNING", 0.0)
     assert reports[-1] == ("m:t1", "COMPLETED", 100.0)
-    progress = [p for _, s, p in reports if s == "RUNNING"]
+    running = [p for _, s, p in reports if s == "RUNNING"]
+    progress = [p for p in running if p is not None]
+    assert len(progress) == len(running)
     assert progress == sorted(progress) and progress[1:] == [25.0, 50.0, 75.0]
     v = fleet.vehicles["PORTO1"]
     east, north = fleet.frame.to_local(63.4400, 10.3500)
@@ -173,12 +176,15 @@ def test_state_rate_and_every_message_passes_the_protocol() -> None:
     bus.publish(protocol.tasks_topic("NTNU"), protocol.task_message(task("t")))
     run(bus, fleet, 10, dt=0.5)
     assert len(bus.messages(protocol.state_topic("NTNU"))) == 20
-    parsers = {"state": protocol.parse_state_vector, "task_status": protocol.parse_task_status}
+    parsers: dict[str, Callable[[str, bytes], Any]] = {
+        "state": protocol.parse_state_vector,
+        "task_status": protocol.parse_task_status,
+    }
     ids = set()
     for topic, data in bus.log:
         kind = protocol.vehicle_of(topic)[1]
         if kind in parsers:
-            ids.add(parsers[kind](topic, data).msg_id)  # type: ignore[operator]
+            ids.add(parsers[kind](topic, data).msg_id)
     assert len(ids) == len([1 for t, _ in bus.log if protocol.vehicle_of(t)[1] in parsers])  # unique
 
 

@@ -296,7 +296,9 @@ def test_sparqlwrapper_select_ask_construct_and_a_bad_query(live: Live) -> None:
     client = SPARQLWrapper(live.url + "/sparql")
     client.setQuery(WHERE)
     client.setReturnFormat(JSON)
-    rows = client.queryAndConvert()["results"]["bindings"]  # type: ignore[index]
+    selected = client.queryAndConvert()
+    assert isinstance(selected, dict)
+    rows = selected["results"]["bindings"]
     assert {r["codename"]["value"] for r in rows} == {"NTNU", "PORTO1"}
     ntnu = next(r for r in rows if r["codename"]["value"] == "NTNU")
     assert float(ntnu["latitude"]["value"]) == pytest.approx(63.444)
@@ -308,7 +310,8 @@ def test_sparqlwrapper_select_ask_construct_and_a_bad_query(live: Live) -> None:
     client.setQuery(
         "ASK { GRAPH <https://w3id.org/mtrr/graph/fleet> { ?v <https://w3id.org/mtrr#codename> 'MAROB' } }"
     )
-    assert client.queryAndConvert()["boolean"] is True  # type: ignore[index]
+    asked = client.queryAndConvert()
+    assert isinstance(asked, dict) and asked["boolean"] is True
     client.setQuery(
         f"CONSTRUCT {{ ?v <https://w3id.org/mtrr#codename> ?c }} "
         f"WHERE {{ GRAPH <{vocab.FLEET_GRAPH}> {{ ?v <https://w3id.org/mtrr#codename> ?c }} }}"

@@ -524,7 +524,7 @@ def test_ask_without_a_boolean_is_a_store_error() -> None:
 
 
 # --- any value, bound, stays a value (property tests on the embedded engine)
-_TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=40)
+_TEXT = st.text(alphabet=st.characters(exclude_categories=["Cs"]), max_size=40)
 
 
 @settings(max_examples=150, deadline=None)

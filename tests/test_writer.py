@@ -131,9 +131,11 @@ def test_a_state_vector_is_one_node_with_direct_properties(history: History, gra
     assert props[str(vocab.reportedBy)] == URIRef(AUV.iri)  # from the mission's recorded vehicles
     assert props[str(vocab.inMission)] == URIRef(m.iri)
     assert props[str(vocab.msgId)] == Literal(odd)
-    assert props[str(vocab.latitude)].toPython() == 0.1 + 0.2  # exact round trip
-    assert props[str(vocab.latitude)].datatype == vocab.XSD.double
-    assert props[str(vocab.time)].toPython() == v.time
+    latitude, time = props[str(vocab.latitude)], props[str(vocab.time)]
+    assert isinstance(latitude, Literal) and isinstance(time, Literal)
+    assert latitude.toPython() == 0.1 + 0.2  # exact round trip
+    assert latitude.datatype == vocab.XSD.double
+    assert time.toPython() == v.time
     assert props[str(rdfmap.trackBucket)] == rdfmap.track_bucket("AUV1", v.time)
     outside = vocab.data_iri("sv", "X9", "sv-4")
     ask = "ASK { GRAPH ?g { ?s ?p ?v } }"

@@ -16,7 +16,7 @@ import asyncio
 import contextlib
 import json
 import threading
-from collections.abc import AsyncIterator
+from collections.abc import AsyncGenerator
 from typing import Any
 
 from starlette.requests import Request
@@ -84,7 +84,7 @@ def _snapshot_message(state: ConsoleState, snapshot: dict[str, Any], first: bool
     return f"{retry}id: {state.event_id(int(snapshot['seq']))}\nevent: snapshot\ndata: {text}\n\n".encode()
 
 
-async def events(hub: Hub, last_id: str | None) -> AsyncIterator[bytes]:
+async def events(hub: Hub, last_id: str | None) -> AsyncGenerator[bytes]:
     """The SSE messages of one client, from ``last_id`` on, until the client goes or the server stops.
 
     Each yield is one write: every event pending for this client at once (encoded once for all
