@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck pytest bench reliability clean
+.PHONY: demo test check lint typecheck pytest bench reliability clean
 
 # One line per phase: the install takes a minute or more on a fresh machine, and pip --quiet is silent.
 $(STAMP): pyproject.toml
@@ -34,6 +34,14 @@ pytest: $(STAMP)
 	$(BIN)/pytest $(PYTEST_ARGS)
 
 test: lint typecheck pytest
+
+# The fast loop before a commit: lint, types, and the tests that need no server and take no seconds.
+# Deselected: `real` (Mosquitto, PostgreSQL, MariaDB, Oxigraph, Virtuoso; tests/conftest.py marks every
+# test using a server fixture), `slow` (fault injection, fuzzing) and `long` (whole-program runs, child
+# processes, large inputs). `make test` runs them all.
+CHECK_MARKERS := not real and not slow and not long
+check: lint typecheck
+	$(BIN)/pytest -q -m "$(CHECK_MARKERS)" --timeout 120 $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

@@ -36,3 +36,27 @@ def free_port() -> int:
 @pytest.fixture
 def examples() -> Path:
     return EXAMPLES
+
+
+#: Fixtures that start or reach a real server (Mosquitto, Oxigraph, Virtuoso, PostgreSQL, MariaDB).
+SERVER_FIXTURES = frozenset(
+    {"mosquitto", "oxigraph_server", "virtuoso_server", "postgres_with_password", "mariadb_url"}
+)
+#: Parameters of the history fixture ``db_url`` (tests/test_history.py) that are database servers.
+SERVER_DATABASES = frozenset({"postgresql", "mysql"})
+
+
+def needs_a_server(item: pytest.Item) -> bool:
+    """Whether a collected test uses a server fixture, or a server back end of ``db_url``."""
+    names = set(getattr(item, "fixturenames", ()))
+    callspec = getattr(item, "callspec", None)
+    database = callspec.params.get("db_url") if callspec is not None else None
+    return bool(names & SERVER_FIXTURES) or database in SERVER_DATABASES
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``real`` every test that needs a server, whether or not its module says so, so that
+    ``make check`` (``-m "not real and not slow"``) never starts or waits for one."""
+    for item in items:
+        if needs_a_server(item) and item.get_closest_marker("real") is None:
+            item.add_marker(pytest.mark.real)

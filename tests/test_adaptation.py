@@ -376,6 +376,7 @@ def test_edits_survive_a_restart(make_rig: Callable[[Adaptation], Rig]) -> None:
 
 
 # ---------------------------------------------------------------- the done-when scenario
+@pytest.mark.long
 def test_a_silent_auv_s_work_is_completed_by_another_with_provenance(tmp_path: Path) -> None:
     """Simulated fig4 mission: PORTO1 goes silent after 300 s; LostContact is inferred, its plan
     ends and (policy auto) its remaining work goes to the first capable vehicle free."""

@@ -15,6 +15,9 @@ from mtrr_kg.plan import read_rdf
 from mtrr_kg.validation import validate_plan
 from tests.conftest import EXAMPLES
 
+# Each takes seconds (whole-program runs, child processes, large inputs): not in `make check`.
+pytestmark = pytest.mark.long
+
 
 @pytest.mark.parametrize(
     ("high", "low", "vehicles", "dispatched"),

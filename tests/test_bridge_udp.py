@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from mtrr_kg import protocol
 from mtrr_kg.bridge.config import BridgeConfig
 from mtrr_kg.bridge.mavlink import MavlinkBridge
@@ -19,6 +21,9 @@ from mtrr_kg.bridge.runner import BridgeRunner, open_link
 from mtrr_kg.model import StateVector, Task
 from mtrr_kg.sim.mavlink_vehicle import MavlinkFaults, MavlinkVehicle, MavlinkVehicleRunner
 from mtrr_kg.transport.inprocess import InProcessBus
+
+# Each takes seconds (whole-program runs, child processes, large inputs): not in `make check`.
+pytestmark = pytest.mark.long
 
 HOME = (63.4417, 10.3524)
 

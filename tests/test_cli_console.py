@@ -44,6 +44,7 @@ def test_console_opens_the_page_or_prints_it(
     assert printed.stdout == "http://127.0.0.1:45678/console/\n" and len(asked) == 1
 
 
+@pytest.mark.long
 def test_demo_with_http_serves_the_console_while_the_mission_runs(tmp_path: Path) -> None:
     urls: list[str] = []
     seen: list[dict[str, object]] = []
@@ -90,6 +91,7 @@ def test_serve_refuses_a_bad_tiles_url_before_connecting() -> None:
     assert "Traceback" not in result.output
 
 
+@pytest.mark.long
 def test_mtrr_demo_with_http_prints_the_console_url(tmp_path: Path) -> None:
     result = CliRunner().invoke(
         main,

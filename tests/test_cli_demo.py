@@ -12,6 +12,9 @@ from click.testing import CliRunner
 from mtrr_kg.cli import main
 from tests.conftest import EXAMPLES
 
+# Each takes seconds (whole-program runs, child processes, large inputs): not in `make check`.
+pytestmark = pytest.mark.long
+
 
 def mtrr(*args: str) -> tuple[int, str, str]:
     result = CliRunner().invoke(main, list(args), env={"COLUMNS": "80"}, catch_exceptions=False)

@@ -90,6 +90,7 @@ def _hermit(*extra: Graph) -> World:
     return world
 
 
+@pytest.mark.long
 def test_ontology_with_example_fleet_is_consistent_under_hermit() -> None:
     fleet = Graph().parse(EXAMPLES / "fleet.ttl")
     world = _hermit(fleet)
@@ -152,6 +153,7 @@ def _written_by_the_store() -> Graph:
     return written
 
 
+@pytest.mark.long
 def test_what_the_manager_writes_is_consistent_with_the_ontology() -> None:
     # The store's encoding of reports and dispatches, an example plan and the fleet together: no node
     # may fall in two disjoint classes (e.g. a dispatch inferred to be an action through a domain).
@@ -187,6 +189,7 @@ def test_what_the_manager_writes_fits_the_declared_datatypes() -> None:
     assert checked > 15
 
 
+@pytest.mark.long
 def test_hermit_detects_a_contradiction() -> None:
     # Guards the test above: with a node both AUV and USV (disjoint), HermiT must say inconsistent.
     bad = Graph()
@@ -197,6 +200,7 @@ def test_hermit_detects_a_contradiction() -> None:
         _hermit(bad)
 
 
+@pytest.mark.long
 def test_legacy_vehicle_is_inferred_when_planning_is_excluded() -> None:
     # LegacyVehicle is the complement of PlanningVehicle within vehicles: a vehicle stated to have
     # exactly its listed capabilities (closed by a cardinality axiom) without a planner is legacy.

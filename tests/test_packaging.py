@@ -13,6 +13,9 @@ import pytest
 
 from tests.conftest import REPO
 
+# Each takes seconds (whole-program runs, child processes, large inputs): not in `make check`.
+pytestmark = pytest.mark.long
+
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:

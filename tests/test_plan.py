@@ -130,6 +130,7 @@ def test_a_50_mb_plan_is_refused_quickly_and_clearly(tmp_path: Path) -> None:
     assert time.perf_counter() - start < 1.0  # refused before reading, not after parsing
 
 
+@pytest.mark.long
 def test_a_large_plan_within_the_limit_parses(tmp_path: Path) -> None:
     path = tmp_path / "large.ttl"
     _big_plan(path, 2)
@@ -137,6 +138,7 @@ def test_a_large_plan_within_the_limit_parses(tmp_path: Path) -> None:
     assert len(parse_mission(g).actions) > 5000
 
 
+@pytest.mark.long
 def test_the_parser_stops_at_the_triple_limit(tmp_path: Path) -> None:
     # Issue 14 item 7: memory is bounded by the triple limit, not only by the bytes.
     path = tmp_path / "large.ttl"

@@ -344,6 +344,7 @@ def test_fuzz_bytes(payload: bytes) -> None:
     _check_only_message_errors(payload)
 
 
+@pytest.mark.long
 @settings(max_examples=300, deadline=None)
 @given(st.dictionaries(st.sampled_from(FIELDS) | st.text(max_size=6), json_values, max_size=10))
 def test_fuzz_objects(obj: dict[str, Any]) -> None:
@@ -392,6 +393,7 @@ def test_every_schema_has_a_valid_sample() -> None:
         assert protocol.conforms(kind, sample), kind
 
 
+@pytest.mark.long
 @settings(max_examples=1500, deadline=None)
 @given(
     st.sampled_from(sorted(protocol.SCHEMAS)),

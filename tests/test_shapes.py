@@ -176,6 +176,7 @@ def _result_keys(report: Graph) -> set[tuple[str, str, str]]:
     return keys
 
 
+@pytest.mark.long
 @pytest.mark.parametrize(
     "path",
     [*INVALID, *VALID, EXAMPLES / "plan-invalid-legacy.ttl", EXAMPLES / "plan-relay.ttl"],

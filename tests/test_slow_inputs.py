@@ -21,6 +21,9 @@ from mtrr_kg import limits
 from tests.conftest import EXAMPLES
 from tests.test_untrusted_rdf import run_measured
 
+# Each takes seconds (whole-program runs, child processes, large inputs): not in `make check`.
+pytestmark = pytest.mark.long
+
 FLEET = str(EXAMPLES / "fleet.ttl")
 FIG4 = (EXAMPLES / "plan-fig4.ttl").read_text()
 #: Wall seconds and peak MB for one entry point on one input at the limits (inputs over a limit are

@@ -482,6 +482,7 @@ def test_a_long_query_is_stopped_at_the_timeout(live: Live) -> None:
     assert time.monotonic() - t0 < 5
 
 
+@pytest.mark.long
 def test_a_running_query_does_not_block_other_requests(live: Live) -> None:
     url = live.serve(sparql_timeout=3)
     heavy = "SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?a ?b ?c . ?d ?e ?f . ?h ?i ?j } }"

@@ -111,6 +111,7 @@ def test_unknown_format_is_a_config_error(store: GraphStore) -> None:
         store.load("", format="yaml")
 
 
+@pytest.mark.long
 def test_many_quads_over_several_graphs(store: GraphStore) -> None:
     quads = [(URIRef(f"{EX}s{i}"), P, Literal(i), G1 if i % 2 else G2) for i in range(25_000)]
     assert store.add(quads) == 25_000

@@ -25,6 +25,9 @@ from mtrr_kg.limits import LimitExceeded, Limits, check_plan_work
 from mtrr_kg.plan import read_rdf
 from tests.conftest import EXAMPLES, free_port
 
+# Each takes seconds (whole-program runs, child processes, large inputs): not in `make check`.
+pytestmark = pytest.mark.long
+
 FLEET = str(EXAMPLES / "fleet.ttl")
 PLAN = (EXAMPLES / "plan-fig4.ttl").read_text()
 

@@ -360,6 +360,7 @@ def test_catching_up_uses_larger_batches(history: History, graph: GraphStore) ->
     assert sv_count(graph) == (2500, 2500)
 
 
+@pytest.mark.long
 def test_bench_store_smoke(tmp_path: Path) -> None:
     from benchmarks.bench_store import main
 
