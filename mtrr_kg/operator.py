@@ -17,14 +17,15 @@ import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mtrr_kg import protocol
 from mtrr_kg.errors import InputError, MessageError, MtrrError, TransportError, UnknownName
-from mtrr_kg.manager import MissionManager, Mode, StartResult
 from mtrr_kg.protocol import CommandRejected, OperatorCommand, Reply
-from mtrr_kg.start_check import read_plan_input
 from mtrr_kg.transport.base import Subscription, Transport
+
+if TYPE_CHECKING:  # the manager side; the client side (OperatorClient, `mtrr mission ...`) needs none of it
+    from mtrr_kg.manager import MissionManager, Mode, StartResult
 
 log = logging.getLogger(__name__)
 
@@ -290,6 +291,8 @@ class CommandChannel:
         text = c.args.get("fleet")
         if not isinstance(text, str):
             raise MessageError("operator command 'fleet_load': field 'fleet' (Turtle text) is required")
+        from mtrr_kg.start_check import read_plan_input
+
         # Within the manager's limits, like a start's fleet (bytes, triples, lists)
         vehicles = self.manager.load_fleet(read_plan_input(text, "fleet", self.manager.limits))
         return {"loaded": sorted(v.codename for v in vehicles.values())}

@@ -17,7 +17,7 @@ import pytest
 
 import mtrr_kg.cli
 from mtrr_kg.cli import COMMANDS, LazyCommands, LazyGroup, main
-from tests.conftest import EXAMPLES, REPO
+from tests.conftest import EXAMPLES, REPO, free_port
 
 #: Libraries no command needs to print the top-level help (each costs tens of milliseconds or more).
 HEAVY = (
@@ -151,3 +151,15 @@ def test_an_unknown_command_is_a_usage_error() -> None:
     )
     assert done.returncode == 2
     assert "No such command 'valdate'" in done.stderr
+
+
+def test_an_operator_command_loads_neither_the_manager_nor_rdf() -> None:
+    """`mtrr mission status` is a client of a running manager: the broker and the wire protocol only
+    (here the broker is not there: the command fails to connect, after its imports)."""
+    modules, _ = loaded_by(
+        "mission", "status", "--broker", f"mqtt://127.0.0.1:{free_port()}", "--timeout", "1"
+    )
+    assert {"paho", "mtrr_kg.transport.mqtt"} <= modules  # it did try the broker
+    assert sorted(modules & {"rdflib", "pyshacl", "sqlalchemy", "alembic", "shapely", "starlette"}) == []
+    ours = ("mtrr_kg.manager", "mtrr_kg.store", "mtrr_kg.interchange", "mtrr_kg.validation", "mtrr_kg.web")
+    assert sorted(m for m in modules if m.startswith(ours)) == []

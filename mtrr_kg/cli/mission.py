@@ -16,15 +16,15 @@ from mtrr_kg.cli.output import format_option
 from mtrr_kg.cli.status_view import mission_lines
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
-from mtrr_kg.interchange import fleet_codenames, import_plan, is_foreign_plan
-from mtrr_kg.operator import OperatorClient
-from mtrr_kg.plan import read_rdf
 from mtrr_kg.protocol import Reply
+
+# Imported where they are used: `mtrr mission status` needs neither RDF nor the plan converters.
 
 
 def _send(
     broker: str, username: str | None, timeout: float, command: str, mission: str | None, **args: Any
 ) -> Reply:
+    from mtrr_kg.operator import OperatorClient
     from mtrr_kg.transport.mqtt import MqttTransport
 
     settings = BrokerSettings.from_env(broker, username)
@@ -43,6 +43,8 @@ def _send(
 
 def _read(path: str) -> str:
     """The file's Turtle text, parsed here first so that unreadable input exits 2 before any traffic."""
+    from mtrr_kg.plan import read_rdf
+
     read_rdf(Path(path))
     try:
         return Path(path).read_text(encoding="utf-8")
@@ -126,6 +128,9 @@ def start(
 ) -> None:
     """Validate PLAN (Turtle, or a QGroundControl .plan / Neptus .nmisz with --vehicle) and start it.
     Exit 0 started, 1 refused (reasons printed), 2 unreadable input."""
+    from mtrr_kg.interchange import fleet_codenames, import_plan, is_foreign_plan
+    from mtrr_kg.plan import read_rdf
+
     if is_foreign_plan(plan):
         if not vehicles:
             raise click.UsageError("a QGroundControl or Neptus plan needs --vehicle (docs/interchange.md)")
