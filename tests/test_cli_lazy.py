@@ -163,3 +163,18 @@ def test_an_operator_command_loads_neither_the_manager_nor_rdf() -> None:
     assert sorted(modules & {"rdflib", "pyshacl", "sqlalchemy", "alembic", "shapely", "starlette"}) == []
     ours = ("mtrr_kg.manager", "mtrr_kg.store", "mtrr_kg.interchange", "mtrr_kg.validation", "mtrr_kg.web")
     assert sorted(m for m in modules if m.startswith(ours)) == []
+
+
+@pytest.mark.parametrize(
+    "name", ["mission", "fleet", "watch", "events", "report", "console", "bridge", "demo"]
+)
+def test_a_commands_help_loads_no_store_and_no_manager(name: str) -> None:
+    modules, out = loaded_by(name, "--help")
+    assert f"Usage: mtrr {name}" in out
+    assert (
+        sorted(modules & {"sqlalchemy", "alembic", "starlette", "uvicorn", "matplotlib", "pymavlink"}) == []
+    )
+    assert (
+        sorted(m for m in modules if m.startswith(("mtrr_kg.manager", "mtrr_kg.store", "mtrr_kg.station")))
+        == []
+    )

@@ -4,21 +4,25 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
-from rich.console import Console
-from rich.live import Live
-from rich.table import Table
 
 from mtrr_kg.cli.common import EXIT_FAILED, handle_errors
 from mtrr_kg.cli.output import echo_tables, fit
-from mtrr_kg.cli.sim import parse_silence
-from mtrr_kg.demo import DemoSummary, run_demo
-from mtrr_kg.sim.fleet import Faults, SimFleet
-from mtrr_kg.station import Station
+
+# The station, the simulator and rich load when the demo runs, not for `mtrr demo --help`.
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from mtrr_kg.demo import DemoSummary
+    from mtrr_kg.sim.fleet import SimFleet
+    from mtrr_kg.station import Station
 
 
 def _live_table(station: Station, sim: SimFleet, mission_id: str) -> Table:
+    from rich.table import Table
+
     rt = station.manager.missions[mission_id]
     table = Table(title=f"mission {mission_id}: {rt.state.value}   (simulated t = {sim.t:,.0f} s)")
     for col in ("vehicle", "level", "task", "type", "done", "lat", "lon", "depth m", "battery %"):
@@ -43,6 +47,8 @@ def _live_table(station: Station, sim: SimFleet, mission_id: str) -> Table:
 
 def _summary(summary: DemoSummary) -> Table:
     """One row per mission that started (refusals are told as text)."""
+    from rich.table import Table
+
     table = Table(title="demo summary")
     for col in ("mission", "state", "tasks completed per vehicle", "simulated", "wall", "start (ms)"):
         table.add_column(col, no_wrap=col in ("mission", "state"))
@@ -63,6 +69,8 @@ def _summary(summary: DemoSummary) -> Table:
 def _timings(summary: DemoSummary) -> Table:
     """The start activity's sub-activities, one row each and a column per started mission: the
     sub-activities are many and their names long, the missions few (so it fits 80 columns)."""
+    from rich.table import Table
+
     started = [m for m in summary.missions if m.accepted]
     table = Table(title="start of mission, by sub-activity (ms)")
     table.add_column("sub-activity", no_wrap=True)
@@ -146,6 +154,13 @@ def command(
     Exit status: 0 every mission completed; 1 one was refused or did not complete (each is named on
     stderr with the reason); 2 bad input (a plan or fleet that cannot be read, a bad --silence).
     """
+    from rich.console import Console
+    from rich.live import Live
+
+    from mtrr_kg.cli.sim import parse_silence
+    from mtrr_kg.demo import run_demo
+    from mtrr_kg.sim.fleet import Faults
+
     console = Console()
     if not keep:
         _clear(data)

@@ -16,18 +16,17 @@ import io
 import json
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
-from rich.table import Table
 
 from mtrr_kg import config
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.options import store_options
 from mtrr_kg.cli.output import echo_tables, format_option, short_time
-from mtrr_kg.inference import EventRow, events_from_graph, events_from_history
-from mtrr_kg.store.existing import require_graph_store, require_history
-from mtrr_kg.store.graph import open_graph_store
-from mtrr_kg.store.history import History
+
+if TYPE_CHECKING:  # the stores and the rules load when the command runs, not for its --help
+    from mtrr_kg.inference import EventRow
 
 _CSV_COLUMNS = ["time", "source", "kind", "severity", "vehicle", "description", "cleared", "event"]
 
@@ -35,6 +34,11 @@ _CSV_COLUMNS = ["time", "source", "kind", "severity", "vehicle", "description", 
 def _load(
     source: str, mission: str, data: str | None, graph_url: str | None, history_url: str | None
 ) -> list[EventRow]:
+    from mtrr_kg.inference import events_from_graph, events_from_history
+    from mtrr_kg.store.existing import require_graph_store, require_history
+    from mtrr_kg.store.graph import open_graph_store
+    from mtrr_kg.store.history import History
+
     folder = config.data_dir(data)
     if source == "graph":
         url = config.graph_url(graph_url, Path(folder))
@@ -102,6 +106,8 @@ def command(
         return value.astimezone(UTC).strftime("%H:%M:%S") if one_day else short_time(value)
 
     title = f"{mission}: {len(rows)} events ({source})" + (f", {one_day.isoformat()} UTC" if one_day else "")
+    from rich.table import Table
+
     table = Table(title=title)
     for col in ("time", "kind", "severity", "vehicle", "description", "status"):
         table.add_column(col, no_wrap=col in ("kind", "severity", "vehicle"))

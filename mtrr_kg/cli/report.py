@@ -12,17 +12,16 @@ import io
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
-from rich.table import Table
 
 from mtrr_kg import config
 from mtrr_kg.cli.common import handle_errors
 from mtrr_kg.cli.output import echo_tables, format_option
-from mtrr_kg.report import timing_report
-from mtrr_kg.store.existing import require_history
-from mtrr_kg.store.history import History
+
+if TYPE_CHECKING:  # the history (SQLAlchemy) loads when a report is made, not for --help
+    from mtrr_kg.store.history import History
 
 
 @click.group("report")
@@ -53,6 +52,9 @@ def history_options(func: F) -> F:
 
 def open_history(history_url: str | None, data: str | None) -> History:
     """The history to read; a missing one is an error naming it (exit 2), never created."""
+    from mtrr_kg.store.existing import require_history
+    from mtrr_kg.store.history import History
+
     url = config.history_url(history_url, config.data_dir(data))
     require_history(url)
     return History(url)
@@ -106,6 +108,8 @@ def timings(
 ) -> None:
     """Per sub-activity totals, averages per report and Pareto shares for MISSION. Exit 2 when the
     mission or the history does not exist (it is never created here)."""
+    from mtrr_kg.report import timing_report
+
     fmt = output_format
     history = open_history(history_url, data)
     try:
@@ -143,6 +147,8 @@ def timings(
                 writer.writerow([a.activity, a.occurrences, s.sub, s.total_ms, s.avg_ms, s.share_pct])
         click.echo(buffer.getvalue().rstrip("\n"))
         return
+    from rich.table import Table
+
     tables = []
     for a in report:
         table = Table(title=f"{mission}: {a.activity} ({a.occurrences} times, {a.total_ms:.1f} ms in all)")
