@@ -29,7 +29,12 @@ def test_console_opens_the_page_or_prints_it(
 ) -> None:
     (tmp_path / "http.url").write_text("http://127.0.0.1:45678\n")
     asked: list[str] = []
-    monkeypatch.setattr("webbrowser.open", lambda url: asked.append(url) or opened)
+
+    def browser_open(url: str) -> bool:
+        asked.append(url)
+        return opened
+
+    monkeypatch.setattr("webbrowser.open", browser_open)
     result = CliRunner().invoke(main, ["console", "--data", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert result.stdout == "http://127.0.0.1:45678/console/\n"
@@ -39,6 +44,7 @@ def test_console_opens_the_page_or_prints_it(
     assert printed.stdout == "http://127.0.0.1:45678/console/\n" and len(asked) == 1
 
 
+@pytest.mark.long
 def test_demo_with_http_serves_the_console_while_the_mission_runs(tmp_path: Path) -> None:
     urls: list[str] = []
     seen: list[dict[str, object]] = []
@@ -58,7 +64,9 @@ def test_demo_with_http_serves_the_console_while_the_mission_runs(tmp_path: Path
     assert isinstance(missions, list) and [(m["mission"], m["state"]) for m in missions] == [
         ("trial", "ACTIVE")
     ]
-    assert {p["vehicle"] for p in state["positions"]} == {"NTNU", "PORTO1", "PORTO2", "MAROB"}  # type: ignore[union-attr]
+    positions = state["positions"]
+    assert isinstance(positions, list)
+    assert {p["vehicle"] for p in positions} == {"NTNU", "PORTO1", "PORTO2", "MAROB"}
     assert not (tmp_path / "http.url").exists()  # the server stopped with the demo
 
 
@@ -83,6 +91,7 @@ def test_serve_refuses_a_bad_tiles_url_before_connecting() -> None:
     assert "Traceback" not in result.output
 
 
+@pytest.mark.long
 def test_mtrr_demo_with_http_prints_the_console_url(tmp_path: Path) -> None:
     result = CliRunner().invoke(
         main,

@@ -10,12 +10,14 @@ import tempfile
 from datetime import UTC, datetime
 from decimal import Decimal
 from pathlib import Path
+from typing import cast
 
 import pytest
 from owlready2 import OwlReadyInconsistentOntologyError, World, sync_reasoner_hermit
 from rdflib import BNode, Dataset, Graph, Literal, URIRef
 from rdflib.collection import Collection
 from rdflib.namespace import OWL, RDF, RDFS
+from rdflib.query import ResultRow
 
 from mtrr_kg import vocab
 from mtrr_kg.model import (
@@ -88,6 +90,7 @@ def _hermit(*extra: Graph) -> World:
     return world
 
 
+@pytest.mark.long
 def test_ontology_with_example_fleet_is_consistent_under_hermit() -> None:
     fleet = Graph().parse(EXAMPLES / "fleet.ttl")
     world = _hermit(fleet)
@@ -150,6 +153,7 @@ def _written_by_the_store() -> Graph:
     return written
 
 
+@pytest.mark.long
 def test_what_the_manager_writes_is_consistent_with_the_ontology() -> None:
     # The store's encoding of reports and dispatches, an example plan and the fleet together: no node
     # may fall in two disjoint classes (e.g. a dispatch inferred to be an action through a domain).
@@ -185,6 +189,7 @@ def test_what_the_manager_writes_fits_the_declared_datatypes() -> None:
     assert checked > 15
 
 
+@pytest.mark.long
 def test_hermit_detects_a_contradiction() -> None:
     # Guards the test above: with a node both AUV and USV (disjoint), HermiT must say inconsistent.
     bad = Graph()
@@ -195,6 +200,7 @@ def test_hermit_detects_a_contradiction() -> None:
         _hermit(bad)
 
 
+@pytest.mark.long
 def test_legacy_vehicle_is_inferred_when_planning_is_excluded() -> None:
     # LegacyVehicle is the complement of PlanningVehicle within vehicles: a vehicle stated to have
     # exactly its listed capabilities (closed by a cardinality axiom) without a planner is legacy.
@@ -392,7 +398,7 @@ def test_competency_question(path: Path) -> None:
         bindings[name] = URIRef(iri)
     declared_params = {p.split()[0] for p in header.get("param", [])}
     assert set(bindings) <= declared_params, f"{path.name}: binds an undeclared parameter"
-    rows = [[_py(v) for v in row] for row in data.query(text, initBindings=bindings)]
+    rows = [[_py(v) for v in cast(ResultRow, row)] for row in data.query(text, initBindings=bindings)]
     assert rows == json.loads(header["expect"][0])
 
 

@@ -155,9 +155,9 @@ def test_task_and_full_plan_round_trip() -> None:
 
 def test_control_round_trip() -> None:
     for command in ("ABORT", "REPORT_STATE"):
-        msg = protocol.control_message("m1", command)  # type: ignore[arg-type]
+        msg = protocol.control_message("m1", command)
         parsed = protocol.parse_control(protocol.control_topic("NTNU"), raw(msg))
-        assert parsed == protocol.ControlCommand("m1", command)  # type: ignore[arg-type]
+        assert parsed == protocol.ControlCommand("m1", command)
     with pytest.raises(ValueError, match="unknown control command"):
         protocol.control_message("m1", "SELF_DESTRUCT")  # type: ignore[arg-type]
 
@@ -344,6 +344,7 @@ def test_fuzz_bytes(payload: bytes) -> None:
     _check_only_message_errors(payload)
 
 
+@pytest.mark.long
 @settings(max_examples=300, deadline=None)
 @given(st.dictionaries(st.sampled_from(FIELDS) | st.text(max_size=6), json_values, max_size=10))
 def test_fuzz_objects(obj: dict[str, Any]) -> None:
@@ -392,6 +393,7 @@ def test_every_schema_has_a_valid_sample() -> None:
         assert protocol.conforms(kind, sample), kind
 
 
+@pytest.mark.long
 @settings(max_examples=1500, deadline=None)
 @given(
     st.sampled_from(sorted(protocol.SCHEMAS)),

@@ -111,6 +111,7 @@ def test_unknown_format_is_a_config_error(store: GraphStore) -> None:
         store.load("", format="yaml")
 
 
+@pytest.mark.long
 def test_many_quads_over_several_graphs(store: GraphStore) -> None:
     quads = [(URIRef(f"{EX}s{i}"), P, Literal(i), G1 if i % 2 else G2) for i in range(25_000)]
     assert store.add(quads) == 25_000
@@ -524,7 +525,7 @@ def test_ask_without_a_boolean_is_a_store_error() -> None:
 
 
 # --- any value, bound, stays a value (property tests on the embedded engine)
-_TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=40)
+_TEXT = st.text(alphabet=st.characters(exclude_categories=["Cs"]), max_size=40)
 
 
 @settings(max_examples=150, deadline=None)
