@@ -103,6 +103,7 @@ def test_the_console_follows_the_trial_mission_live_in_two_browsers(
             return positions if set(TRIAL) <= set(positions) else None
 
         seen = wait_for(all_four, 30, "the four trial vehicles on the map")
+        assert seen is not None  # wait_for returns only a truthy answer
         wait_for(
             lambda: sum(marker_positions(first)[c] != seen[c] for c in TRIAL) >= 3, 30, "vehicles moving"
         )

@@ -21,8 +21,7 @@ from mtrr_kg.validation.geometry import geometry_checks
 from mtrr_kg.validation.order import cross_vehicle_dependencies, dependency_order_checks
 from mtrr_kg.validation.preconditions import PreconditionState, precondition_checks
 from mtrr_kg.validation.report import MTRRSH, SH, Problem, ValidationReport, report_of
-from mtrr_kg.validation.shacl import ontology_extract, shapes_of
-from mtrr_kg.validation.shacl import run_shapes as _run_shapes  # looked up here: tests patch it
+from mtrr_kg.validation.shacl import ontology_extract, run_shapes, shapes_of
 
 __all__ = [
     "MTRRSH",
@@ -35,6 +34,9 @@ __all__ = [
     "validate_fleet",
     "validate_plan",
 ]
+
+#: The SHACL run, looked up here at each validation (not bound at import) so tests can patch it.
+_run_shapes = run_shapes
 
 _PLAN_SHAPES = ("plan.ttl", "fleet.ttl")
 _FLEET_SHAPES = ("fleet.ttl",)
