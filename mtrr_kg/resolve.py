@@ -25,6 +25,7 @@ from urllib.parse import unquote
 from rdflib import URIRef
 
 from mtrr_kg.errors import UnknownTerm
+from mtrr_kg.named_queries import is_written_iri, load_query
 from mtrr_kg.store.base import GraphStore
 
 __all__ = ["NAMED_KINDS", "is_written_iri", "resolve_name", "resolve_values"]
@@ -33,26 +34,16 @@ __all__ = ["NAMED_KINDS", "is_written_iri", "resolve_name", "resolve_values"]
 NAMED_KINDS = {"vehicle": "resolve/vehicles", "mission": "resolve/missions", "action": "resolve/actions"}
 
 
-def is_written_iri(value: str) -> bool:
-    """Whether ``value`` is written as an IRI (absolute, or with a known prefix) rather than a name."""
-    from mtrr_kg.queries import PREFIXES
-
-    prefix, sep, rest = value.partition(":")
-    if not sep:
-        return False
-    return prefix in PREFIXES or rest.startswith("//") or prefix.lower() in ("urn", "tag", "mailto")
-
-
 def _local(iri: str) -> str:
     return unquote(iri.rstrip("/").rsplit("/", 1)[-1].rsplit("#", 1)[-1])
 
 
 def _names(store: GraphStore, kind: str) -> dict[str, set[str]]:
     """name → IRIs it can refer to, for every ``kind`` the store holds."""
-    from mtrr_kg.queries import run_select
-
     names: dict[str, set[str]] = defaultdict(set)
-    for row in run_select(store, NAMED_KINDS[kind]):
+    # The name lists take no parameters: run on the store directly (mtrr_kg.queries, which binds
+    # and resolves parameters, calls this module, never the other way round).
+    for row in store.select(load_query(NAMED_KINDS[kind]).text):
         item = row.get("item")
         if not isinstance(item, URIRef):
             continue

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Mapping
-from typing import ClassVar
+from typing import ClassVar, Self
 
 from rdflib import Graph, Literal, URIRef
 from rdflib.term import BNode, Node
+
+from mtrr_kg.store.urls import bad_graph_url
 
 Term = URIRef | Literal | BNode
 Quad = tuple[Node, Node, Node, URIRef]  # subject, predicate, object, named graph
@@ -40,6 +42,12 @@ class GraphStore(ABC):
 
     url: str
 
+    @classmethod
+    def from_url(cls, url: str) -> Self:
+        """Open the store ``url`` names (a URL of this back end's scheme; see
+        :func:`mtrr_kg.store.graph.open_graph_store`); ConfigError for a URL it cannot use."""
+        raise bad_graph_url(url, f"{cls.__name__} is not opened by URL")
+
     @abstractmethod
     def add(self, quads: Iterable[Quad]) -> int:
         """Add quads in one transaction; returns how many were given."""
@@ -47,6 +55,15 @@ class GraphStore(ABC):
     @abstractmethod
     def load(self, data: str | bytes, format: str = "nquads", graph: URIRef | None = None) -> None:
         """Bulk-load RDF text (``nquads``, ``ntriples``, ``turtle``), into ``graph`` for triple formats."""
+
+    def bulk_load(self, nquads: str) -> None:
+        """Store N-Quads text as fast as the back end can, *possibly not atomically*: a failure may
+        leave part of it stored. Only for idempotent batches that are written again until they are
+        known to be in (the graph writer's replays past its watermark). By default :meth:`load`
+        (atomic); a back end with a faster non-transactional loader overrides it.
+
+        Raises RdfSyntaxError for text that does not parse, StoreError when the write fails."""
+        self.load(nquads, "nquads")
 
     @abstractmethod
     def select(self, query: str, bindings: Bindings | None = None) -> list[Row]:

@@ -14,63 +14,59 @@ URL                                                back end
 
 ``https`` works wherever ``http`` does (``oxigraph+https://…``). Remote URLs may also carry
 ``timeout=SECONDS`` in their query string.
+
+This module is only the table from scheme to implementation: each back end parses its own URLs
+(``from_url``; the server flavours and their paths live in :mod:`mtrr_kg.store.remote`), and is
+imported when a URL names it, never before (so the CLI does not load httpx to open an embedded store,
+and no back end imports this module back).
 """
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
-from urllib.parse import parse_qs, urlsplit, urlunsplit
+from typing import TYPE_CHECKING
 
-from mtrr_kg import redaction
-from mtrr_kg.errors import ConfigError
 from mtrr_kg.store.base import GraphStore
+from mtrr_kg.store.urls import bad_graph_url, embedded_path
 
-__all__ = ["SCHEMES", "open_graph_store", "parse_graph_url"]
+if TYPE_CHECKING:
+    from mtrr_kg.store.remote import Endpoints
+
+__all__ = ["SCHEMES", "implementation", "open_graph_store", "parse_graph_url"]
+
+_REMOTE = ("mtrr_kg.store.remote", "RemoteStore")
+#: URL scheme → (module, class) of the back end that serves it; imported on first use.
+_IMPLEMENTATIONS: dict[str, tuple[str, str]] = {
+    "memory": ("mtrr_kg.store.memory", "MemoryStore"),
+    "oxigraph": ("mtrr_kg.store.oxigraph", "OxigraphStore"),
+    **{
+        f"{flavor}+{transport}": _REMOTE
+        for flavor in ("oxigraph", "fuseki", "virtuoso", "graphdb", "sparql")
+        for transport in ("http", "https")
+    },
+}
 
 #: Every URL scheme :func:`open_graph_store` accepts.
-SCHEMES = (
-    "memory",
-    "oxigraph",
-    "oxigraph+http",
-    "oxigraph+https",
-    "fuseki+http",
-    "fuseki+https",
-    "virtuoso+http",
-    "virtuoso+https",
-    "graphdb+http",
-    "graphdb+https",
-    "sparql+http",
-    "sparql+https",
-)
-
-_HINT = (
-    "use memory:, oxigraph:PATH, oxigraph+http://HOST:PORT, fuseki+http://HOST:PORT/DATASET, "
-    "virtuoso+http://HOST:PORT, graphdb+http://HOST:PORT/repositories/REPO or "
-    "sparql+http://HOST/QUERY?update=URL&store=URL (see docs/stores.md)"
-)
+SCHEMES = tuple(_IMPLEMENTATIONS)
 
 
-class Endpoints:
-    """Where a remote store answers: query, update and (optional) Graph Store Protocol URLs."""
-
-    def __init__(
-        self, flavor: str, query: str, update: str, store: str | None, timeout: float = 30.0
-    ) -> None:
-        self.flavor = flavor
-        self.query = query
-        self.update = update
-        self.store = store
-        self.timeout = timeout
-
-    def __repr__(self) -> str:
-        return (
-            f"Endpoints({self.flavor!r}, query={self.query!r}, update={self.update!r}, "
-            f"store={self.store!r}, timeout={self.timeout})"
-        )
+def _scheme(url: str) -> str:
+    """The (lower-cased) scheme of a graph store URL; ConfigError when it has none we know."""
+    if not isinstance(url, str) or not url.strip():
+        raise bad_graph_url(str(url), "it is empty")
+    scheme, sep, _ = url.partition(":")
+    scheme = scheme.lower()
+    if not sep or scheme not in _IMPLEMENTATIONS:
+        raise bad_graph_url(url, f"unknown scheme {scheme!r}" if sep else "it has no scheme")
+    return scheme
 
 
-def _bad(url: str, why: str) -> ConfigError:
-    return ConfigError(f"bad graph store URL {redaction.url(url)!r}: {why}", hint=_HINT)
+def implementation(url: str) -> type[GraphStore]:
+    """The back-end class serving ``url``'s scheme (imported now); ConfigError for an unknown scheme."""
+    module, name = _IMPLEMENTATIONS[_scheme(url)]
+    cls: type[GraphStore] = getattr(importlib.import_module(module), name)
+    return cls
 
 
 def parse_graph_url(url: str) -> Endpoints | Path | None:
@@ -78,66 +74,11 @@ def parse_graph_url(url: str) -> Endpoints | Path | None:
 
     Raises ConfigError naming the URL and what is wrong with it.
     """
-    if not isinstance(url, str) or not url.strip():
-        raise _bad(str(url), "it is empty")
-    scheme, sep, rest = url.partition(":")
-    scheme = scheme.lower()
-    if not sep or scheme not in SCHEMES:
-        raise _bad(url, f"unknown scheme {scheme!r}" if sep else "it has no scheme")
-    if scheme == "memory":
-        if rest not in ("", "//"):
-            raise _bad(url, "memory: takes nothing after the colon")
-        return None
-    if scheme == "oxigraph":
-        path = rest[2:] if rest.startswith("//") else rest
-        if not path:
-            raise _bad(url, "oxigraph: needs a folder, e.g. oxigraph:mtrr-data/graph")
-        return Path(path).expanduser()
-    return _remote(url, scheme)
+    if _scheme(url) in ("memory", "oxigraph"):
+        return embedded_path(url)
+    from mtrr_kg.store.remote import Endpoints
 
-
-def _remote(url: str, scheme: str) -> Endpoints:
-    flavor, _, transport = scheme.partition("+")
-    parts = urlsplit(url)
-    if not parts.hostname:
-        raise _bad(url, "no host")
-    try:
-        parts.port  # noqa: B018 - validates the port
-    except ValueError:
-        raise _bad(url, "the port is not a number") from None
-    params = parse_qs(parts.query, keep_blank_values=True)
-    unknown = set(params) - {"update", "store", "timeout"}
-    if unknown:
-        raise _bad(url, f"unknown parameter(s) {', '.join(sorted(unknown))}")
-    timeout = 30.0
-    if "timeout" in params:
-        try:
-            timeout = float(params["timeout"][-1])
-        except ValueError:
-            raise _bad(url, "timeout must be a number of seconds") from None
-        if timeout <= 0:
-            raise _bad(url, "timeout must be positive")
-    path = parts.path.rstrip("/")
-    base = urlunsplit((transport, parts.netloc, path, "", ""))
-    if flavor == "oxigraph":
-        return Endpoints(flavor, f"{base}/query", f"{base}/update", f"{base}/store", timeout)
-    if flavor == "fuseki":
-        if not path:
-            raise _bad(url, "fuseki+http needs the dataset, e.g. fuseki+http://127.0.0.1:3030/ds")
-        return Endpoints(flavor, f"{base}/query", f"{base}/update", f"{base}/data", timeout)
-    if flavor == "virtuoso":
-        return Endpoints(flavor, f"{base}/sparql", f"{base}/sparql", f"{base}/sparql-graph-crud", timeout)
-    if flavor == "graphdb":
-        if not path:
-            raise _bad(url, "graphdb+http needs the repository, e.g. …:7200/repositories/mtrr")
-        return Endpoints(flavor, base, f"{base}/statements", f"{base}/rdf-graphs/service", timeout)
-    # sparql+http: the path is the query endpoint; update defaults to it, store is optional.
-    update = params.get("update", [base])[-1]
-    store = params.get("store", [None])[-1]
-    for name, value in (("update", update), ("store", store)):
-        if value is not None and urlsplit(value).scheme not in ("http", "https"):
-            raise _bad(url, f"{name}= must be an http(s) URL, got {value!r}")
-    return Endpoints(flavor, base, update, store or None, timeout)
+    return Endpoints.from_url(url)
 
 
 def open_graph_store(url: str) -> GraphStore:
@@ -146,15 +87,4 @@ def open_graph_store(url: str) -> GraphStore:
     Raises ConfigError for a bad URL, StoreUnavailable when an embedded folder cannot be opened.
     Remote stores connect lazily: an unreachable server raises StoreUnavailable on first use.
     """
-    target = parse_graph_url(url)
-    if target is None:
-        from mtrr_kg.store.memory import MemoryStore
-
-        return MemoryStore()
-    if isinstance(target, Path):
-        from mtrr_kg.store.oxigraph import OxigraphStore
-
-        return OxigraphStore(target, url=url)
-    from mtrr_kg.store.remote import RemoteStore
-
-    return RemoteStore(url, target)
+    return implementation(url).from_url(url)

@@ -19,7 +19,7 @@ import os
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 import pyoxigraph as ox
 from rdflib import Graph, Literal, URIRef
@@ -36,6 +36,7 @@ from mtrr_kg.store.terms import (
     to_ox_graph,
     to_ox_quad,
 )
+from mtrr_kg.store.urls import embedded_path
 
 __all__ = ["OxigraphStore"]
 
@@ -86,6 +87,14 @@ class OxigraphStore(GraphStore):
                 else "check that the folder is writable",
             ) from exc
 
+    @classmethod
+    def from_url(cls, url: str) -> Self:
+        """``oxigraph:PATH`` (the folder, created if missing); ConfigError for another URL."""
+        path = embedded_path(url)
+        if path is None:
+            raise ConfigError(f"{url!r} names an in-memory store; open it with MemoryStore")
+        return cls(path, url=url)
+
     # --- plumbing
     @property
     def store(self) -> ox.Store:
@@ -135,6 +144,16 @@ class OxigraphStore(GraphStore):
             raise RdfSyntaxError(f"{info.name} data does not parse: {exc}") from exc
         except OSError as exc:
             raise StoreError(f"load failed on {self.url}: {exc}") from exc
+
+    def bulk_load(self, nquads: str) -> None:
+        """The engine's bulk loader: about 3x faster than :meth:`load` on large batches but not
+        transactional (a crash midway leaves part of the text stored; see the base class)."""
+        try:
+            self.store.bulk_load(nquads, ox.RdfFormat.N_QUADS)
+        except SyntaxError as exc:
+            raise RdfSyntaxError(f"N-Quads for a bulk load on {self.url} do not parse: {exc}") from exc
+        except OSError as exc:
+            raise StoreError(f"bulk load failed on {self.url}: {exc}") from exc
 
     def update(self, update: str, bindings: Bindings | None = None) -> None:
         text = bind(update, bindings)

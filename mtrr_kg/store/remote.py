@@ -1,9 +1,9 @@
 """Remote graph stores: any SPARQL 1.1 endpoint (Query, Update, Graph Store Protocol) over httpx.
 
-One keep-alive client per store, with timeouts; the endpoints come from the store URL (see
-:mod:`mtrr_kg.store.graph`). Errors are mapped at this boundary: a network failure or timeout is
-StoreUnavailable, a query the engine rejects is QueryError carrying the engine's message, RDF it
-cannot parse is RdfSyntaxError.
+One keep-alive client per store, with timeouts; the endpoints come from the store URL (the server
+flavours and their paths are here, :meth:`Endpoints.from_url`). Errors are mapped at this boundary: a
+network failure or timeout is StoreUnavailable, a query the engine rejects is QueryError carrying the
+engine's message, RDF it cannot parse is RdfSyntaxError.
 
 Bound parameters travel as an inline VALUES block built by the checked serializer
 (:func:`mtrr_kg.store.terms.bind_into_where`); the read path refuses any text that is not a query
@@ -32,7 +32,8 @@ from collections import defaultdict
 from collections.abc import Iterable, Iterator
 from decimal import Decimal, InvalidOperation
 from functools import lru_cache
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
+from urllib.parse import parse_qs, urlsplit, urlunsplit
 
 import httpx
 import pyoxigraph as ox
@@ -43,7 +44,6 @@ from rdflib.term import Node
 from mtrr_kg import redaction
 from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, StoreUnavailable
 from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
-from mtrr_kg.store.graph import Endpoints
 from mtrr_kg.store.terms import (
     EXPORT_PREFIXES,
     bind_into_where,
@@ -57,8 +57,9 @@ from mtrr_kg.store.terms import (
     sparql_term,
     to_ox_quad,
 )
+from mtrr_kg.store.urls import bad_graph_url
 
-__all__ = ["RemoteStore"]
+__all__ = ["Endpoints", "RemoteStore"]
 
 #: Above this many quads over several graphs, ``load`` posts graph by graph instead of one INSERT DATA.
 INSERT_DATA_LIMIT = 20_000
@@ -87,6 +88,97 @@ _DEFAULT_TRIPLES = "SELECT ?s ?p ?o WHERE { ?s ?p ?o }"
 _DOUBLE_IN_TEXT = re.compile(
     r'"([^"\\\n]*)"\^\^(?:<http://www\.w3\.org/2001/XMLSchema#(?:double|float)>|xsd:(?:double|float)\b)'
 )
+
+
+# --- where each server flavour answers -------------------------------------------------------------
+#: flavour → (query, update, Graph Store Protocol) paths below the URL's path, and what that path names
+#: when it must not be empty. ``sparql`` is not here: its URL gives every endpoint.
+_FLAVOURS: dict[str, tuple[str, str, str, str | None]] = {
+    "oxigraph": ("/query", "/update", "/store", None),
+    "fuseki": (
+        "/query",
+        "/update",
+        "/data",
+        "fuseki+http needs the dataset, e.g. fuseki+http://127.0.0.1:3030/ds",
+    ),
+    "virtuoso": ("/sparql", "/sparql", "/sparql-graph-crud", None),
+    "graphdb": (
+        "",
+        "/statements",
+        "/rdf-graphs/service",
+        "graphdb+http needs the repository, e.g. …:7200/repositories/mtrr",
+    ),
+}
+
+
+def _timeout(url: str, params: dict[str, list[str]]) -> float:
+    if "timeout" not in params:
+        return 30.0
+    try:
+        timeout = float(params["timeout"][-1])
+    except ValueError:
+        raise bad_graph_url(url, "timeout must be a number of seconds") from None
+    if timeout <= 0:
+        raise bad_graph_url(url, "timeout must be positive")
+    return timeout
+
+
+class Endpoints:
+    """Where a remote store answers: query, update and (optional) Graph Store Protocol URLs."""
+
+    def __init__(
+        self, flavor: str, query: str, update: str, store: str | None, timeout: float = 30.0
+    ) -> None:
+        self.flavor = flavor
+        self.query = query
+        self.update = update
+        self.store = store
+        self.timeout = timeout
+
+    @classmethod
+    def from_url(cls, url: str) -> Endpoints:
+        """The endpoints of a ``FLAVOUR+http(s)://…`` URL (see :mod:`mtrr_kg.store.graph`).
+
+        Raises ConfigError naming the URL and what is wrong with it."""
+        flavor, _, transport = url.partition(":")[0].lower().partition("+")
+        if transport not in ("http", "https") or flavor not in (*_FLAVOURS, "sparql"):
+            raise bad_graph_url(url, f"unknown scheme {flavor}+{transport!s}")
+        parts = urlsplit(url)
+        if not parts.hostname:
+            raise bad_graph_url(url, "no host")
+        try:
+            parts.port  # noqa: B018 - validates the port
+        except ValueError:
+            raise bad_graph_url(url, "the port is not a number") from None
+        params = parse_qs(parts.query, keep_blank_values=True)
+        unknown = set(params) - {"update", "store", "timeout"}
+        if unknown:
+            raise bad_graph_url(url, f"unknown parameter(s) {', '.join(sorted(unknown))}")
+        timeout = _timeout(url, params)
+        path = parts.path.rstrip("/")
+        base = urlunsplit((transport, parts.netloc, path, "", ""))
+        if flavor == "sparql":
+            return cls._generic(url, base, params, timeout)
+        query, update, store, needs_path = _FLAVOURS[flavor]
+        if needs_path and not path:
+            raise bad_graph_url(url, needs_path)
+        return cls(flavor, base + query, base + update, base + store, timeout)
+
+    @classmethod
+    def _generic(cls, url: str, base: str, params: dict[str, list[str]], timeout: float) -> Endpoints:
+        # sparql+http: the path is the query endpoint; update defaults to it, store is optional.
+        update = params.get("update", [base])[-1]
+        store = params.get("store", [None])[-1]
+        for name, value in (("update", update), ("store", store)):
+            if value is not None and urlsplit(value).scheme not in ("http", "https"):
+                raise bad_graph_url(url, f"{name}= must be an http(s) URL, got {value!r}")
+        return cls("sparql", base, update, store or None, timeout)
+
+    def __repr__(self) -> str:
+        return (
+            f"Endpoints({self.flavor!r}, query={self.query!r}, update={self.update!r}, "
+            f"store={self.store!r}, timeout={self.timeout})"
+        )
 
 
 def _decimal_lexical(lexical: str) -> str | None:
@@ -157,6 +249,11 @@ class RemoteStore(GraphStore):
             trust_env=False,  # never route store traffic through a proxy taken from the environment
             transport=transport,
         )
+
+    @classmethod
+    def from_url(cls, url: str) -> Self:
+        """The store at a ``FLAVOUR+http(s)://…`` URL (ConfigError for a bad one); connects lazily."""
+        return cls(url, Endpoints.from_url(url))
 
     # --- HTTP plumbing
     def _request(

@@ -29,16 +29,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from datetime import datetime
 
-import pyoxigraph as ox
 from rdflib import URIRef
 
 from mtrr_kg import vocab
-from mtrr_kg.errors import MtrrError, RdfSyntaxError, StoreError
+from mtrr_kg.errors import MtrrError, StoreError
 from mtrr_kg.model import Task
 from mtrr_kg.store import rdfmap
 from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.history import History, JournalEntry, journal
-from mtrr_kg.store.oxigraph import OxigraphStore
 
 __all__ = ["GraphWriter", "WriterStats"]
 
@@ -106,10 +104,10 @@ class GraphWriter:
         name: the watermark's name in the history (one per graph fed from the same history).
         replay: write everything past the persisted watermark now (a StoreError is logged and left to
             :meth:`start`/:meth:`flush` to retry).
-        bulk: load batches into an embedded pyoxigraph store with its bulk loader (not atomic, which
-            replays make harmless) when a write holds at least ``bulk_min`` entries (a replay, a deep
-            backlog): each bulk call costs ~100 ms on disk whatever its size. False always uses the
-            atomic ``GraphStore.load``.
+        bulk: load batches with the store's bulk loader (:meth:`GraphStore.bulk_load`: not atomic,
+            which replays make harmless; embedded pyoxigraph's is the fast one) when a write holds at
+            least ``bulk_min`` entries (a replay, a deep backlog): each embedded bulk call costs ~100 ms
+            on disk whatever its size. False always uses the atomic ``GraphStore.load``.
         checkpoint_every: for a graph whose writes are not durable on return, how often (s) to flush
             it and persist the watermark; longer means fewer flushes and a longer (harmless) replay.
     """
@@ -344,20 +342,13 @@ class GraphWriter:
             raise ValueError(f"unknown journal entry kind {e.kind!r} (mission {mid!r})")
 
     def _load(self, data: str, *, bulk: bool) -> None:
-        store = self.graph
-        if bulk and self.bulk and isinstance(store, OxigraphStore):
+        if bulk and self.bulk:
             # Batches are idempotent (deterministic IRIs) and replayed until the watermark moves, so
-            # the engine's non-transactional bulk loader (about 3x faster) is safe here: a batch cut
-            # short by a crash is simply written again. Interim: reaches into the embedded back end
-            # until GraphStore grows a non-atomic load of its own.
-            try:
-                store.store.bulk_load(data, ox.RdfFormat.N_QUADS)
-            except SyntaxError as exc:
-                raise RdfSyntaxError(f"graph writer produced N-Quads that do not parse: {exc}") from exc
-            except OSError as exc:
-                raise StoreError(f"bulk load failed on {store.url}: {exc}") from exc
+            # a store's non-atomic bulk loader (embedded pyoxigraph's is about 3x faster) is safe
+            # here: a batch cut short by a crash is simply written again.
+            self.graph.bulk_load(data)
         else:
-            store.load(data, "nquads")
+            self.graph.load(data, "nquads")
 
     # --- the background thread ---
     def start(self) -> None:
