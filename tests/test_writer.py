@@ -22,6 +22,7 @@ from mtrr_kg.store import rdfmap
 from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
+from mtrr_kg.store.memory import MemoryStore
 from mtrr_kg.store.writer import GraphWriter
 from tests.conftest import REPO
 from tests.servers import Server, oxigraph_server
@@ -415,3 +416,43 @@ def test_the_writer_feeds_a_real_oxigraph_server(oxigraph_server: Server, histor
     finally:
         remote.clear()
         remote.close()
+
+
+class CountingStore(MemoryStore):
+    """The in-memory store, counting atomic loads and bulk loads."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.loads = 0
+        self.bulk_loads = 0
+
+    def load(self, data: str | bytes, format: str = "nquads", graph: URIRef | None = None) -> None:
+        self.loads += 1
+        super().load(data, format, graph)
+
+    def bulk_load(self, nquads: str) -> None:
+        self.bulk_loads += 1
+        super().bulk_load(nquads)
+
+
+def test_a_large_write_goes_through_the_store_bulk_load_capability(history: History) -> None:
+    store = CountingStore()
+    history.append_state_vectors([(vector(n), None) for n in range(30)])
+    GraphWriter(history, store, bulk_min=10, replay=False).flush()
+    assert store.bulk_loads >= 1 and store.loads == 0
+    assert sv_count(store) == (30, 30)
+    small = CountingStore()
+    GraphWriter(history, small, bulk=False, bulk_min=10, replay=False, name="second").flush()
+    assert small.bulk_loads == 0 and small.loads >= 1 and sv_count(small) == (30, 30)
+
+
+def test_bulk_load_defaults_to_the_atomic_load() -> None:
+    class Plain(FlakyStore):
+        pass
+
+    inner = open_graph_store("memory:")
+    store = Plain(inner)
+    store.bulk_load(
+        rdfmap.state_vector_nquads(vector(1), "https://example.org/v", None, rdfmap.OBSERVATIONS_GRAPH)
+    )
+    assert inner.count() > 10
