@@ -407,3 +407,61 @@ def test_last_vector_times_per_vehicle(history: History) -> None:
         "AUV2": T0 + timedelta(seconds=5, microseconds=7),
     }
     assert all(t.tzinfo is not None for t in last.values())
+
+
+# --- batch writes: one prepared executemany per table ----------------------------------------------
+def _statements(history: History) -> list[str]:
+    seen: list[str] = []
+    sa.event.listen(history._engine, "before_cursor_execute", lambda c, cur, sql, *a: seen.append(sql))
+    return seen
+
+
+def test_a_task_report_batch_inserts_each_table_once(history: History) -> None:
+    m = started(history)
+    seen = _statements(history)
+    report = TaskStatusReport("AUV1", "m1", m.actions[0].iri, TaskStatus.COMPLETED, T0, "st-1")
+    with history.batch() as b:
+        assert b.append_status(report, accepted=True, vehicle_iri=AUV.iri)
+        for action in m.actions[:2]:
+            b.set_task_state("m1", action.iri, TaskState.COMPLETED, T0)
+        b.record_timing("m1", "report", "store", 1.5, T0)
+    inserts = [s.split("(")[0].split()[-1] for s in seen if s.lstrip().upper().startswith("INSERT")]
+    assert sorted(inserts) == ["graph_journal", "status_reports", "task_state_log", "timings"]
+    # Everything arrived, and the journal in the order appended.
+    assert history.task_states("m1")[m.actions[1].iri] is TaskState.COMPLETED
+    assert [c.action_iri for c in history.task_state_log("m1")][-2:] == [a.iri for a in m.actions[:2]]
+    kinds = [e.kind for e in history.journal_after(0, 100)]
+    assert kinds[-3:] == ["status", "task", "task"]
+    assert history.timings("m1")[0].ms == 1.5
+
+
+def test_a_repeat_within_one_batch_is_seen_before_it_is_sent(history: History) -> None:
+    m = started(history)
+    report = TaskStatusReport("AUV1", "m1", m.actions[0].iri, TaskStatus.RUNNING, T0, "st-1")
+    event = EventReport("AUV1", T0, "leak", "warning", "small", "ev-1")
+    with history.batch() as b:
+        assert b.append_status(report, accepted=True)
+        assert not b.append_status(report, accepted=True)
+        assert b.append_event(event, "m1")
+        assert not b.append_event(event, "m1")
+        assert b.append_state_vectors([(vector(1), "m1"), (vector(2), "m1")]) == 2
+        assert b.append_state_vectors([(vector(2), "m1"), (vector(3), "m1")]) == 1
+    assert len(history.status_reports("m1")) == 1 and len(history.events("m1")) == 1
+    assert [v.msg_id for v in history.state_vectors()] == ["sv-1", "sv-2", "sv-3"]
+
+
+def test_a_batch_that_fails_when_its_rows_are_sent_writes_nothing(history: History) -> None:
+    m = started(history)
+    before = history.count("graph_journal")
+
+    def refuse_timings(conn: object, cursor: object, sql: str, *args: object) -> None:
+        if "INSERT INTO timings" in sql:
+            raise RuntimeError("disk full (test)")
+
+    sa.event.listen(history._engine, "before_cursor_execute", refuse_timings)
+    with pytest.raises(RuntimeError, match="disk full"), history.batch() as b:
+        b.set_task_state("m1", m.actions[0].iri, TaskState.RUNNING, T0)  # written at once
+        b.record_timing("m1", "report", "store", 1.5, T0)  # sent at the end, refused
+    sa.event.remove(history._engine, "before_cursor_execute", refuse_timings)
+    assert history.count("graph_journal") == before and history.count("task_state_log") == len(m.actions)
+    assert history.task_states("m1")[m.actions[0].iri] is TaskState.PENDING

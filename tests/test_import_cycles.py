@@ -126,7 +126,8 @@ def test_the_walker_finds_a_circle_and_its_lazy_imports() -> None:
 
 def test_the_store_modules_are_in_the_graph() -> None:
     graph = import_graph()
-    assert "mtrr_kg.store.history.journal" in graph["mtrr_kg.store.history"]
+    assert "mtrr_kg.store.history.engine" in graph["mtrr_kg.store.history"]
+    assert "mtrr_kg.store.history.journal" in graph["mtrr_kg.store.history.writes"]
     assert "mtrr_kg.store.base" in graph["mtrr_kg.store.oxigraph"]
 
 
