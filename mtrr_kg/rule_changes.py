@@ -43,7 +43,8 @@ from rdflib import URIRef
 from mtrr_kg.errors import QueryError
 from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.queries import load_query
-from mtrr_kg.store.terms import _top_groups, bind_into_where, check_variable, sparql_term
+from mtrr_kg.store.binding import bind_into_where, top_groups
+from mtrr_kg.store.terms import check_variable, sparql_term
 
 __all__ = ["ChangeTracker", "Dirty", "bound_rule", "restricted"]
 
@@ -143,7 +144,7 @@ class ChangeTracker:
 @lru_cache(maxsize=256)
 def bound_rule(name: str, params: tuple[tuple[str, object], ...]) -> str:
     """The text of rule ``queries/rules/{name}.rq`` with ``params`` bound by the stores' own checked
-    serializer (:func:`mtrr_kg.store.terms.bind_into_where`, as every back end binds).
+    serializer (:func:`mtrr_kg.store.binding.bind_into_where`, as every back end binds).
 
     Cached: a mission's rules are bound with the same graphs and thresholds at every evaluation, and
     lexing a query text to bind it costs more than the store takes to answer a small restricted one.
@@ -172,5 +173,5 @@ def restricted(text: str, variable: str, iris: Iterable[str]) -> str:
 @lru_cache(maxsize=64)
 def _where(text: str) -> int | None:
     # Cached: the rule texts are few and fixed, and lexing one costs more than the store's lookup.
-    groups = [g for g in _top_groups(text) if g[2].split()[-1:] == ["WHERE"]]
+    groups = [g for g in top_groups(text) if g[2].split()[-1:] == ["WHERE"]]
     return groups[0][0] if groups else None

@@ -1,11 +1,10 @@
 """The embedded graph store: pyoxigraph on disk (a RocksDB folder), the default back end.
 
 No server, no network: every call is an in-process function call. Queries and updates receive bound
-parameters as an inline VALUES block at the start of their top-level WHERE group, built by the checked
-serializer of :mod:`mtrr_kg.store.terms` — the same mechanism as the remote back ends, so a query
-means the same on every store. (pyoxigraph 0.5 ``substitutions`` were tried first: they refuse any
-variable that is not in the SELECT projection, e.g. a bound ``?vehicle`` or ``?g``, and updates
-cannot take them at all.)
+parameters from the binder of :mod:`mtrr_kg.store.binding` — the same mechanism as the remote back
+ends, so a query means the same on every store. (pyoxigraph 0.5 ``substitutions`` were tried first:
+they refuse any variable that is not in the SELECT projection, e.g. a bound ``?vehicle`` or ``?g``,
+and updates cannot take them at all.)
 
 Durability: RocksDB writes are atomic (each ``add``/``load``/``update`` applies whole or not at
 all) but not fsync'd on return; :meth:`OxigraphStore.flush` forces them to disk. A crash can lose the
@@ -22,23 +21,16 @@ from pathlib import Path
 from typing import Any, ClassVar, Self
 
 import pyoxigraph as ox
-from rdflib import Graph, Literal, URIRef
+from rdflib import Graph, URIRef
 
 from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, StoreUnavailable
 from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
-from mtrr_kg.store.terms import (
-    EXPORT_PREFIXES,
-    bind_into_where,
-    check_variable,
-    from_ox,
-    query_form,
-    rdf_format,
-    to_ox_graph,
-    to_ox_quad,
-)
+from mtrr_kg.store.binding import bind
+from mtrr_kg.store.forms import query_form, syntax_error
+from mtrr_kg.store.terms import EXPORT_PREFIXES, from_ox, rdf_format, to_ox_graph, to_ox_quad
 from mtrr_kg.store.urls import embedded_path
 
-__all__ = ["OxigraphStore"]
+__all__ = ["OxigraphStore", "bind"]
 
 #: ``add`` switches from one transaction (``extend``) to the bulk loader above this many quads.
 BULK_THRESHOLD = 200_000
@@ -47,15 +39,20 @@ _COUNT_BY_GRAPH = "SELECT ?g (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } } GR
 _COUNT_GRAPH = "SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }"  # ?g bound by VALUES
 
 
-def bind(text: str, bindings: Bindings | None) -> str:
-    """``text`` with ``bindings`` joined as an inline VALUES block; QueryError for a bad binding."""
-    if not bindings:
-        return text
-    for name, term in bindings.items():
-        check_variable(name)
-        if not isinstance(term, (URIRef, Literal)):
-            raise QueryError(f"parameter {name!r}: only IRIs and literals can be bound, not {term!r}")
-    return bind_into_where(text, bindings)
+_RESULTS = {"SELECT": ox.QuerySolutions, "ASK": ox.QueryBoolean, "CONSTRUCT": ox.QueryTriples}
+
+
+def _wrong_form(query: str, expected: tuple[str, ...]) -> QueryError | None:
+    """The error for a text of another form than ``expected`` (None when it is of that form)."""
+    form = query_form(query)
+    if form in expected:
+        return None
+    got = "an update" if form == "UPDATE" else form
+    error = syntax_error(query)
+    return QueryError(
+        f"expected a {' or '.join(expected)} query, got {got}"
+        + (f" (or a text that does not parse: {error})" if error else "")
+    )
 
 
 class OxigraphStore(GraphStore):
@@ -104,17 +101,18 @@ class OxigraphStore(GraphStore):
         return self._store
 
     def _query(self, query: str, bindings: Bindings | None, expected: tuple[str, ...]) -> Any:
-        form = query_form(query)
-        if form not in expected:
-            raise QueryError(
-                f"expected a {' or '.join(expected)} query, got {'an update' if form == 'UPDATE' else form}"
-            )
+        # No parse of our own on this path: pyoxigraph's query parser refuses an update (or an update
+        # smuggled after a query), and the kind of result it returns tells the form. Only a refusal
+        # asks the (slower) form parser, to say what the text was.
         try:
-            return self.store.query(bind(query, bindings))
+            result = self.store.query(bind(query, bindings))
         except (SyntaxError, RuntimeError) as exc:
-            raise QueryError(f"SPARQL syntax error: {exc}") from exc
+            raise _wrong_form(query, expected) or QueryError(f"SPARQL syntax error: {exc}") from exc
         except OSError as exc:
             raise StoreError(f"query failed on {self.url}: {exc}") from exc
+        if not isinstance(result, _RESULTS[expected[0]]):
+            raise _wrong_form(query, expected) or QueryError(f"expected a {' or '.join(expected)} query")
+        return result
 
     # --- writes
     def add(self, quads: Iterable[Quad]) -> int:

@@ -1,8 +1,11 @@
 """Reports as RDF: model records → N-Quads lines, with a strict term serializer.
 
 The hot path (state vectors at thousands per second) never builds rdflib terms: each record becomes
-N-Quads text directly, every IRI checked against the N-Triples ``IRIREF`` production and every literal
-escaped, so user text (msg ids, descriptions) can never break out of its term. Minted IRIs come from
+N-Quads text directly. Every IRI and every string literal is checked and serialized by pyoxigraph's
+constructors (``NamedNode``, ``Literal``: the same rules as :mod:`mtrr_kg.store.terms`, and as fast as
+the regex and escape table they replace), so user text (msg ids, descriptions) can never break out of
+its term. Numbers and times keep a template (``"…"^^<xsd:double>`` from ``repr``): they carry no user
+text to escape, and the template is about 3× cheaper per literal than a constructor. Minted IRIs come from
 :func:`mtrr_kg.vocab.data_iri` (deterministic, percent-encoded): a replayed report lands on the same
 node, so loading a batch twice adds no fact.
 
@@ -28,10 +31,13 @@ from collections.abc import Iterable
 from datetime import UTC, datetime, timedelta
 from functools import lru_cache
 
+import pyoxigraph as ox
 from rdflib import URIRef
 
 from mtrr_kg import vocab
+from mtrr_kg.errors import QueryError
 from mtrr_kg.model import EventReport, StateVector, Task, TaskStatusReport
+from mtrr_kg.store.terms import sparql_term
 
 #: Named graph of observations made outside any mission.
 OBSERVATIONS_GRAPH = URIRef(vocab.GRAPH["observations"])
@@ -39,9 +45,6 @@ OBSERVATIONS_GRAPH = URIRef(vocab.GRAPH["observations"])
 trackBucket = vocab.MTRR.trackBucket
 BUCKET_MINUTES = 10
 
-_IRIREF = re.compile(r"[A-Za-z][A-Za-z0-9+.\-]*:[^\x00-\x20<>\"{}|^`\\]*")
-_ESCAPES = {0x5C: "\\\\", 0x22: '\\"', 0x0A: "\\n", 0x0D: "\\r", 0x09: "\\t", 0x08: "\\b", 0x0C: "\\f"}
-_ESCAPES.update({c: f"\\u{c:04X}" for c in (*range(0x00, 0x20), 0x7F) if c not in _ESCAPES})
 _XSD = str(vocab.XSD)
 _DOUBLE = f"^^<{_XSD}double>"
 _INTEGER = f"^^<{_XSD}integer>"
@@ -50,19 +53,24 @@ _DATETIME = f"^^<{_XSD}dateTime>"
 
 def is_iri(value: str) -> bool:
     """Whether ``value`` is an absolute IRI that N-Triples/SPARQL can carry as ``<value>``."""
-    return _IRIREF.fullmatch(value) is not None
+    try:
+        ox.NamedNode(value)
+    except (ValueError, TypeError):
+        return False
+    return True
 
 
 def iri(value: str) -> str:
     """``<value>``; ValueError when ``value`` is not an absolute IRI (spaces, ``>``, quotes, no scheme)."""
-    if _IRIREF.fullmatch(value) is None:
-        raise ValueError(f"not an absolute IRI: {value!r}")
-    return f"<{value}>"
+    try:
+        return str(ox.NamedNode(value))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"not an absolute IRI: {value!r} ({exc})") from None
 
 
 def string(value: str) -> str:
     """A plain string literal, escaped (quotes, backslashes, line breaks, control characters)."""
-    return f'"{value.translate(_ESCAPES)}"'
+    return str(ox.Literal(value))
 
 
 def double(value: float) -> str:
@@ -86,21 +94,16 @@ def date_time(value: datetime) -> str:
 
 
 def term(node: object) -> str:
-    """N-Triples form of an rdflib URIRef or Literal (for VALUES blocks and tests), checked."""
+    """N-Triples form of an rdflib URIRef or Literal (for VALUES blocks and tests), checked;
+    ValueError for anything else or a term pyoxigraph refuses."""
     from rdflib import Literal
 
-    if isinstance(node, URIRef):
-        return iri(str(node))
-    if isinstance(node, Literal):
-        lex = string(str(node))
-        if node.language:
-            if re.fullmatch(r"[A-Za-z]+(-[A-Za-z0-9]+)*", node.language) is None:
-                raise ValueError(f"bad language tag {node.language!r}")
-            return f"{lex}@{node.language}"
-        if node.datatype is not None:
-            return f"{lex}^^{iri(str(node.datatype))}"
-        return lex
-    raise ValueError(f"cannot serialize {node!r} as an N-Triples term")
+    if not isinstance(node, (URIRef, Literal)):
+        raise ValueError(f"cannot serialize {node!r} as an N-Triples term")
+    try:
+        return sparql_term(node)
+    except QueryError as exc:
+        raise ValueError(exc.message) from None
 
 
 def mission_graph_of(mission_id: str | None) -> URIRef:
@@ -220,62 +223,61 @@ def _graph_term(graph: str) -> str:
     return iri(graph)
 
 
+def _node(subject: str, graph: URIRef, pairs: Iterable[tuple[str, str]]) -> str:
+    """N-Quads of one node: ``subject`` (serialized) with each (predicate, object) in ``graph``."""
+    g = f" {iri(graph)} .\n"
+    return "".join(f"{subject} {p} {o}{g}" for p, o in pairs)
+
+
 def status_nquads(r: TaskStatusReport, vehicle_iri: str, mission_iri: str, graph: URIRef) -> str:
     """The N-Quads of one (accepted) task status report, node ``data_iri("status", vehicle, msg_id)``."""
-    s = iri(vocab.data_iri("status", r.vehicle, r.msg_id))
-    g = f" {iri(graph)} .\n"
     p = _P
-    lines = [
-        f"{s} {_A} {_STATUS_REPORT}{g}",
-        f"{s} {p['reportedBy']} {iri(vehicle_iri)}{g}",
-        f"{s} {p['inMission']} {iri(mission_iri)}{g}",
-        f"{s} {p['aboutAction']} {iri(r.task)}{g}",
-        f"{s} {p['status']} {_STATUS[r.status.value]}{g}",
-        f"{s} {p['time']} {date_time(r.time)}{g}",
-        f"{s} {p['msgId']} {string(r.msg_id)}{g}",
+    pairs = [
+        (_A, _STATUS_REPORT),
+        (p["reportedBy"], iri(vehicle_iri)),
+        (p["inMission"], iri(mission_iri)),
+        (p["aboutAction"], iri(r.task)),
+        (p["status"], _STATUS[r.status.value]),
+        (p["time"], date_time(r.time)),
+        (p["msgId"], string(r.msg_id)),
     ]
     if r.progress is not None:
-        lines.append(f"{s} {p['progress']} {double(r.progress)}{g}")
-    return "".join(lines)
+        pairs.append((p["progress"], double(r.progress)))
+    return _node(iri(vocab.data_iri("status", r.vehicle, r.msg_id)), graph, pairs)
 
 
 def event_nquads(e: EventReport, vehicle_iri: str, mission_iri: str | None, graph: URIRef) -> str:
     """The N-Quads of one vehicle event report, node ``data_iri("event", vehicle, msg_id)``."""
-    s = iri(vocab.data_iri("event", e.vehicle, e.msg_id))
-    g = f" {iri(graph)} .\n"
     p = _P
-    lines = [
-        f"{s} {_A} {_EVENT_REPORT}{g}",
-        f"{s} {p['reportedBy']} {iri(vehicle_iri)}{g}",
-        f"{s} {p['time']} {date_time(e.time)}{g}",
-        f"{s} {p['eventType']} {string(e.type)}{g}",
-        f"{s} {p['severity']} {string(e.severity)}{g}",
-        f"{s} {p['description']} {string(e.description)}{g}",
-        f"{s} {p['msgId']} {string(e.msg_id)}{g}",
+    pairs = [
+        (_A, _EVENT_REPORT),
+        (p["reportedBy"], iri(vehicle_iri)),
+        (p["time"], date_time(e.time)),
+        (p["eventType"], string(e.type)),
+        (p["severity"], string(e.severity)),
+        (p["description"], string(e.description)),
+        (p["msgId"], string(e.msg_id)),
     ]
     if mission_iri is not None:
-        lines.append(f"{s} {p['inMission']} {iri(mission_iri)}{g}")
-    return "".join(lines)
+        pairs.append((p["inMission"], iri(mission_iri)))
+    return _node(iri(vocab.data_iri("event", e.vehicle, e.msg_id)), graph, pairs)
 
 
 def dispatch_nquads(
     node: URIRef, task: Task, vehicle_iri: str, mission_iri: str, time: datetime, graph: URIRef
 ) -> str:
     """The N-Quads of one dispatch (a task sent to a vehicle) as node ``node``."""
-    s = iri(node)
-    g = f" {iri(graph)} .\n"
     p = _P
-    return "".join(
-        [
-            f"{s} {_A} {_DISPATCH}{g}",
-            f"{s} {p['inMission']} {iri(mission_iri)}{g}",
-            f"{s} {p['dispatchedAction']} {iri(task.task)}{g}",
-            f"{s} {p['dispatchedTo']} {iri(vehicle_iri)}{g}",
-            f"{s} {p['dispatchLevel']} {string(task.level)}{g}",
-            f"{s} {p['sequence']} {integer(task.seq)}{g}",
-            f"{s} {p['time']} {date_time(time)}{g}",
-        ]
-    )
+    pairs = [
+        (_A, _DISPATCH),
+        (p["inMission"], iri(mission_iri)),
+        (p["dispatchedAction"], iri(task.task)),
+        (p["dispatchedTo"], iri(vehicle_iri)),
+        (p["dispatchLevel"], string(task.level)),
+        (p["sequence"], integer(task.seq)),
+        (p["time"], date_time(time)),
+    ]
+    return _node(iri(node), graph, pairs)
 
 
 def values_block(variables: Iterable[str], rows: Iterable[Iterable[str]]) -> str:

@@ -6,8 +6,8 @@ network failure or timeout is StoreUnavailable, a query the engine rejects is Qu
 engine's message, RDF it cannot parse is RdfSyntaxError.
 
 Bound parameters travel as an inline VALUES block built by the checked serializer
-(:func:`mtrr_kg.store.terms.bind_into_where`); the read path refuses any text that is not a query
-(Virtuoso's ``/sparql`` would otherwise run an update sent as ``query=``).
+(:mod:`mtrr_kg.store.binding`); the read path refuses any text that does not parse as a query
+(:mod:`mtrr_kg.store.forms`: Virtuoso's ``/sparql`` would otherwise run an update sent as ``query=``).
 
 Bulk writes: Oxigraph server takes N-Quads in one Graph Store POST (atomic). Elsewhere a batch for one
 graph is one Graph Store POST (atomic), a small batch over several graphs one ``INSERT DATA``
@@ -44,15 +44,14 @@ from rdflib.term import Node
 from mtrr_kg import redaction
 from mtrr_kg.errors import ConfigError, QueryError, RdfSyntaxError, StoreError, StoreUnavailable
 from mtrr_kg.store.base import Bindings, GraphStore, Quad, Row
+from mtrr_kg.store.binding import bind
+from mtrr_kg.store.forms import query_form, syntax_error
 from mtrr_kg.store.terms import (
     EXPORT_PREFIXES,
-    bind_into_where,
     cached_literal,
     check_iri,
-    check_variable,
     from_ox,
     nquads,
-    query_form,
     rdf_format,
     sparql_term,
     to_ox_quad,
@@ -295,21 +294,15 @@ class RemoteStore(GraphStore):
         return self.virtuoso and body.startswith(("Virtuoso 37000", "Virtuoso 22023", "Virtuoso 42"))
 
     def _prepare(self, text: str, bindings: Bindings | None) -> str:
-        if not bindings:
-            return text
-        checked: dict[str, Node] = {}
-        for name, term in bindings.items():
-            check_variable(name)
-            if not isinstance(term, (URIRef, Literal)):
-                raise QueryError(f"parameter {name!r}: only IRIs and literals can be bound, not {term!r}")
-            checked[name] = _virtuoso_term(term) if self.virtuoso else term
-        return bind_into_where(text, checked)
+        return bind(text, bindings, _virtuoso_term if self.virtuoso else None)
 
     def _query(self, query: str, bindings: Bindings | None, expected: tuple[str, ...], accept: str) -> bytes:
         form = query_form(query)
         if form not in expected:
+            error = syntax_error(query)
             raise QueryError(
                 f"expected a {' or '.join(expected)} query, got {'an update' if form == 'UPDATE' else form}"
+                + (f" (or a text that does not parse: {error})" if error else "")
             )
         text = self._prepare(query, bindings)
         response = self._request(

@@ -343,7 +343,7 @@ class Endpoint:
         from starlette.responses import Response
 
         from mtrr_kg.queries import load_query, resolve_params
-        from mtrr_kg.store.terms import bind_into_where
+        from mtrr_kg.store.binding import bind_into_where
 
         if request.method == "OPTIONS":
             return Response(status_code=204, headers=CORS)
