@@ -112,6 +112,7 @@ def test_formats_are_pyoxigraphs() -> None:
     assert rdf_format("nq").datasets and not rdf_format("turtle").datasets
     assert format_for_path("x/plan.TTL").name == "turtle"
     assert format_for_path("onto.owl").name == "xml"
+    assert format_for_path("dump.nquads").name == "nquads"
     assert format_for_path("data.jsonld").ox_format is ox.RdfFormat.JSON_LD
     with pytest.raises(Exception, match="give --format"):
         format_for_path("notes.n3")  # pyoxigraph knows N3; the stores do not load it

@@ -5,7 +5,9 @@ N-Quads text directly. Every IRI and every string literal is checked and seriali
 constructors (``NamedNode``, ``Literal``: the same rules as :mod:`mtrr_kg.store.terms`, and as fast as
 the regex and escape table they replace), so user text (msg ids, descriptions) can never break out of
 its term. Numbers and times keep a template (``"…"^^<xsd:double>`` from ``repr``): they carry no user
-text to escape, and the template is about 3× cheaper per literal than a constructor. Minted IRIs come from
+text to escape, and the template pays (measured: an xsd:double 0.8 µs against 1.9 µs through
+``ox.Literal``, an xsd:dateTime 2.9 against 4.2 µs; 10–13 of them per state vector, about a tenth
+of the writer's CPU per vector). Minted IRIs come from
 :func:`mtrr_kg.vocab.data_iri` (deterministic, percent-encoded): a replayed report lands on the same
 node, so loading a batch twice adds no fact.
 

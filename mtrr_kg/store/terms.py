@@ -244,11 +244,11 @@ def rdf_format(name: str) -> RdfFormatInfo:
 
 def format_for_path(path: str) -> RdfFormatInfo:
     """The format implied by a file name's extension (pyoxigraph's table: ``.ttl``, ``.nq``,
-    ``.trig``, ``.jsonld``, ``.rdf``…, and ``.owl`` for RDF/XML); InputError when it names none
-    of the formats above."""
+    ``.trig``, ``.jsonld``, ``.rdf``…; else a format name or alias: ``.owl``, ``.turtle``…);
+    InputError when it names none of the formats above."""
     suffix = path.rsplit(".", 1)[-1].lower() if "." in path else ""
     fmt = ox.RdfFormat.from_extension(suffix) if suffix else None
-    info = _BY_FORMAT.get(fmt) if fmt is not None else _FORMATS.get(_ALIASES.get(suffix, ""))
+    info = _BY_FORMAT.get(fmt) if fmt is not None else _FORMATS.get(_ALIASES.get(suffix, suffix))
     if info is None:
         raise InputError(f"cannot tell the RDF format of {path!r} from its extension; give --format")
     return info

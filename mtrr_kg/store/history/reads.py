@@ -64,6 +64,8 @@ def _records(
 ) -> list[R]:
     """``record(**row)`` for every row of ``query``, with ``convert``'s fields passed through their
     function first (JSON text → mapping, a state name → its enum)."""
+    if not convert:
+        return [record(**row._mapping) for row in conn.execute(query)]
     out = []
     for row in _rows(conn, query):
         for name, fn in convert.items():
@@ -217,7 +219,9 @@ def journal_after(conn: Connection, seq: int, limit: int) -> list[JournalEntry]:
     """Up to ``limit`` journal entries with sequence numbers above ``seq``, in order."""
     j = t.graph_journal
     q = select(*_columns(j, JournalEntry)).where(j.c.seq > seq).order_by(j.c.seq).limit(limit)
-    return _records(conn, q, JournalEntry, payload=journal.loads)
+    # The writer's hot read (a batch of thousands): the columns are the record's fields in order.
+    loads = journal.loads
+    return [JournalEntry(n, kind, mission, loads(payload)) for n, kind, mission, payload in conn.execute(q)]
 
 
 def journal_head(conn: Connection) -> int:
