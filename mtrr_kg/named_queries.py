@@ -290,7 +290,7 @@ _CONVERTERS = {
 
 # --- parsing and loading
 def parse_query(
-    text: str, name: str, source: Path | None = None, *, require_header: bool = True
+    text: str, name: str, source: Path | None = None, *, require_header: bool = True, check_form: bool = True
 ) -> NamedQuery:
     """Parse a ``.rq`` text and its header comment into a :class:`NamedQuery`.
 
@@ -298,6 +298,9 @@ def parse_query(
     ``require_header`` is False, as for ``mtrr query --file``), declares a parameter badly or one the
     text never uses, or when ``# kind: update`` disagrees with the text's form. Without a required
     header an update text is taken as one (``is_update``); it still runs only where updates are allowed.
+    ``check_form=False`` trusts the declared kind without parsing the text (the shipped catalogue:
+    ``tests/test_queries.py`` checks every shipped query against its parsed form, and parsing all of
+    them with rdflib's SPARQL parser would cost ~0.4 s per process).
     """
     fields, params, kind = _parse_header(text, name)
     title = " ".join(fields["title"]).strip()
@@ -306,7 +309,8 @@ def parse_query(
         raise QueryError(
             f"query {name!r} ({source or 'text'}): the header needs '# title:' and '# description:'"
         )
-    kind = _checked_kind(kind, query_form(text), name, require_header)
+    if check_form or not require_header:
+        kind = _checked_kind(kind, query_form(text), name, require_header)
     _check_params(params, text, name)
     return NamedQuery(name, title or name, description, tuple(params), text, kind == "update", source)
 
@@ -404,7 +408,7 @@ def load_query(name: str) -> NamedQuery:
             f"no query named {name!r}",
             hint=f"did you mean {', '.join(close)}?" if close else "mtrr query --list shows them all",
         )
-    return parse_query(path.read_text(encoding="utf-8"), clean, path)
+    return parse_query(path.read_text(encoding="utf-8"), clean, path, check_form=False)
 
 
 def list_queries() -> list[NamedQuery]:

@@ -116,3 +116,12 @@ def test_formats_are_pyoxigraphs() -> None:
     assert format_for_path("data.jsonld").ox_format is ox.RdfFormat.JSON_LD
     with pytest.raises(Exception, match="give --format"):
         format_for_path("notes.n3")  # pyoxigraph knows N3; the stores do not load it
+
+
+def test_every_shipped_query_declares_the_kind_its_text_parses_as() -> None:
+    from mtrr_kg.named_queries import list_queries, parse_query
+
+    for query in list_queries():  # loaded trusting the declared kind (no parse at load)
+        assert (query_form(query.text) == "UPDATE") is query.is_update, query.name
+        checked = parse_query(query.text, query.name, query.source)  # the same, parsed
+        assert checked.is_update is query.is_update and checked.params == query.params

@@ -15,14 +15,12 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from functools import lru_cache
-from typing import Any
-
-from pyparsing import ParseResults
-from pyparsing.exceptions import ParseBaseException
-from rdflib.plugins.sparql.parser import parseQuery, parseUpdate
-from rdflib.plugins.sparql.parserutils import CompValue
+from typing import TYPE_CHECKING, Any
 
 from mtrr_kg.store.lexer import keywords
+
+if TYPE_CHECKING:
+    from rdflib.plugins.sparql.parserutils import CompValue
 
 __all__ = ["QUERY_FORMS", "projected_variables", "query_form", "syntax_error", "uses_service"]
 
@@ -34,21 +32,26 @@ _FORMS = {
     "DescribeQuery": "DESCRIBE",
 }
 QUERY_FORMS = frozenset(_FORMS.values())
-# What parsing hostile text may raise besides a syntax error: deep nesting exhausts the recursion.
-_PARSE_ERRORS = (ParseBaseException, RecursionError, ValueError, TypeError)
 
 
 @lru_cache(maxsize=2048)
 def _parsed(text: str) -> tuple[str, Any, str | None]:
     """(form, parse tree or None, syntax error or None): ``UPDATE`` for anything that is no query."""
+    # Imported on first use: pyparsing and rdflib's grammar take a tenth of a second to load, which a
+    # command that parses no SPARQL should not pay.
+    from pyparsing.exceptions import ParseBaseException
+    from rdflib.plugins.sparql.parser import parseQuery, parseUpdate
+
+    # What parsing hostile text may raise besides a syntax error: deep nesting exhausts the recursion.
+    parse_errors = (ParseBaseException, RecursionError, ValueError, TypeError)
     try:
         tree = parseQuery(text)
         return _FORMS[tree[1].name], tree, None
-    except _PARSE_ERRORS as exc:
+    except parse_errors as exc:
         error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     try:
         return "UPDATE", parseUpdate(text), None
-    except _PARSE_ERRORS:
+    except parse_errors:
         return "UPDATE", None, error
 
 
@@ -83,6 +86,9 @@ def projected_variables(text: str) -> tuple[str, ...] | None:
 
 
 def _nodes(value: object) -> Iterator[CompValue]:
+    from pyparsing import ParseResults
+    from rdflib.plugins.sparql.parserutils import CompValue
+
     stack = [value]
     while stack:
         node = stack.pop()
