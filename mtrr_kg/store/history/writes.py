@@ -122,6 +122,7 @@ class HistoryBatch:
         self._pending: dict[str, tuple[Table, list[dict[str, Any]]]] = {}
         #: (vehicle, msg_id) of the collected report rows, per table, for the duplicate checks.
         self._pending_keys: dict[str, set[tuple[str, str]]] = {}
+        self._journal_locked = False
         self.journaled = 0  #: journal entries appended in this batch
 
     @property
@@ -145,21 +146,30 @@ class HistoryBatch:
 
     def flush(self) -> None:
         """Send the collected rows: one prepared executemany per table, in the order the tables were
-        first written (the journal's rows in the order appended, so sequence numbers follow them).
-        :meth:`History.batch` calls it before committing."""
+        first written, the graph journal last (its rows in the order appended, so sequence numbers
+        follow them). :meth:`History.batch` calls it before committing."""
         pending, self._pending = self._pending, {}
         self._pending_keys.clear()
+        journal_rows = pending.pop(t.graph_journal.name, None)
         for table, rows in pending.values():
-            if table is t.graph_journal and self._dialect != "sqlite":
-                # Serialize journaling transactions so sequence numbers commit in order (see r0002): on
-                # SQLite the write transaction (BEGIN IMMEDIATE) is exclusive already. Taken here, at
-                # the end of the transaction, the lock is held only for the commit.
-                self._c.execute(
-                    update(t.writer_state)
-                    .where(t.writer_state.c.name == JOURNAL_LOCK)
-                    .values(watermark=t.writer_state.c.watermark + 1)
-                )
             self._inserts.execute(self._c, table, rows)
+        if journal_rows is not None:
+            self._send_journal(journal_rows[1])
+
+    def _send_journal(self, rows: list[dict[str, Any]]) -> None:
+        if self._dialect != "sqlite" and not self._journal_locked:
+            # Serialize journaling transactions so sequence numbers commit in order (see r0002): on
+            # SQLite the write transaction (BEGIN IMMEDIATE) is exclusive already. Taken last, after
+            # every other row (and the foreign-key locks those take on their mission), so that the lock
+            # is held only for the journal insert and the commit, and never waited for while holding
+            # a row another journaling transaction needs (MariaDB's parent-row locks would deadlock).
+            self._c.execute(
+                update(t.writer_state)
+                .where(t.writer_state.c.name == JOURNAL_LOCK)
+                .values(watermark=t.writer_state.c.watermark + 1)
+            )
+            self._journal_locked = True
+        self._inserts.execute(self._c, t.graph_journal, rows)
 
     # --- the journal ---
     def _journal(self, kind: str, mission_id: str | None, payloads: Sequence[list[Any]]) -> None:
