@@ -42,13 +42,16 @@ _COUNT_GRAPH = "SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }"  # ?g b
 _RESULTS = {"SELECT": ox.QuerySolutions, "ASK": ox.QueryBoolean, "CONSTRUCT": ox.QueryTriples}
 
 
-def _wrong_form(query: str, expected: tuple[str, ...]) -> QueryError | None:
-    """The error for a text of another form than ``expected`` (None when it is of that form)."""
+def _wrong_form(query: str, expected: tuple[str, ...], engine_error: str | None = None) -> QueryError | None:
+    """The error for a text of another form than ``expected`` (None when it is of that form); for a
+    text that parses as nothing, it carries the engine's message when there is one."""
     form = query_form(query)
     if form in expected:
         return None
     got = "an update" if form == "UPDATE" else form
     error = syntax_error(query)
+    if error is not None and engine_error:
+        error = engine_error
     return QueryError(
         f"expected a {' or '.join(expected)} query, got {got}"
         + (f" (or a text that does not parse: {error})" if error else "")
@@ -107,7 +110,7 @@ class OxigraphStore(GraphStore):
         try:
             result = self.store.query(bind(query, bindings))
         except (SyntaxError, RuntimeError) as exc:
-            raise _wrong_form(query, expected) or QueryError(f"SPARQL syntax error: {exc}") from exc
+            raise _wrong_form(query, expected, str(exc)) or QueryError(f"SPARQL syntax error: {exc}") from exc
         except OSError as exc:
             raise StoreError(f"query failed on {self.url}: {exc}") from exc
         if not isinstance(result, _RESULTS[expected[0]]):
