@@ -135,3 +135,21 @@ def test_no_import_circle_among_mtrr_kg_modules() -> None:
     found = cycles(import_graph())
     if found:
         pytest.fail("import circles: " + "; ".join(" ↔ ".join(group) for group in found))
+
+
+def test_no_back_end_imports_the_url_table_that_imports_it() -> None:
+    # graph.py imports its back ends by name (importlib), which the walker above cannot see: so the
+    # other direction is checked here, to keep graph.py -> back end the only way round.
+    from mtrr_kg.store.graph import _IMPLEMENTATIONS
+
+    graph = import_graph()
+    back_ends = {module for module, _ in _IMPLEMENTATIONS.values()}
+    assert back_ends == {"mtrr_kg.store.memory", "mtrr_kg.store.oxigraph", "mtrr_kg.store.remote"}
+    for module in back_ends:
+        seen: set[str] = set()
+        todo = [module]
+        while todo:  # everything the back end imports, directly or not
+            for target in graph[todo.pop()] - seen:
+                seen.add(target)
+                todo.append(target)
+        assert "mtrr_kg.store.graph" not in seen, f"{module} imports mtrr_kg.store.graph"
