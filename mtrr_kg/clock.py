@@ -22,10 +22,14 @@ from datetime import UTC, datetime
 
 from mtrr_kg.errors import ConfigError
 
-__all__ = ["DEFAULT_FUTURE_TOLERANCE", "Clock", "FutureStamp", "FutureStamps", "utcnow"]
+__all__ = ["DEFAULT_FUTURE_TOLERANCE", "Clock", "FutureStamp", "FutureStamps", "Monotonic", "utcnow"]
 
 #: What the manager reads the time from (aware UTC datetimes).
 Clock = Callable[[], datetime]
+#: What the manager measures intervals with (seconds that never jump: retries, rate buckets, the
+#: throttle of refusal notices); injected beside :data:`Clock` (the station's default is
+#: ``time.monotonic``), so a test steps both.
+Monotonic = Callable[[], float]
 
 #: Seconds a report's stamp may lie ahead of the manager's clock before it is flagged: room for
 #: ordinary clock drift and for a stamp taken just before the message left, not for a wrong clock.

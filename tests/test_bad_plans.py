@@ -97,7 +97,7 @@ def test_a_nan_plan_is_refused_by_a_start_and_nothing_is_recorded(rig: Rig) -> N
 # --- a start that fails after it was recorded -----------------------------------------------------------
 def _bypass_validation(monkeypatch: pytest.MonkeyPatch) -> None:
     """Let a plan the shapes refuse through (as an older mtrr-kg did), to reach the later failure."""
-    import mtrr_kg.manager as manager_module
+    import mtrr_kg.mission.start as manager_module
     import mtrr_kg.start_check as start_check_module
 
     real = manager_module.validate_plan

@@ -1,0 +1,227 @@
+"""What is sent next: each vehicle's pending work, and the ``mtrr:dependsOn`` holds on it.
+
+:func:`dispatch` publishes a vehicle's current task (task mode) or its whole plan (full mode),
+holding back a task until what it depends on is done (:func:`waits_for`, :func:`done`);
+:func:`release_waiting` sends held tasks once a completion released them. A dispatch is recorded in
+history only once the transport has handed the message over (:func:`record_dispatch`).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Mapping
+
+from rdflib import URIRef
+
+from mtrr_kg import protocol, vocab
+from mtrr_kg.errors import StoreError
+from mtrr_kg.fleet import VirtualVehicle
+from mtrr_kg.mission.ports import Ports
+from mtrr_kg.mission.state import MissionRuntime
+from mtrr_kg.model import Task, TaskState
+
+log = logging.getLogger("mtrr_kg.manager")
+
+
+def dispatch(ports: Ports, rt: MissionRuntime, vvs: list[VirtualVehicle]) -> dict[str, str | None]:
+    """Publish each vehicle's pending work, its current task (task mode) or its whole plan (full
+    mode). Returns codename → first task sent.
+
+    The dispatch is recorded in history only once the transport has handed the message over (for
+    MQTT QoS 1: the broker's PUBACK), so a recorded dispatch is one the broker holds; a crash
+    before that leaves it unrecorded, and a restore sends it again.
+    """
+    first: dict[str, str | None] = {}
+    states: dict[str, TaskState] | None = None
+    for vv in vvs:
+        if rt.mode == "full":
+            tasks = _full_plan(vv)
+            if not tasks:
+                first[vv.codename] = None
+                continue
+            message = protocol.full_plan_message(rt.mission_id, tasks)
+        else:
+            pending = vv.pending_dispatch()
+            if pending is None:
+                first[vv.codename] = None
+                continue
+            if states is None and dependencies(rt, pending):
+                states = mission_states(rt)  # once per call, only when some task has dependencies
+            if _held(ports, rt, vv, pending, states):
+                first[vv.codename] = None
+                continue
+            task = vv.mark_dispatched()
+            message = protocol.task_message(task)
+            tasks = [task]
+        first[vv.codename] = tasks[0].task
+        ports.transport.publish(
+            protocol.tasks_topic(vv.codename),
+            message,
+            qos=1,
+            on_sent=ports.guarded(
+                functools.partial(record_dispatch, ports, rt.mission_id, vv.vehicle.iri, tasks)
+            ),
+        )
+    if any(first.values()):
+        ports.observers.tasks_changed(rt.mission_id)
+    return first
+
+
+def _full_plan(vv: VirtualVehicle) -> list[Task]:
+    """Full mode: the vehicle's unfinished tasks, marked DISPATCHED (empty when already sent)."""
+    tasks = [t for t in vv.tasks[vv.cursor :] if not vv.states[t.task].is_final]
+    if vv.dispatched or not tasks:
+        return []
+    vv.dispatched = True
+    for t in tasks:
+        vv.states[t.task] = TaskState.DISPATCHED
+    return tasks
+
+
+def _held(
+    ports: Ports,
+    rt: MissionRuntime,
+    vv: VirtualVehicle,
+    pending: Task,
+    states: dict[str, TaskState] | None,
+) -> bool:
+    """Whether ``pending`` is held back by mtrr:dependsOn (notified once per change of what it waits
+    for); a task no longer held leaves the mission's waiting list."""
+    waits = waits_for(rt, pending, states) if states is not None else ()
+    if waits:
+        # mtrr:dependsOn: held back until what it depends on is COMPLETED (any vehicle).
+        if rt.waiting.get(pending.task) != (vv.vehicle.iri, waits):
+            rt.waiting[pending.task] = (vv.vehicle.iri, waits)
+            ports.notify(
+                "task_waiting",
+                rt.mission_id,
+                vv.codename,
+                {"task": pending.task, "depends_on": list(waits)},
+            )
+        return True
+    rt.waiting.pop(pending.task, None)
+    return False
+
+
+def record_dispatch(ports: Ports, mission_id: str, vehicle_iri: str, tasks: list[Task]) -> None:
+    """Record tasks the transport has handed over (runs on the transport's thread for MQTT, under
+    the manager's lock through :attr:`Ports.guarded`)."""
+    now = ports.clock()
+    try:
+        with ports.history.batch() as b:
+            for t in tasks:
+                b.record_dispatch(mission_id, vehicle_iri, t, now)
+                b.set_task_state(mission_id, t.task, TaskState.DISPATCHED, now)
+    except StoreError as exc:
+        # The message is with the broker; unrecorded, it is sent again after a restart.
+        log.error("dispatch of %s not recorded: %s", [t.task for t in tasks], exc)
+
+
+def mission_states(rt: MissionRuntime) -> dict[str, TaskState]:
+    """Every dispatched-level task of the mission → its state."""
+    out: dict[str, TaskState] = {}
+    for vv in rt.vehicles.values():
+        for t in vv.tasks:
+            out[t.task] = vv.states[t.task]
+    return out
+
+
+def done(rt: MissionRuntime, iri: str, states: Mapping[str, TaskState], depth: int = 0) -> bool:
+    """Whether action ``iri`` counts as done for what depends on it: COMPLETED (a high-level action
+    sent as steps: every step COMPLETED; a step of an action sent whole: the action COMPLETED);
+    or a copy of it (reassignment) done; or withdrawn by an edit (a replaced action: its revisions
+    done; a skipped one: nothing to wait for); a step, when the action it belongs to was copied
+    or withdrawn and that is done."""
+    if depth > 64:  # a malformed chain of changes: treat as not done rather than recurse forever
+        return False
+    node = URIRef(iri)
+    P = vocab.PROV
+    plan = rt.plan
+    if (node, P.wasInvalidatedBy, None) in plan:
+        revisions = [str(r) for r in plan.subjects(P.wasRevisionOf, node)]
+        return all(done(rt, r, states, depth + 1) for r in revisions)
+    if any(done(rt, str(c), states, depth + 1) for c in plan.subjects(P.wasDerivedFrom, node)):
+        return True
+    parent = plan.value(node, vocab.parentAction)
+    if (
+        parent is not None
+        and ((None, P.wasDerivedFrom, parent) in plan or (parent, P.wasInvalidatedBy, None) in plan)
+        and done(rt, str(parent), states, depth + 1)
+    ):
+        return True
+    return _done_by_state(rt, iri, parent, states)
+
+
+def _done_by_state(rt: MissionRuntime, iri: str, parent: object, states: Mapping[str, TaskState]) -> bool:
+    """``done`` for an action no change touched: by its own state, its steps' or its parent's."""
+    if iri in states:
+        return states[iri] is TaskState.COMPLETED
+    steps = [str(a) for a in rt.plan.subjects(vocab.parentAction, URIRef(iri))]
+    sent = [states[a] for a in steps if a in states]
+    if sent:
+        return all(s is TaskState.COMPLETED for s in sent)
+    if parent is not None and str(parent) in states:
+        return states[str(parent)] is TaskState.COMPLETED
+    return False
+
+
+def dependencies(rt: MissionRuntime, task: Task) -> set[str]:
+    """The mtrr:dependsOn targets of ``task`` and of the action it is a step of."""
+    node = URIRef(task.task)
+    deps = {str(d) for d in rt.plan.objects(node, vocab.dependsOn)}
+    parent = task.params.get("parent")
+    if isinstance(parent, str):
+        deps |= {str(d) for d in rt.plan.objects(URIRef(parent), vocab.dependsOn)}
+    return deps
+
+
+def waits_for(rt: MissionRuntime, task: Task, states: dict[str, TaskState] | None = None) -> tuple[str, ...]:
+    """The dependencies of ``task`` not yet done (``states``: the mission's, when computed)."""
+    deps = dependencies(rt, task)
+    if not deps:
+        return ()
+    states = states if states is not None else mission_states(rt)
+    return tuple(sorted(d for d in deps if not done(rt, d, states)))
+
+
+def touched(rt: MissionRuntime, task: Task) -> set[str]:
+    """The actions whose "done" may have changed when ``task`` completed: it, the action it is a
+    step of, what either was copied or revised from (transitively), and their steps."""
+    P = vocab.PROV
+    out = {task.task}
+    parent = task.params.get("parent")
+    if isinstance(parent, str):
+        out.add(parent)
+    frontier = list(out)
+    while frontier:
+        node = URIRef(frontier.pop())
+        for prop in (P.wasDerivedFrom, P.wasRevisionOf):
+            for original in rt.plan.objects(node, prop):
+                if str(original) not in out:
+                    out.add(str(original))
+                    frontier.append(str(original))
+    for high in list(out):
+        out.update(str(a) for a in rt.plan.subjects(vocab.parentAction, URIRef(high)))
+    return out
+
+
+def release_waiting(ports: Ports, rt: MissionRuntime, touched: set[str] | None = None) -> None:
+    """Dispatch the held-back tasks whose dependencies are now done: those waiting for one of
+    ``touched`` (every held task when None), the mission's states computed once; a held task no
+    longer pending is forgotten."""
+    held: list[VirtualVehicle] = []
+    states: dict[str, TaskState] | None = None
+    for task, (vehicle_iri, deps) in list(rt.waiting.items()):
+        if touched is not None and touched.isdisjoint(deps):
+            continue
+        vv = rt.vehicles[vehicle_iri]
+        cur = vv.pending_dispatch()
+        if cur is None or cur.task != task:
+            del rt.waiting[task]  # withdrawn, or its plan ended
+            continue
+        states = states if states is not None else mission_states(rt)
+        if not waits_for(rt, cur, states):
+            held.append(vv)
+    if held:
+        dispatch(ports, rt, held)

@@ -1,0 +1,124 @@
+"""A restart: the fleet registry, availability and every active or paused mission come back from
+history and the graph, and the missions continue where they stopped.
+
+:func:`restore_mission` rebuilds one mission from its recorded plan text, the plan changes since
+(replayed onto the plan and the graph), its task states and dispatch records; a current task with
+no dispatch record is sent now (the one window for a doubled dispatch: docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import logging
+
+from rdflib import Graph, URIRef
+
+from mtrr_kg import recovery, vocab
+from mtrr_kg.adaptation import apply_to_graph, from_ntriples
+from mtrr_kg.errors import StoreError
+from mtrr_kg.fleet import PlanState, build_virtual_vehicles
+from mtrr_kg.mission import control, proposals
+from mtrr_kg.mission.changes import store_change
+from mtrr_kg.mission.dispatch import dispatch
+from mtrr_kg.mission.fleet import describe, load_registry, replace_descriptions
+from mtrr_kg.mission.ports import Ports
+from mtrr_kg.mission.start import skolemizer, split_coordinates
+from mtrr_kg.mission.state import Book, MissionRuntime, Proposal
+from mtrr_kg.model import MissionState, Vehicle
+from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
+from mtrr_kg.queries import load_query
+
+log = logging.getLogger("mtrr_kg.manager")
+
+
+def restore(book: Book, ports: Ports) -> list[str]:
+    """Reload the registry, replay the graph past its watermark, remember availability, restore
+    each recorded mission (one that fails is skipped and notified). Returns the restored ids."""
+    load_registry(book, ports)
+    try:  # what the graph lacks past its watermark (a crash), now that vehicles are known
+        ports.writer.flush()
+    except StoreError as exc:
+        log.warning("graph replay deferred, the graph refused it: %s", exc)
+    # Availability survives the restart: a vehicle heard from just before it is available
+    # now (until its freshness window passes), not "never seen" until it reports again.
+    now = ports.clock()
+    codenames = [v.codename for v in book.fleet.values()]
+    for codename, last in ports.history.last_vector_times(codenames).items():
+        book.registry.remember(codename, min(last, now), now)
+    # One mission that cannot be restored is skipped and notified, never the manager's end.
+    restored = recovery.restore_each(
+        (book, ports),
+        ports.history.missions([MissionState.ACTIVE, MissionState.PAUSED]),
+        lambda rec: restore_mission(book, ports, rec.id, rec.plan_text, rec.mode, rec.state),
+    )
+    ports.writer.notify()
+    return restored
+
+
+def restore_mission(
+    book: Book, ports: Ports, mission_id: str, plan_text: str, mode: str, state: MissionState
+) -> None:
+    """Rebuild one recorded mission and continue it (raises whatever prevents it)."""
+    # The history's own text, written by a start within its limits of the time: not capped now
+    record = read_rdf(plan_text, name=f"history of mission {mission_id!r}", max_bytes=None, max_triples=None)
+    mission = parse_mission(record)
+    vehicles_all = parse_fleet(record)
+    vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles if iri in vehicles_all}
+    plan = _stored_plan(ports, record, mission_id, URIRef(mission.iri), vehicles_all)
+    # Replay the plan changes, in order, onto the plan and the graph (harmless when the graph has
+    # them already: a removal takes a value out, the addition puts the same one back).
+    mgraph = vocab.mission_graph(mission_id)
+    changes = ports.history.plan_changes(mission_id)
+    for rec in changes:
+        removed, added = from_ntriples(rec.removed), from_ntriples(rec.added)
+        apply_to_graph(plan, removed, added)
+        store_change(ports, mgraph, removed, added)
+    desc = describe(vehicles, record)
+    replace_descriptions(ports, vehicles, desc)
+    book.remember_fleet(desc, vehicles)
+    vvs = build_virtual_vehicles(ports.graph, mission_id, vehicles)
+    states = ports.history.task_states(mission_id)
+    sent = {d.task.task for d in ports.history.dispatches(mission_id)}
+    for vv in vvs.values():
+        vv.restore(states, sent)
+    rt = MissionRuntime(mission, "full" if mode == "full" else "task", state, vvs, plan, len(changes))
+    _propose_again(ports, rt)
+    book.missions[mission_id] = rt
+    book.route(rt)
+    if state is MissionState.ACTIVE:
+        dispatch(ports, rt, list(vvs.values()))
+    ports.notify("mission_restored", mission_id, None, rt.summary()["vehicles"])
+    proposals.adapt(book, ports, rt)
+    control.check_mission_end(book, ports, rt)
+
+
+def _stored_plan(
+    ports: Ports, record: Graph, mission_id: str, mission: URIRef, vehicles_all: dict[str, Vehicle]
+) -> Graph:
+    """The plan as started (node names as stored), re-stored in the graph if the embedded store
+    lost it before it reached disk."""
+    mgraph = vocab.mission_graph(mission_id)
+    skolem = skolemizer(mission_id)
+    coords, rest = split_coordinates(record, mission)
+    # Vehicle descriptions (of every vehicle recorded with the plan) are the fleet's, not the plan's.
+    fleet_triples = {t for iri in vehicles_all for t in record.triples((URIRef(iri), None, None))}
+    plan = Graph()
+    for s, p, o in [*coords, *rest]:
+        if (s, p, o) not in fleet_triples:
+            plan.add((skolem(s), p, skolem(o)))
+    if not ports.graph.ask(load_query("store/mission-stored").text, {"missionGraph": mgraph}):
+        # The embedded store lost the plan before it reached disk: store it again from history.
+        ports.graph.add((s, p, o, mgraph) for s, p, o in plan)
+    return plan
+
+
+def _propose_again(ports: Ports, rt: MissionRuntime) -> None:
+    # Work left undone by a vehicle whose plan FAILED, not yet taken over, is proposed again (the
+    # proposal itself, and a decline, are not persisted: docs/adaptation.md).
+    for vv in rt.vehicles.values():
+        # Only a FAILED plan: an ABORTED one may be the operator's choice, which proposes nothing.
+        if vv.plan_state == PlanState.FAILED and rt.state.is_active and ports.settings.adaptation != "off":
+            left = proposals.undone(rt, vv)
+            if left:
+                rt.proposals[vv.vehicle.iri] = Proposal(
+                    vv.vehicle.iri, left, f"plan of {vv.codename} ended {vv.plan_state} (restored)"
+                )
