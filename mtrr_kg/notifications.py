@@ -4,8 +4,8 @@
 :func:`one_line` renders any :class:`~mtrr_kg.model.Notification` as a single line (time, kind,
 mission, vehicle, then what happened, per kind); text that came from vehicles or plans is escaped so
 that it can never break the line (no newlines, no control characters) nor forge another one.
-:func:`mission_logger` is an observer for :meth:`MissionManager.observe
-<mtrr_kg.manager.MissionManager.observe>` that logs each mission start, refusal, wait, pause,
+:func:`mission_logger` is a notification sink for :meth:`MissionManager.observe
+<mtrr_kg.mission.front.MissionManager.observe>` that logs each mission start, refusal, wait, pause,
 resume, abort, restore and end at INFO.
 """
 
@@ -53,6 +53,16 @@ def _list(values: object) -> str:
 
 def _what(kind: str, d: Mapping[str, Any]) -> str:
     """What happened, per kind; the detail as compact JSON for kinds without a wording."""
+    text = _mission_what(kind, d) if kind.startswith("mission_") else _report_what(kind, d)
+    if text is not None:
+        return text
+    if "reason" in d and isinstance(d["reason"], str):
+        return _clean(d["reason"])
+    return _clean(json.dumps(d, ensure_ascii=False, sort_keys=True, default=str)) if d else ""
+
+
+def _mission_what(kind: str, d: Mapping[str, Any]) -> str | None:
+    """The wording of a mission's life (None: none for this kind)."""
     if kind == "mission_started":
         return f"started in {_clean(d.get('mode'))} mode with {_list(d.get('vehicles', []))}"
     if kind == "mission_refused":
@@ -65,6 +75,11 @@ def _what(kind: str, d: Mapping[str, Any]) -> str:
         return f"aborted ({_clean(d.get('reason', 'operator'))})" + (
             f"; {_clean(d['summary'])}" if "summary" in d else ""
         )
+    return None
+
+
+def _report_what(kind: str, d: Mapping[str, Any]) -> str | None:
+    """The wording of an event, a task or a plan change (None: none for this kind)."""
     if kind in ("event_inferred", "event_cleared"):
         text = f"{_clean(d.get('class'))} ({_clean(d.get('severity'))}): {_clean(d.get('description'))}"
         return text + (f" [{_clean(d['reason'])}]" if kind == "event_cleared" and "reason" in d else "")
@@ -81,9 +96,7 @@ def _what(kind: str, d: Mapping[str, Any]) -> str:
         labels = d.get("labels", {})
         copies = [f"{_clean(c)} ({_clean(labels.get(c, ''))})" for c in d.get("copies", {}).values()]
         return f"change {_clean(d.get('number'))} to {_clean(d.get('to'))}: " + ", ".join(copies)
-    if "reason" in d and isinstance(d["reason"], str):
-        return _clean(d["reason"])
-    return _clean(json.dumps(d, ensure_ascii=False, sort_keys=True, default=str)) if d else ""
+    return None
 
 
 def one_line(n: Notification) -> str:

@@ -2,6 +2,11 @@
 
 ``mtrr serve`` and ``mtrr demo`` both build one; a library user can too. Opening a station restores
 the active missions found in the stores (a restart continues where the last run stopped).
+
+The station builds every port the manager works through (mtrr_kg/mission/ports.py) — the graph
+writer with its batch settings, the limits, the clock tolerance, the notification sinks, the end
+hook — and hands them to the manager *before* it subscribes: a resumed MQTT session delivers its
+backlog as soon as the subscriptions are made, and that backlog must be judged as later reports are.
 """
 
 from __future__ import annotations
@@ -13,8 +18,12 @@ from pathlib import Path
 
 from mtrr_kg import config, redaction
 from mtrr_kg.audit import AuditLog, channel_hook
+from mtrr_kg.clock import FutureStamps
 from mtrr_kg.errors import MtrrError, StoreError
+from mtrr_kg.limits import Limits
 from mtrr_kg.manager import Adaptation, MissionManager, Mode
+from mtrr_kg.mission.front import final_flush
+from mtrr_kg.mission.ports import history_sink, transport_sink
 from mtrr_kg.ontology_graph import ensure_ontology_graph
 from mtrr_kg.operator import CommandChannel
 from mtrr_kg.registry import AvailabilityPolicy
@@ -58,6 +67,8 @@ class Station:
         intake_batch: int = 1,
         propagate_store_errors: bool = False,
         accept_unregistered: bool = False,
+        limits: Limits | None = None,
+        future_stamps: FutureStamps | None = None,
     ) -> Station:
         """Open the stores (creating the data folder for the default ones), reload the fleet registry,
         replay the graph past its watermark, restore active missions, and subscribe to vehicles and
@@ -69,7 +80,9 @@ class Station:
         resumed session delivers its backlog during the open, and it must be taken as it will be later
         (one commit per vector instead of a group commit made a restart under load take tens of s).
         ``accept_unregistered`` accepts (and announces) reports of vehicles the registry does not know;
-        by default they are refused (mtrr_kg/gate.py)."""
+        by default they are refused (mtrr_kg/gate.py). ``limits`` (message and plan sizes, report
+        rate: mtrr_kg/limits.py; default: no rate limit) and ``future_stamps`` (the clock tolerance:
+        mtrr_kg/clock.py) hold from the first message too."""
         folder = config.data_dir(data)
         g_url = config.graph_url(graph_url, folder)
         h_url = config.history_url(history_url, folder)
@@ -85,21 +98,35 @@ class Station:
         except Exception:
             graph.close()
             raise
-        # restore() replays what the graph lacks past its watermark, once the registry is loaded.
+        # The writer names vectors' vehicles by the manager's registry (codename → IRI). No replay
+        # yet: restore() replays what the graph lacks past its watermark, once the registry is loaded.
+        vehicle_iris: dict[str, str] = {}
+        writer = GraphWriter(
+            history,
+            graph,
+            batch_size=batch_size,
+            max_delay=max_delay,
+            vehicle_iris=vehicle_iris,
+            replay=False,
+        )
         manager = MissionManager(
             graph,
             history,
             transport,
+            writer=writer,
+            vehicle_iris=vehicle_iris,
             mode=mode,
             availability=availability,
             adaptation=adaptation,
             accept_unregistered=accept_unregistered,
+            limits=limits,
+            future_stamps=future_stamps,
+            # Every notification is recorded (the journal of record), then sent to the operator.
+            sinks=[history_sink(history), transport_sink(transport)],
+            mission_end=final_flush,  # held vectors, timings, the graph flushed, the rules run
         )
         manager.intake_batch = max(1, intake_batch)
         manager.propagate_store_errors = propagate_store_errors
-        writer = manager.writer
-        writer.batch_size = batch_size
-        writer.max_delay = max_delay
         restored = manager.restore()
         manager.attach()
         # Commands on a worker thread: a large start must not hold the transport's thread (keepalives)

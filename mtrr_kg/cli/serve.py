@@ -376,6 +376,16 @@ def command(
         state_qos=int(state_qos),
         ack_after_handler=True,
     )
+    # In force from the first message too: built before the open, passed to it.
+    station_limits = limits.Limits(
+        max_message_bytes,
+        max_plan_bytes,
+        max_report_rate,
+        report_burst,
+        max_plan_triples=max_plan_triples,
+        max_list_items=max_list_items,
+        max_plan_actions=max_plan_actions,
+    )
     transport.connect()
     try:
         station = Station.open(
@@ -389,26 +399,16 @@ def command(
             availability=policy if check_availability else None,
             adaptation="auto" if adaptation == "auto" else "off" if adaptation == "off" else "notify",
             # A QoS 1 vector is acknowledged when its handler returns, so it must be committed by then.
-            # Both are in force from the first message (a resumed session delivers during the open).
+            # These are in force from the first message (a resumed session delivers during the open).
             intake_batch=1 if state_qos == "1" else max(1, intake_batch),
             propagate_store_errors=True,
             accept_unregistered=accept_unregistered,
+            limits=station_limits,
+            future_stamps=FutureStamps(clock_tolerance),
         )
     except Exception:
         transport.close()
         raise
-    station.manager.set_limits(
-        limits.Limits(
-            max_message_bytes,
-            max_plan_bytes,
-            max_report_rate,
-            report_burst,
-            max_plan_triples=max_plan_triples,
-            max_list_items=max_list_items,
-            max_plan_actions=max_plan_actions,
-        )
-    )
-    station.manager.future_stamps = FutureStamps(clock_tolerance)
     # Each mission start, refusal, pause, abort and end at INFO (restores happened during the open).
     station.manager.observe(mission_logger(logging.getLogger("mtrr.missions")))
     web = None

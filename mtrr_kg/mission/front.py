@@ -5,7 +5,7 @@
 room function — :mod:`.start`, :mod:`.dispatch`, :mod:`.reports`, :mod:`.control`,
 :mod:`.proposals` and :mod:`.changes` (adaptation), :mod:`.restore`, :mod:`.fleet`,
 :mod:`.events`. What runs after a mission ended (the final flush and the rules, by default
-:meth:`MissionManager.final_flush`) is a hook run once the lock is released.
+:func:`final_flush`) is a hook run once the lock is released.
 """
 
 from __future__ import annotations
@@ -43,7 +43,22 @@ from mtrr_kg.transport.base import Subscription, Transport
 log = logging.getLogger("mtrr_kg.manager")
 
 T = TypeVar("T")
-MissionEndHook = Callable[[str], None]
+#: What runs once a mission ended, outside the lock: ``hook(manager, mission_id)``.
+MissionEndHook = Callable[["MissionManager", str], None]
+
+
+def final_flush(manager: MissionManager, mission_id: str) -> None:
+    """The end hook ``mtrr serve`` and the default manager install: commit held vectors and persist
+    timings, flush the graph writer and run the event rules (a graph that refuses the rules is
+    logged; the next :meth:`MissionManager.infer` retries)."""
+    with manager._locked():
+        reports.flush_intake(manager.book, manager.ports)
+        control.persist_timings(manager.ports)
+    manager.writer.flush()
+    try:
+        manager.infer(flush=False)
+    except StoreError as exc:
+        log.error("event rules failed after mission %r ended: %s", mission_id, exc)
 
 
 class _Alias(Generic[T]):
@@ -87,7 +102,7 @@ class MissionManager:
             is tracked either way (``fleet_status``, ``vehicle_*`` notifications), with the default
             policy's windows when None.
         inference: thresholds of the event rules (:class:`~mtrr_kg.inference.InferenceConfig`);
-            the rules run on :meth:`infer` and after a mission's end (:meth:`final_flush`).
+            the rules run on :meth:`infer` and after a mission's end (:func:`final_flush`).
         adaptation: the policy for the remaining work of a vehicle that fails, loses contact
             (an inferred mtrr:LostContact) or is aborted: ``notify`` (default) proposes a capable
             free vehicle, which the operator accepts with :meth:`reassign`; ``auto`` reassigns at
@@ -100,7 +115,9 @@ class MissionManager:
         sinks: where notifications go, in order; None (default) means the history, then the
             operator topic of ``transport`` (:func:`~.ports.history_sink`, :func:`~.ports.transport_sink`).
         mission_end: what runs once a mission ended, outside the lock; None (default) means
-            :meth:`final_flush` (commit held vectors, persist timings, flush the graph, run the rules).
+            :func:`final_flush` (commit held vectors, persist timings, flush the graph, run the rules).
+        vehicle_iris: the codename → vehicle IRI map a given ``writer`` resolves vehicles with; the
+            manager keeps it up to date as its registry (a new one when None).
     """
 
     missions: _Alias[dict[str, MissionRuntime]] = _Alias("book.missions")
@@ -147,12 +164,16 @@ class MissionManager:
         future_stamps: FutureStamps | None = None,
         sinks: Sequence[NotificationSink] | None = None,
         mission_end: MissionEndHook | None = None,
+        vehicle_iris: dict[str, str] | None = None,
     ) -> None:
         if adaptation not in ADAPTATION_POLICIES:
             raise ConfigError(
                 f"adaptation policy {adaptation!r}: expected one of {', '.join(ADAPTATION_POLICIES)}"
             )
-        self.book = Book(registry=AvailabilityTracker(availability))
+        self.book = Book(
+            codename_iris=vehicle_iris if vehicle_iris is not None else {},
+            registry=AvailabilityTracker(availability),
+        )
         # No replay yet: restore() replays once the registry is loaded, so that entries journaled
         # without a vehicle IRI (older ones) name registered vehicles by their fleet IRI.
         if writer is None:
@@ -181,7 +202,7 @@ class MissionManager:
         self._subs: list[Subscription] = []
         self._lock = threading.RLock()
         self._depth = 0  # nesting of _locked() on the thread holding the lock
-        self._mission_end: MissionEndHook = mission_end if mission_end is not None else self.final_flush
+        self._mission_end: MissionEndHook = mission_end if mission_end is not None else final_flush
 
     def _gate(self, limits: Limits, accept_unregistered: bool, monotonic: Monotonic) -> ReportGate:
         return ReportGate(limits, self._knows, accept_unregistered=accept_unregistered, clock=monotonic)
@@ -203,7 +224,7 @@ class MissionManager:
             if self._depth == 0 and self.book.ended:
                 ended, self.book.ended = self.book.ended, []
         for mission_id in ended:
-            self._mission_end(mission_id)
+            self._mission_end(self, mission_id)
 
     # ------------------------------------------------------------------ wiring
     def attach(self) -> None:
@@ -250,18 +271,6 @@ class MissionManager:
             reports.flush_intake(self.book, self.ports)
             control.persist_timings(self.ports)
             self.writer.flush()
-
-    def final_flush(self, mission_id: str) -> None:
-        """The default end hook: commit held vectors and persist timings, flush the graph writer
-        and run the event rules (a graph failure is logged; the next :meth:`infer` retries)."""
-        with self._locked():
-            reports.flush_intake(self.book, self.ports)
-            control.persist_timings(self.ports)
-        self.writer.flush()
-        try:
-            self.infer(flush=False)
-        except StoreError as exc:
-            log.error("event rules failed after mission %r ended: %s", mission_id, exc)
 
     # ------------------------------------------------------------------ fleet
     def load_fleet(self, fleet_graph: Graph) -> dict[str, Vehicle]:

@@ -9,7 +9,6 @@ and :func:`launch` (the dispatch query, the routing of reports, the first tasks)
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from datetime import datetime
@@ -234,10 +233,10 @@ def check_availability(
     policy = book.registry.policy
     if waited_ms is None:
         request_state(book, ports, missing, mission.mission_id)
-        t0 = time.perf_counter()
+        t0 = ports.monotonic()  # how long the start waited for answers: its availability lap
 
         def resolve() -> None:
-            result = start(book, ports, plan, fleet, mode, None, (time.perf_counter() - t0) * 1000.0)
+            result = start(book, ports, plan, fleet, mode, None, (ports.monotonic() - t0) * 1000.0)
             if on_done is not None:
                 on_done(result)
 

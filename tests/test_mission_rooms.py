@@ -1,0 +1,124 @@
+"""The manager's rooms over one state object and one bundle of ports (mtrr_kg/mission/): a room runs
+on a book and ports a test builds; notifications go only to the sinks given; a mission's end hook
+runs once, after the lock is released."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from mtrr_kg import protocol
+from mtrr_kg.gate import ReportGate
+from mtrr_kg.inference import InferenceEngine
+from mtrr_kg.limits import Limits
+from mtrr_kg.manager import MissionManager
+from mtrr_kg.mission import fleet as fleet_room
+from mtrr_kg.mission.ports import Ports
+from mtrr_kg.mission.state import Book
+from mtrr_kg.model import Notification
+from mtrr_kg.registry import Availability
+from mtrr_kg.store.graph import open_graph_store
+from mtrr_kg.store.history import History
+from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.transport import InProcessBus
+from tests.conftest import EXAMPLES
+from tests.scripted import FakeClock, ScriptedFleet
+
+FLEET = EXAMPLES / "fleet.ttl"
+FIG4 = EXAMPLES / "plan-fig4.ttl"
+
+
+@pytest.fixture
+def history(tmp_path: Path) -> Iterator[History]:
+    h = History(f"sqlite:///{tmp_path / 'history.sqlite'}")
+    yield h
+    h.close()
+
+
+def test_a_room_is_a_function_over_a_book_and_ports_a_test_builds(history: History) -> None:
+    graph = open_graph_store("memory:")
+    bus = InProcessBus()
+    clock = FakeClock()
+    book = Book()
+    seen: list[Notification] = []
+    limits = Limits(max_report_rate=0)
+    ports = Ports(
+        graph,
+        history,
+        bus,
+        GraphWriter(history, graph, replay=False),
+        limits,
+        ReportGate(limits, book.knows),
+        InferenceEngine(graph),
+        clock=clock,
+    )
+    ports.observers.notifications.append(seen.append)
+    book.codename_iris["NTNU"] = "https://example.org/NTNU"
+    fleet_room.request_state(book, ports, ["NTNU"])
+    assert bus.messages(protocol.control_topic("NTNU")), "REPORT_STATE went out on the bus given"
+    assert book.registry.deadline("NTNU") is not None, "the request timeout runs on the book's registry"
+    fleet_room.heard(book, ports, "NTNU")
+    assert book.registry.state("NTNU", clock()) is Availability.AVAILABLE
+    assert [n.kind for n in seen] == ["vehicle_available"]
+    assert history.notifications() == [], "only the sinks registered on the ports hear of it"
+    graph.close()
+
+
+def test_notifications_go_only_to_the_sinks_given(history: History) -> None:
+    graph = open_graph_store("memory:")
+    bus = InProcessBus()
+    mine: list[Notification] = []
+    manager = MissionManager(graph, history, bus, clock=FakeClock(), sinks=[mine.append])
+    manager.notify("fleet_loaded", None, None, {"vehicles": []})
+    assert [n.kind for n in mine] == ["fleet_loaded"]
+    assert history.notifications() == [] and not bus.messages(protocol.NOTIFICATIONS)
+    graph.close()
+
+
+def test_the_default_sinks_record_then_publish(history: History) -> None:
+    graph = open_graph_store("memory:")
+    bus = InProcessBus()
+    manager = MissionManager(graph, history, bus, clock=FakeClock())
+    manager.notify("fleet_loaded", None, None, {"vehicles": []})
+    assert [n.kind for n in history.notifications()] == ["fleet_loaded"]
+    assert len(bus.messages(protocol.NOTIFICATIONS)) == 1
+    graph.close()
+
+
+def test_a_missions_end_hook_runs_once_after_the_lock_is_released(history: History) -> None:
+    graph = open_graph_store("memory:")
+    bus = InProcessBus()
+    ended: list[tuple[str, bool]] = []
+
+    def hook(manager: MissionManager, mission_id: str) -> None:
+        # Another thread can take the lock: the hook does not hold it.
+        free: list[bool] = []
+
+        def take() -> None:
+            got = manager._lock.acquire(timeout=5)
+            free.append(got)
+            if got:
+                manager._lock.release()
+
+        probe = threading.Thread(target=take)
+        probe.start()
+        probe.join()
+        ended.append((mission_id, free[0]))
+
+    manager = MissionManager(graph, history, bus, clock=FakeClock(), mission_end=hook)
+    manager.attach()
+    vehicles = ScriptedFleet(bus)
+    assert manager.start_mission(FIG4, FLEET).accepted
+    bus.pump()
+    manager.abort("fig4", "NTNU")
+    assert ended == []
+    for vv in list(manager.missions["fig4"].vehicles.values()):
+        if not vv.finished:
+            manager.abort("fig4", vv.codename)
+    assert ended == [("fig4", True)]
+    assert not manager.missions["fig4"].state.is_active
+    del vehicles
+    graph.close()
