@@ -566,19 +566,20 @@ def test_a_change_the_graph_refuses_is_kept_and_written_later(
     rig = make_rig("off")
     assert rig.manager.start_mission(FIG4, FLEET).accepted
     rig.bus.pump()
-    real_add = rig.graph.add
+    # The graph writer loads a change from the journal (store/writer.py): the graph refuses that.
+    real_load = rig.graph.load
 
-    def refuse(quads: object) -> int:
+    def refuse(*args: object, **kwargs: object) -> int:
         raise StoreError("graph unavailable (test)")
 
-    monkeypatch.setattr(rig.graph, "add", refuse)
+    monkeypatch.setattr(rig.graph, "load", refuse)
     rig.manager.edit_plan("fig4", "NTNU", "insert", after=M4 + "ntnu-h1", actions=HOVER % "10.0")
     assert [c.number for c in rig.history.plan_changes("fig4")] == [1]  # recorded: it applies
     ask = "PREFIX prov: <http://www.w3.org/ns/prov#> ASK { GRAPH ?g { ?a prov:wasGeneratedBy ?c } }"
     assert not rig.graph.ask(ask, {"a": URIRef(M4 + "ntnu-hover")})
     rig.fleet.report("NTNU", "COMPLETED")
     assert tasks_of(rig, "NTNU")[-1] == M4 + "ntnu-hover"  # the vehicles follow the history
-    monkeypatch.setattr(rig.graph, "add", real_add)
+    monkeypatch.setattr(rig.graph, "load", real_load)
     rig.manager.edit_plan("fig4", "NTNU", "skip", action=M4 + "ntnu-h3")  # the next change writes both
     assert rig.graph.ask(ask, {"a": URIRef(M4 + "ntnu-hover")})
     rows = provenance(rig)

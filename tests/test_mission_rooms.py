@@ -122,3 +122,46 @@ def test_a_missions_end_hook_runs_once_after_the_lock_is_released(history: Histo
     assert not manager.missions["fig4"].state.is_active
     del vehicles
     graph.close()
+
+
+HOVER = """
+@prefix mtrr: <https://w3id.org/mtrr#> .
+@prefix m: <https://example.org/trondheim/mission/fig4/> .
+@prefix geo: <http://www.opengis.net/ont/geosparql#> .
+@prefix xsd: <http://www.w3.org/2001/XMLSchema#> .
+m:ntnu-hover a mtrr:HighLevelAction ; mtrr:taskType mtrr:TRANSIT ; mtrr:sequence 1 ;
+    mtrr:target [ a geo:Geometry ; geo:asWKT "POINT(10.3550 63.4450)"^^geo:wktLiteral ] ;
+    mtrr:depth "10.0"^^xsd:decimal .
+"""
+M4 = "https://example.org/trondheim/mission/fig4/"
+SEQUENCES = """PREFIX mtrr: <https://w3id.org/mtrr#>
+SELECT ?a ?seq WHERE { GRAPH ?g { ?a a mtrr:HighLevelAction ; mtrr:assignedTo ?v ; mtrr:sequence ?seq } }"""
+
+
+def _sequences(graph: object) -> list[tuple[str, int]]:
+    rows = graph.select(SEQUENCES)  # type: ignore[attr-defined]
+    return sorted((str(r["a"]), int(r["seq"])) for r in rows)
+
+
+def test_a_plan_change_reaches_the_graph_through_the_journal_and_replays_to_the_same_graph(
+    history: History,
+) -> None:
+    graph = open_graph_store("memory:")
+    bus = InProcessBus()
+    manager = MissionManager(graph, history, bus, clock=FakeClock())
+    manager.attach()
+    vehicles = ScriptedFleet(bus)
+    assert manager.start_mission(FIG4, FLEET).accepted
+    bus.pump()
+    manager.edit_plan("fig4", "NTNU", "insert", after=M4 + "ntnu-h1", actions=HOVER)
+    assert [e.kind for e in history.journal_after(0, 10_000)].count("plan") == 1
+    seqs = dict(_sequences(graph))
+    assert len(seqs) == len(_sequences(graph)), "one sequence number per action: the old one went"
+    assert seqs[M4 + "ntnu-hover"] == 2 and seqs[M4 + "ntnu-h2"] == 3 and seqs[M4 + "ntnu-h3"] == 4
+    quads = graph.count()
+    # A replay of the whole journal (a crash before the watermark was persisted) changes nothing.
+    history.set_watermark("graph", 0)
+    GraphWriter(history, graph).flush()
+    assert dict(_sequences(graph)) == seqs and graph.count() == quads
+    del vehicles
+    graph.close()

@@ -2,18 +2,18 @@
 reassignment, mtrr_kg/adaptation.py) validated, committed and dispatched.
 
 A change is validated by the plan shapes over the plan after it (:func:`validate_change`), then
-committed (:func:`commit_change`): the history first (the record a restart follows), then the
-virtual vehicles (:func:`replan`), then the mission graph, then what it released is dispatched.
+committed (:func:`commit_change`): the history first (the record a restart follows, and a ``plan``
+entry of the graph journal in the same transaction), then the virtual vehicles (:func:`replan`);
+the graph writer puts it in the mission graph, then what it released is dispatched.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from rdflib import Graph, URIRef
+from rdflib import Graph
 
 from mtrr_kg import vocab
 from mtrr_kg.adaptation import PlanChange
@@ -21,9 +21,8 @@ from mtrr_kg.errors import MissionError, StoreError, UnknownVehicle
 from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
 from mtrr_kg.mission.dispatch import dispatch
 from mtrr_kg.mission.ports import Ports
-from mtrr_kg.mission.state import Book, MissionRuntime, Triple
+from mtrr_kg.mission.state import Book, MissionRuntime
 from mtrr_kg.model import MissionState, TaskState
-from mtrr_kg.queries import run_update
 from mtrr_kg.start_check import input_size, read_plan_input
 from mtrr_kg.validation import validate_plan
 
@@ -160,8 +159,8 @@ def validate_change(book: Book, rt: MissionRuntime, change: PlanChange) -> Graph
 def commit_change(book: Book, ports: Ports, rt: MissionRuntime, change: PlanChange, changed: Graph) -> None:
     """Write a validated change: the history first (the change, its new actions PENDING,
     withdrawn ones SKIPPED, one transaction: the record the graph and a restart follow), then
-    the virtual vehicles (from the changed plan, in memory), then the mission graph — a graph
-    that fails is retried on the next change or tick, and a restart replays it anyway.
+    the virtual vehicles (from the changed plan, in memory); the graph writer then writes the
+    mission graph from the journal (a graph that refuses: later, with the writer's backoff).
     Notifies and dispatches what the change released."""
     from mtrr_kg.adaptation import to_ntriples
 
@@ -183,8 +182,13 @@ def commit_change(book: Book, ports: Ports, rt: MissionRuntime, change: PlanChan
     rt.plan = changed
     rt.changes = change.number
     replan(book, rt)
-    book.graph_backlog.append((vocab.mission_graph(rt.mission_id), change.removed, change.added))
-    write_graph_backlog(book, ports)
+    # The mission graph takes the change from the journal, with the writer's batching, watermark
+    # and backoff; flushed now so that the graph shows it when the operator is told. A graph that
+    # refuses leaves it in the journal: the writer's next write (or a restart's replay) carries it.
+    try:
+        ports.writer.flush()
+    except StoreError as exc:
+        log.error("plan change %d of mission %r not yet in the graph: %s", change.number, rt.mission_id, exc)
     kind = "reassigned" if change.kind == "reassign" else "plan_edited"
     vehicle = rt.vehicles.get(str(change.detail.get("to") or change.detail.get("vehicle")))
     ports.notify(
@@ -196,29 +200,6 @@ def commit_change(book: Book, ports: Ports, rt: MissionRuntime, change: PlanChan
     ports.writer.notify()
     if rt.state is MissionState.ACTIVE:
         dispatch(ports, rt, list(rt.vehicles.values()))
-
-
-def write_graph_backlog(book: Book, ports: Ports) -> None:
-    """Write the plan changes the graph has not taken yet, in order (StoreError: left for later)."""
-    book.backlog_tried = ports.monotonic()
-    while book.graph_backlog:
-        mgraph, removed, added = book.graph_backlog[0]
-        try:
-            store_change(ports, mgraph, removed, added)
-            ports.graph.flush()
-        except StoreError as exc:
-            log.error("plan change not yet in the graph (retried later): %s", exc)
-            return
-        book.graph_backlog.pop(0)
-
-
-def store_change(ports: Ports, mgraph: URIRef, removed: Iterable[Triple], added: Iterable[Triple]) -> None:
-    """Put one plan change in the mission graph ``mgraph``."""
-    # A change only ever removes values of functional properties (sequence numbers), so taking
-    # out every value of (s, p) takes out the one triple; replaying it is harmless.
-    for s, p, _o in removed:
-        run_update(ports.graph, "store/remove-values", graph=mgraph, s=s, p=p)
-    ports.graph.add((s, p, o, mgraph) for s, p, o in added)
 
 
 def replan(book: Book, rt: MissionRuntime) -> None:

@@ -128,7 +128,6 @@ class MissionManager:
     _vehicle_mission: _Alias[dict[str, str]] = _Alias("book.vehicle_mission")
     _waits: _Alias[list[Any]] = _Alias("book.waits")
     _intake: _Alias[list[tuple[StateVector, str | None]]] = _Alias("book.intake")
-    _graph_backlog: _Alias[list[Any]] = _Alias("book.graph_backlog")
     graph: _Alias[GraphStore] = _Alias("ports.graph")
     history: _Alias[History] = _Alias("ports.history")
     transport: _Alias[Transport] = _Alias("ports.transport")
@@ -334,11 +333,7 @@ class MissionManager:
         refused here. Returns the transitions."""
         with self._locked():
             now = now if now is not None else self.clock()
-            transitions = fleet.tick(self.book, self.ports, now)
-            book = self.book
-            if book.graph_backlog and self.ports.monotonic() - book.backlog_tried >= 1.0:
-                changes.write_graph_backlog(book, self.ports)  # at most once a second while the graph refuses
-            return transitions
+            return fleet.tick(self.book, self.ports, now)
 
     # ------------------------------------------------------------------ activity 1: start
     def start_mission(

@@ -2,8 +2,9 @@
 history and the graph, and the missions continue where they stopped.
 
 :func:`restore_mission` rebuilds one mission from its recorded plan text, the plan changes since
-(replayed onto the plan and the graph), its task states and dispatch records; a current task with
-no dispatch record is sent now (the one window for a doubled dispatch: docs/architecture.md).
+(applied to the plan in memory; the graph has them from the journal), its task states and
+dispatch records; a current task with no dispatch record is sent now (the one window for a doubled
+dispatch: docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from mtrr_kg.adaptation import apply_to_graph, from_ntriples
 from mtrr_kg.errors import StoreError
 from mtrr_kg.fleet import PlanState, build_virtual_vehicles
 from mtrr_kg.mission import control, proposals
-from mtrr_kg.mission.changes import store_change
 from mtrr_kg.mission.dispatch import dispatch
 from mtrr_kg.mission.fleet import describe, load_registry, replace_descriptions
 from mtrr_kg.mission.ports import Ports
@@ -63,15 +63,13 @@ def restore_mission(
     mission = parse_mission(record)
     vehicles_all = parse_fleet(record)
     vehicles = {iri: vehicles_all[iri] for iri in mission.vehicles if iri in vehicles_all}
-    plan = _stored_plan(ports, record, mission_id, URIRef(mission.iri), vehicles_all)
-    # Replay the plan changes, in order, onto the plan and the graph (harmless when the graph has
-    # them already: a removal takes a value out, the addition puts the same one back).
-    mgraph = vocab.mission_graph(mission_id)
+    plan = _plan_as_started(record, mission_id, URIRef(mission.iri), vehicles_all)
+    # The plan as it runs: the plan changes, in order, applied to it in memory. The graph has them
+    # from the journal (the writer replayed what it lacked before the missions are restored).
     changes = ports.history.plan_changes(mission_id)
     for rec in changes:
-        removed, added = from_ntriples(rec.removed), from_ntriples(rec.added)
-        apply_to_graph(plan, removed, added)
-        store_change(ports, mgraph, removed, added)
+        apply_to_graph(plan, from_ntriples(rec.removed), from_ntriples(rec.added))
+    _ensure_stored(ports, mission_id, plan)
     desc = describe(vehicles, record)
     replace_descriptions(ports, vehicles, desc)
     book.remember_fleet(desc, vehicles)
@@ -91,12 +89,10 @@ def restore_mission(
     control.check_mission_end(book, ports, rt)
 
 
-def _stored_plan(
-    ports: Ports, record: Graph, mission_id: str, mission: URIRef, vehicles_all: dict[str, Vehicle]
+def _plan_as_started(
+    record: Graph, mission_id: str, mission: URIRef, vehicles_all: dict[str, Vehicle]
 ) -> Graph:
-    """The plan as started (node names as stored), re-stored in the graph if the embedded store
-    lost it before it reached disk."""
-    mgraph = vocab.mission_graph(mission_id)
+    """The plan as started, with the node names it was stored under, from its history record."""
     skolem = skolemizer(mission_id)
     coords, rest = split_coordinates(record, mission)
     # Vehicle descriptions (of every vehicle recorded with the plan) are the fleet's, not the plan's.
@@ -105,10 +101,15 @@ def _stored_plan(
     for s, p, o in [*coords, *rest]:
         if (s, p, o) not in fleet_triples:
             plan.add((skolem(s), p, skolem(o)))
-    if not ports.graph.ask(load_query("store/mission-stored").text, {"missionGraph": mgraph}):
-        # The embedded store lost the plan before it reached disk: store it again from history.
-        ports.graph.add((s, p, o, mgraph) for s, p, o in plan)
     return plan
+
+
+def _ensure_stored(ports: Ports, mission_id: str, plan: Graph) -> None:
+    """Store ``plan`` (as it runs, its changes applied) again if the embedded store lost the mission
+    graph before it reached disk; what the journal replay put there already is part of it."""
+    mgraph = vocab.mission_graph(mission_id)
+    if not ports.graph.ask(load_query("store/mission-stored").text, {"missionGraph": mgraph}):
+        ports.graph.add((s, p, o, mgraph) for s, p, o in plan)
 
 
 def _propose_again(ports: Ports, rt: MissionRuntime) -> None:

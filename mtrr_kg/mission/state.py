@@ -138,11 +138,6 @@ class Book:
     intake: list[tuple[StateVector, str | None]] = field(default_factory=list)
     #: Every vehicle's availability (docs/fleet.md).
     registry: AvailabilityTracker = field(default_factory=AvailabilityTracker)
-    #: Plan changes recorded in history that the graph has not taken yet (mission graph, removed,
-    #: added), written in order by :func:`mtrr_kg.mission.changes.write_graph_backlog`.
-    graph_backlog: list[tuple[URIRef, tuple[Triple, ...], tuple[Triple, ...]]] = field(default_factory=list)
-    #: When the backlog was last tried (monotonic seconds).
-    backlog_tried: float = 0.0
     #: Missions that ended and whose end hook (final flush, rules) has not run yet: the front
     #: class runs it once its lock is released (:meth:`mtrr_kg.mission.front.MissionManager.end_hook`).
     ended: list[str] = field(default_factory=list)

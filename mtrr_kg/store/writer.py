@@ -28,6 +28,7 @@ import time as _time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from datetime import datetime
+from typing import Any
 
 import pyoxigraph as ox
 from rdflib import URIRef
@@ -86,6 +87,33 @@ class WriterStats:
     errors: int = 0  # failed graph writes (each retried)
     skipped: int = 0  # journal entries that could not be turned into RDF (logged; stay in history)
     last_error: str | None = None
+
+
+def _plan_change(
+    graph: str, p: list[Any], chunks: list[str], values: dict[tuple[str, str, str], str]
+) -> None:
+    """A plan change (journal kind ``plan``) into the batch: each value it took out is set to the one
+    it put in for the same node and property (a change only takes out values of functional
+    properties), or to none; the rest it put in is loaded. Later entries of the batch win, as for
+    states; replaying it sets the same values again."""
+    removed, added = _ntriples(p[1]), _ntriples(p[2])
+    for s, pred, _o in removed:
+        values[(graph, s, pred)] = "UNDEF"
+    for s, pred, o in added:
+        if (graph, s, pred) in values:
+            values[(graph, s, pred)] = o
+        else:
+            chunks.append(f"{s} {pred} {o} {graph} .\n")
+
+
+def _ntriples(text: str) -> list[tuple[str, str, str]]:
+    """The triples of N-Triples ``text`` as serialized terms (pyoxigraph writes them)."""
+    if not text.strip():
+        return []
+    return [
+        (str(q.subject), str(q.predicate), str(q.object))
+        for q in ox.parse(text.encode(), ox.RdfFormat.N_TRIPLES)
+    ]
 
 
 class GraphWriter:
@@ -340,6 +368,8 @@ class GraphWriter:
             values[(rdfmap.iri(graph), rdfmap.iri(p[0]), _MISSION_STATE)] = _MISSION_STATES[p[1]]
         elif e.kind == journal.TASK and mid is not None:
             values[(rdfmap.iri(graph), rdfmap.iri(p[0]), _TASK_STATE)] = _TASK_STATES[p[1]]
+        elif e.kind == journal.PLAN and mid is not None:
+            _plan_change(rdfmap.iri(graph), p, chunks, values)
         else:
             raise ValueError(f"unknown journal entry kind {e.kind!r} (mission {mid!r})")
 

@@ -241,7 +241,8 @@ class HistoryBatch:
     ) -> None:
         """Record change ``number`` (1, 2, … in the order applied) of a running mission's plan: the
         N-Triples it took out of (``removed``) and put into (``added``) the mission graph, and the
-        ``actions`` it created, each recorded PENDING like the plan's own.
+        ``actions`` it created, each recorded PENDING like the plan's own; the change is journaled for
+        the graph writer in the same transaction.
 
         HistoryError for an unknown mission, a number already recorded, or an action already known.
         """
@@ -265,6 +266,8 @@ class HistoryBatch:
                 added=added,
             )
         )
+        # The graph takes the change from the journal, like every other fact (store/writer.py).
+        self._journal(journal.PLAN, mission_id, [[number, removed, added]])
         self._insert_actions(mission_id, actions, time)
 
     def _insert_actions(self, mission_id: str, actions: Sequence[Action], time: datetime) -> None:

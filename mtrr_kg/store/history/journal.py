@@ -21,6 +21,9 @@ loaded by then (:func:`vehicle_iri_of`).
 - ``dispatch``: a task sent, ``[vehicle_iri, task, type, level, seq, time]``
 - ``mission``: a mission's state set, ``[mission_iri, state, time, reason]``
 - ``task``: a task's state set, ``[action_iri, state, time]``
+- ``plan``: a change of a running mission's plan, ``[number, removed, added]``: the N-Triples it
+  took out of and put into the mission graph (a change only takes out values of functional
+  properties, so the writer sets each value it took out to the one it put in)
 """
 
 from __future__ import annotations
@@ -32,7 +35,8 @@ from typing import Any
 from mtrr_kg.model import EventReport, StateVector, TaskStatus, TaskStatusReport
 
 SV, STATUS, EVENT, DISPATCH, MISSION, TASK = "sv", "status", "event", "dispatch", "mission", "task"
-KINDS = (SV, STATUS, EVENT, DISPATCH, MISSION, TASK)
+PLAN = "plan"
+KINDS = (SV, STATUS, EVENT, DISPATCH, MISSION, TASK, PLAN)
 
 
 def dumps(payload: list[Any]) -> str:
