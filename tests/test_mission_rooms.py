@@ -165,3 +165,26 @@ def test_a_plan_change_reaches_the_graph_through_the_journal_and_replays_to_the_
     assert dict(_sequences(graph)) == seqs and graph.count() == quads
     del vehicles
     graph.close()
+
+
+def test_a_report_taken_while_a_start_waits_for_its_vehicle_is_journaled_with_the_plans_iri(
+    history: History,
+) -> None:
+    # The start's fleet names the vehicle before it joins the registry (once every vehicle answered).
+    # Journaled without its IRI, the vector was named by whatever the writer knew when it wrote it: a
+    # minted IRI live, the fleet's in the replay after a crash, and the graph had both.
+    from mtrr_kg.registry import AvailabilityPolicy
+    from tests.test_station import vector
+
+    graph = open_graph_store("memory:")
+    bus = InProcessBus()
+    manager = MissionManager(graph, history, bus, clock=FakeClock(), availability=AvailabilityPolicy())
+    manager.attach()
+    result = manager.start_mission(FIG4, FLEET)
+    assert result.pending and "NTNU" in result.pending
+    assert "NTNU" not in manager.codename_iris, "not registered while the start waits"
+    bus.publish(protocol.state_topic("NTNU"), vector("NTNU", "early", manager.clock()))
+    bus.pump()
+    entries = [e for e in history.journal_after(0, 10_000) if e.kind == "sv"]
+    assert [e.payload[-1] for e in entries] == ["https://example.org/trondheim/fleet/NTNU"]
+    graph.close()

@@ -368,7 +368,7 @@ def flush_intake(book: Book, ports: Ports) -> int:
     batch, book.intake = book.intake, []
     watch = Stopwatch()
     try:
-        stored = ports.history.append_state_vectors(batch, book.codename_iris)
+        stored = ports.history.append_state_vectors(batch, book.journal_iris())
     except HistoryRefused:
         # One vector the history refuses (a value it cannot hold) must not take the batch with it:
         # each is stored on its own, and only the refused ones are lost, each notified.
@@ -396,7 +396,7 @@ def _store_each(book: Book, ports: Ports, batch: list[tuple[StateVector, str | N
     stored = 0
     for item in batch:
         try:
-            stored += ports.history.append_state_vectors([item], book.codename_iris)
+            stored += ports.history.append_state_vectors([item], book.journal_iris())
         except HistoryRefused as exc:
             not_stored(ports, item[0], exc)
     return stored
@@ -409,7 +409,7 @@ def handle_event(book: Book, ports: Ports, event: EventReport) -> bool:
     stamped_ahead(book, ports, "event", event.vehicle, event.msg_id, event.time, refuse=False)
     watch = Stopwatch()
     mission_id = book.vehicle_mission.get(event.vehicle)
-    if not ports.history.append_event(event, mission_id, book.codename_iris.get(event.vehicle)):
+    if not ports.history.append_event(event, mission_id, book.journal_iris().get(event.vehicle)):
         return False
     watch.lap("store_event")
     ports.writer.notify()

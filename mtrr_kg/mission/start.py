@@ -247,6 +247,7 @@ def check_availability(
                 resolve,
                 mission.mission_id,
                 frozenset(vehicles),
+                {v.codename: iri for iri, v in vehicles.items()},
             )
         )
         ports.notify(

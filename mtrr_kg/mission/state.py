@@ -41,6 +41,8 @@ class Wait:
     resolve: Callable[[], None]
     mission_id: str | None = None  # a pending start's mission
     vehicle_iris: frozenset[str] = frozenset()
+    #: codename → IRI of a pending start's vehicles, as its plan's fleet names them.
+    codenames: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -174,6 +176,14 @@ class Book:
         """A vehicle the manager knows: registered, of a mission, or awaited by a pending start (a
         fleet given with a start registers its vehicles only once they answered)."""
         return codename in self.codename_iris or any(codename in w.vehicles for w in list(self.waits))
+
+    def journal_iris(self) -> Mapping[str, str]:
+        """codename → IRI to journal a report with: the registry's, and those of the vehicles a
+        pending start waits for (its fleet names them before they join the registry). A report
+        journaled with its IRI is named so in the graph live and in a replay after a crash alike;
+        one journaled without is named by whatever the writer knows when it writes it."""
+        pending = {c: i for w in self.waits for c, i in w.codenames.items() if c not in self.codename_iris}
+        return {**self.codename_iris, **pending} if pending else self.codename_iris
 
     def busy(self, vehicle: Vehicle) -> str | None:
         """The mission (active, or a pending start) ``vehicle`` is in, else None."""
