@@ -209,9 +209,9 @@ def _plot(
 
 def run(n: int, seconds: float, sample: float, probe_every: int) -> dict[str, Any]:
     """One soak: a private broker, a real ``mtrr serve``, the sender process."""
-    from tests.browser import ServeProcess  # run from the repository root: python -m benchmarks...
-    from tests.conftest import free_port
-    from tests.mosquitto import running_mosquitto
+    from mtrr_kg.testing.browser import ServeProcess
+    from mtrr_kg.testing.mosquitto import running_mosquitto
+    from mtrr_kg.testing.network import free_port
 
     with tempfile.TemporaryDirectory(prefix="mtrr-soak-") as tmp, running_mosquitto(Path(tmp)) as broker:
         # Synthetic codenames, in no fleet: accepted as announced (the first report of each).

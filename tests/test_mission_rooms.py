@@ -23,9 +23,9 @@ from mtrr_kg.registry import Availability
 from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
+from mtrr_kg.testing import FakeClock, ScriptedFleet
 from mtrr_kg.transport import InProcessBus
 from tests.conftest import EXAMPLES
-from tests.scripted import FakeClock, ScriptedFleet
 
 FLEET = EXAMPLES / "fleet.ttl"
 FIG4 = EXAMPLES / "plan-fig4.ttl"

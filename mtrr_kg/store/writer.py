@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
+import pyoxigraph as ox
 from rdflib import URIRef
 
 from mtrr_kg import vocab
