@@ -82,7 +82,7 @@ from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
 from mtrr_kg.timing import Stopwatch, TimingLedger
-from mtrr_kg.transport.base import Subscription, Transport
+from mtrr_kg.transport.base import AckToken, Subscription, Transport
 from mtrr_kg.validation import PreconditionState, ValidationReport, validate_plan
 
 log = logging.getLogger(__name__)
@@ -301,7 +301,8 @@ class MissionManager:
         self.propagate_store_errors = False
         #: State vectors group-committed together (1 = each committed as it arrives).
         self.intake_batch = 1
-        self._intake: list[tuple[StateVector, str | None]] = []
+        #: Held state vectors: (vector, its mission, the acknowledgement owed once committed).
+        self._intake: list[tuple[StateVector, str | None, AckToken | None]] = []
         #: Reports of codenames not in the registry: refused (default) or announced (mtrr_kg/gate.py).
         self.accept_unregistered = accept_unregistered
         #: Message size, plan size and per-vehicle report rate (mtrr_kg/limits.py); see set_limits.
@@ -1124,36 +1125,55 @@ class MissionManager:
         writer, which moves the vehicle's current state with its next flush.
 
         With ``intake_batch`` > 1, vectors are group-committed: held until that many arrived or
-        :meth:`flush_intake` is called (the serve loop does every ``intake_delay`` seconds). Use it
-        only where vectors are not acknowledged one by one (QoS 0, the default): a held vector is not
-        yet durable. A repeated ``msg_id`` is stored once.
+        :meth:`flush_intake` is called (the serve loop does every ``intake_delay`` seconds). A held
+        vector is not yet durable, so when it arrived as a QoS 1 message its acknowledgement is taken
+        from the transport (:meth:`~mtrr_kg.transport.base.Transport.defer_ack`) and sent only once the
+        group commit that holds it returned; such vectors are also committed as soon as no further
+        message waits behind them (the batch is then what arrived during the previous commit).
+        A repeated ``msg_id`` is stored once.
         """
         with self._lock:
             if self._stamped_ahead("state vector", vector.vehicle, vector.msg_id, vector.time, refuse=True):
                 self._heard(vector.vehicle)  # it arrived: the vehicle is in contact, whatever its clock
                 return
-            self._intake.append((vector, self._vehicle_mission.get(vector.vehicle)))
-            if len(self._intake) >= self.intake_batch:
+            ack = self.transport.defer_ack() if self.intake_batch > 1 else None
+            self._intake.append((vector, self._vehicle_mission.get(vector.vehicle), ack))
+            # A vector owed an acknowledgement is committed at the end of its burst: the broker sends
+            # no more than its in-flight window unacknowledged, so a timer would stall it.
+            if len(self._intake) >= self.intake_batch or (
+                ack is not None and not self.transport.more_waiting()
+            ):
                 self._flush_intake()
             self._heard(vector.vehicle)
 
     def flush_intake(self) -> int:
-        """Commit the held state vectors; returns how many were new."""
+        """Commit the held state vectors, then acknowledge those that wait for it; returns how many
+        were new."""
         with self._lock:
             return self._flush_intake()
 
     def _flush_intake(self) -> int:
         if not self._intake:
             return 0
-        batch, self._intake = self._intake, []
+        held, self._intake = self._intake, []
+        batch = [(v, m) for v, m, _ in held]
         watch = Stopwatch()
         try:
-            stored = self.history.append_state_vectors(batch, self.codename_iris)
-        except HistoryRefused:
-            # One vector the history refuses (a value it cannot hold) must not take the batch with it:
-            # each is stored on its own, and only the refused ones are lost, each notified.
-            stored = self._store_each(batch)
+            try:
+                stored = self.history.append_state_vectors(batch, self.codename_iris)
+            except HistoryRefused:
+                # One vector the history refuses (a value it cannot hold) must not take the batch with
+                # it: each is stored on its own, and only the refused ones are lost, each notified.
+                stored = self._store_each(batch)
+        except BaseException:
+            # Nothing of the batch is durable: vectors still owed an acknowledgement are held for the
+            # next flush (the broker's in-flight window bounds them); the others are lost, as before.
+            self._intake = [item for item in held if item[2] is not None] + self._intake
+            raise
         watch.lap("history")
+        for _, _, ack in held:  # in arrival order; the transport keeps MQTT's order across topics
+            if ack is not None:
+                ack.ack()
         self.writer.notify()
         watch.lap("graph")
         # Salinity is a property of the vector's node (no second write, unlike the seed, where it took

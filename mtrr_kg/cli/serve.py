@@ -101,14 +101,16 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     "--intake-batch",
     default=200,
     show_default=True,
-    help="State vectors group-committed together (1 = one commit each; forced to 1 with --state-qos 1).",
+    help="State vectors group-committed together (1 = one commit each); a QoS 1 vector is acknowledged "
+    "once its group is committed (at most 50 ms later).",
 )
 @click.option(
     "--state-qos",
     type=click.Choice(["0", "1"]),
-    default="0",
+    default="1",
     show_default=True,
-    help="QoS of state vectors. With 1, each vector is acknowledged only once committed.",
+    help="QoS of state vectors. With 1, a vector is acknowledged only once committed (group commit); "
+    "with 0 it is taken on receipt and lost if the manager dies before its commit.",
 )
 @click.option(
     "--check-availability/--no-check-availability",
@@ -388,9 +390,10 @@ def command(
             max_delay=flush_interval,
             availability=policy if check_availability else None,
             adaptation="auto" if adaptation == "auto" else "off" if adaptation == "off" else "notify",
-            # A QoS 1 vector is acknowledged when its handler returns, so it must be committed by then.
-            # Both are in force from the first message (a resumed session delivers during the open).
-            intake_batch=1 if state_qos == "1" else max(1, intake_batch),
+            # A held QoS 1 vector's acknowledgement waits for its group commit (defer_ack), which the
+            # loop below makes every 50 ms. In force from the first message (a resumed session
+            # delivers during the open).
+            intake_batch=max(1, intake_batch),
             propagate_store_errors=True,
             accept_unregistered=accept_unregistered,
         )

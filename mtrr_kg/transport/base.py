@@ -11,9 +11,22 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from itertools import count
-from typing import Any
+from typing import Any, Protocol
 
 Handler = Callable[[str, bytes], None]
+
+
+class AckToken(Protocol):
+    """The deferred acknowledgement of one delivered message (see :meth:`Transport.defer_ack`).
+
+    Exactly one of the two is called, once; later calls are ignored."""
+
+    def ack(self) -> None:
+        """The message is durable: acknowledge it (the transport keeps MQTT's arrival order)."""
+
+    def abandon(self) -> None:
+        """Leave the message unacknowledged: the broker delivers it again after a reconnection."""
+
 
 _ids = count(1)
 
@@ -78,6 +91,22 @@ class Transport(ABC):
         With ``keep_session``, only the handler stops: a transport with a persistent broker session
         keeps the subscription there, so the broker goes on queueing QoS 1 messages for the next run
         (a clean shutdown of ``mtrr serve`` must lose no more than a crash)."""
+
+    def defer_ack(self) -> AckToken | None:
+        """Called from a handler: take over the acknowledgement of the message being delivered.
+
+        Returns a token the caller acks once it made the message durable (a group commit), or None
+        when there is nothing to acknowledge (QoS 0, a transport without acknowledgements, no delivery
+        in progress on this thread): then the message is taken as it is today, on the handler's return.
+        """
+        return None
+
+    def more_waiting(self) -> bool:
+        """Called from a handler: whether more incoming data is already waiting behind the message
+        being delivered. A group commit with deferred acknowledgements commits when this is False (the
+        end of a burst): waiting for a timer instead would stall the broker once its in-flight window
+        of unacknowledged messages is full. False where the transport cannot tell."""
+        return False
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Disconnect; pending QoS 1 messages stay in the broker session where the transport has one."""

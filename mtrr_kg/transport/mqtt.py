@@ -25,6 +25,15 @@ Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
   raised anything else the message stays unacknowledged, and the broker delivers it again after the next
   reconnection. A manager that commits to its history inside the handler thus gets
   "acknowledged ⇒ durable". Unacknowledged messages count against the broker's in-flight window.
+- **Deferred acknowledgement.** Under ``ack_after_handler`` a handler may call :meth:`defer_ack` and
+  take the acknowledgement of the QoS 1 message it is handling: the message is then acknowledged when
+  the token's ``ack()`` is called (after a group commit), whatever the handler did, or never after
+  ``abandon()``. Acknowledgements go out in delivery order (MQTT 5.0 §4.6; see
+  :mod:`mtrr_kg.transport.acks`): one held for a commit holds back those delivered after it. On a lost
+  connection the held tokens are forgotten (the broker delivers those messages again). The broker
+  sends at most its in-flight window (Mosquitto's ``max_inflight_messages``, 20 by default) of
+  unacknowledged messages, so the holder must commit at the end of each burst: :meth:`more_waiting`
+  tells it when.
 - **Errors.** A bad URL is a ConfigError; ``connect`` raises TransportError when the broker cannot be
   reached, refuses the credentials, or does not answer within ``timeout``.
 """
@@ -33,6 +42,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import select
 import socket
 import ssl
 import threading
@@ -51,7 +61,8 @@ from paho.mqtt.reasoncodes import ReasonCode
 from mtrr_kg import redaction
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import ConfigError, MessageError, TransportError
-from mtrr_kg.transport.base import Handler, Subscription, Transport, encode, topic_matches
+from mtrr_kg.transport.acks import AckSlot, OrderedAcks
+from mtrr_kg.transport.base import AckToken, Handler, Subscription, Transport, encode, topic_matches
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +150,8 @@ class MqttTransport(Transport):
         self._sent_lock = threading.Lock()
         self._on_sent: dict[int, Callable[[], None]] = {}
         self._acks: queue.SimpleQueue[int | None] = queue.SimpleQueue()
+        #: PUBACKs of received QoS 1 messages, in delivery order (used under ack_after_handler).
+        self.pubacks = OrderedAcks(self._send_puback)
         self._callback_thread = threading.Thread(
             target=self._run_callbacks, name=f"mqtt-sent-{client_id}", daemon=True
         )
@@ -364,6 +377,8 @@ class MqttTransport(Transport):
         reason: ReasonCode,
         properties: Properties | None,
     ) -> None:
+        # Packet ids of the old connection mean nothing on the next one; the broker redelivers.
+        self.pubacks.forget()
         if not self._closed:
             log.warning("disconnected from %s (%s); reconnecting", self.url, reason)
 
@@ -404,14 +419,45 @@ class MqttTransport(Transport):
                 return
             self._dispatch(message)
 
+    def defer_ack(self) -> AckToken | None:
+        """From a handler: the token of the QoS 1 message being delivered (see the module docstring);
+        None for QoS 0, without ``ack_after_handler``, or outside a delivery."""
+        slot: AckSlot | None = getattr(self._local, "slot", None)
+        if slot is None:
+            return None
+        self._local.deferred = True
+        return slot
+
+    def more_waiting(self) -> bool:
+        """Whether the socket already holds more bytes (paho reads exactly one packet at a time, so
+        these are further packets: usually the next messages of a burst)."""
+        sock = self._client.socket()
+        if sock is None:
+            return False
+        pending = getattr(sock, "pending", None)  # TLS: bytes decrypted but not yet read
+        if pending is not None and pending() > 0:
+            return True
+        try:
+            readable, _, _ = select.select([sock], [], [], 0)
+        except (OSError, ValueError):  # closed meanwhile
+            return False
+        return bool(readable)
+
+    def _send_puback(self, mid: int, qos: int) -> None:
+        self._client.ack(mid, qos)
+
     def _dispatch(self, message: paho.MQTTMessage) -> None:
         """Run the matching handlers (the caller holds ``_deliver``), then acknowledge if asked to."""
         topic = message.topic
         with self._lock:
             handlers = [s.handler for s in self._subs if topic_matches(s.pattern, topic)]
         ok = True
-        before = getattr(self._local, "delivering", False)
-        self._local.delivering = True
+        manual = self.ack_after_handler and message.qos > 0
+        slot = self.pubacks.enter(message.mid, message.qos) if manual else None
+        # Saved and restored: subscribe() from a handler replays early messages through here.
+        before = (getattr(self._local, "delivering", False), getattr(self._local, "slot", None),
+                  getattr(self._local, "deferred", False))  # fmt: skip
+        self._local.delivering, self._local.slot, self._local.deferred = True, slot, False
         try:
             for handler in handlers:
                 try:
@@ -421,8 +467,12 @@ class MqttTransport(Transport):
                 except Exception:
                     ok = False
                     log.exception("handler failed on %s; message left unacknowledged", topic)
+            deferred = self._local.deferred
         finally:
-            self._local.delivering = before
+            self._local.delivering, self._local.slot, self._local.deferred = before
         self.received += 1
-        if self.ack_after_handler and message.qos > 0 and ok:
-            self._client.ack(message.mid, message.qos)
+        if slot is not None and not deferred:
+            if ok:
+                slot.ack()
+            else:
+                slot.abandon()

@@ -1,0 +1,199 @@
+"""Deferred acknowledgements (issue 20, item 1): PUBACKs in delivery order, and a QoS 1 state vector
+acknowledged only once the group commit that holds it returned."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mtrr_kg import protocol
+from mtrr_kg.config import BrokerSettings
+from mtrr_kg.errors import StoreError
+from mtrr_kg.station import Station
+from mtrr_kg.transport import InProcessBus
+from mtrr_kg.transport.acks import OrderedAcks
+from mtrr_kg.transport.base import AckToken
+from mtrr_kg.transport.mqtt import MqttTransport
+from tests.mosquitto import Broker, mosquitto
+
+__all__ = ["mosquitto"]
+
+
+def test_acks_leave_in_delivery_order_whatever_order_they_are_released_in() -> None:
+    sent: list[int] = []
+    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    a, b, c = (acks.enter(mid, 1) for mid in (7, 8, 9))
+    c.ack()
+    b.ack()
+    assert sent == []  # 7 still held for its commit
+    a.ack()
+    assert sent == [7, 8, 9]
+    assert acks.waiting == 0
+
+
+def test_an_abandoned_slot_is_passed_over_and_never_acknowledged() -> None:
+    sent: list[int] = []
+    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    a, b = acks.enter(1, 1), acks.enter(2, 1)
+    b.ack()
+    a.abandon()
+    assert sent == [2]
+    a.ack()  # a second release is ignored
+    assert sent == [2] and acks.skipped == 1
+
+
+def test_a_lost_connection_forgets_the_held_slots() -> None:
+    sent: list[int] = []
+    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    held = acks.enter(1, 1)
+    acks.forget()
+    held.ack()  # an old packet id must not be acknowledged on the next connection
+    after = acks.enter(1, 1)
+    after.ack()
+    assert sent == [1] and acks.sent == 1 and acks.skipped == 1
+
+
+def test_the_in_process_bus_has_nothing_to_defer() -> None:
+    assert InProcessBus().defer_ack() is None
+
+
+# --- through Mosquitto ------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def clients(mosquitto: Broker) -> Iterator[Callable[..., MqttTransport]]:
+    made: list[MqttTransport] = []
+
+    def make(client_id: str, *, connect: bool = True, **kwargs: object) -> MqttTransport:
+        t = MqttTransport(BrokerSettings(url=mosquitto.url), client_id=client_id, **kwargs)  # type: ignore[arg-type]
+        if connect:
+            t.connect(timeout=5)
+        made.append(t)
+        return t
+
+    yield make
+    for t in made:
+        t.close()
+
+
+def _redelivered(make: Callable[..., MqttTransport], topic: str, wait: float = 0.7) -> list[bytes]:
+    got: list[bytes] = []
+    again = make("manager", connect=False, ack_after_handler=True)
+    again.subscribe(topic, lambda t, p: got.append(p), qos=1)
+    again.connect(timeout=5)
+    time.sleep(wait)
+    again.close()
+    return got
+
+
+@pytest.mark.real
+def test_a_deferred_message_is_acknowledged_only_by_its_token(clients: Callable[..., MqttTransport]) -> None:
+    tokens: list[AckToken | None] = []
+    sub = clients("manager", connect=False, ack_after_handler=True)
+    sub.subscribe("mtrr/held", lambda t, p: tokens.append(sub.defer_ack()), qos=1)
+    sub.connect(timeout=5)
+    pub = clients("vehicle", clean_start=True)
+    pub.publish("mtrr/held", b"first", qos=1)
+    pub.publish("mtrr/held", b"second", qos=1)
+    deadline = time.monotonic() + 5
+    while len(tokens) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    first, second = tokens
+    assert first is not None and second is not None
+    second.ack()  # held behind the first: nothing is acknowledged yet
+    sub.close()
+    assert _redelivered(clients, "mtrr/held") == [b"first", b"second"]  # the handler returned: not enough
+    tokens.clear()
+    sub = clients("manager", connect=False, ack_after_handler=True)
+    sub.subscribe("mtrr/held", lambda t, p: tokens.append(sub.defer_ack()), qos=1)
+    sub.connect(timeout=5)
+    deadline = time.monotonic() + 5
+    while len(tokens) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    for token in tokens:
+        assert token is not None
+        token.ack()
+    time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
+    sub.close()
+    assert _redelivered(clients, "mtrr/held") == []
+
+
+@pytest.mark.real
+def test_qos0_messages_have_no_token(clients: Callable[..., MqttTransport]) -> None:
+    seen: list[AckToken | None] = []
+    done = threading.Event()
+    sub = clients("manager", ack_after_handler=True, state_qos=0)
+
+    def handler(topic: str, payload: bytes) -> None:
+        seen.append(sub.defer_ack())
+        done.set()
+
+    sub.subscribe(protocol.ALL_STATE, handler)
+    clients("vehicle", clean_start=True).publish(protocol.state_topic("NTNU"), b"{}", qos=1)
+    assert done.wait(5)
+    assert seen == [None]
+    assert sub.defer_ack() is None  # outside a delivery
+
+
+def _vector(codename: str, n: int) -> bytes:
+    return json.dumps(
+        {
+            "vehicle": codename,
+            "time": f"2026-12-12T10:00:{n:02d}Z",
+            "lat": 63.4,
+            "lon": 10.4,
+            "depth": 5.0,
+            "altitude": 0.0,
+            "speed": 1.0,
+            "heading": 90.0,
+            "msg_id": f"held-{n}",
+        }
+    ).encode()
+
+
+@pytest.mark.real
+def test_the_manager_acknowledges_a_vector_only_after_the_commit_that_holds_it(
+    clients: Callable[..., MqttTransport], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # As mtrr serve runs it: state vectors at QoS 1, group-committed (200 at most, or a burst's end).
+    transport = clients("manager", connect=False, ack_after_handler=True, state_qos=1)
+    transport.connect(timeout=5)
+    station = Station.open(
+        transport,
+        data=tmp_path,
+        graph_url="memory:",
+        threaded_writer=False,
+        intake_batch=200,
+        propagate_store_errors=True,
+        accept_unregistered=True,
+    )
+    history = station.manager.history
+    append = history.append_state_vectors
+    commits: list[int] = []
+
+    def down(batch: list[Any], iris: Any) -> int:
+        commits.append(len(batch))
+        raise StoreError("history unreachable")
+
+    monkeypatch.setattr(history, "append_state_vectors", down)
+    vehicle = clients("vehicle", clean_start=True, state_qos=1)
+    for n in range(3):
+        vehicle.publish(protocol.state_topic("NTNU"), _vector("NTNU", n), qos=1)
+    deadline = time.monotonic() + 5
+    while len(station.manager._intake) < 3 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert commits, "the burst's end did not trigger a commit"
+    # Every commit failed: the vectors are held for the next flush, and none was acknowledged.
+    assert [v.msg_id for v, _, _ in station.manager._intake] == ["held-0", "held-1", "held-2"]
+    assert transport.pubacks.sent == 0 and transport.pubacks.waiting == 3
+    monkeypatch.setattr(history, "append_state_vectors", append)
+    assert station.manager.flush_intake() == 3
+    assert transport.pubacks.sent == 3 and transport.pubacks.waiting == 0
+    assert len(history.state_vectors(vehicle="NTNU")) == 3
+    station.close()
