@@ -358,7 +358,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     parser.add_argument("--quick", action="store_true", help="smoke run: 1,000 vectors, 100 vehicles")
     parser.add_argument("--vectors", type=int, default=30_000, help="vectors per run (ours and bare)")
-    parser.add_argument("--seed-vectors", type=int, default=3_000, help="vectors per seed run (it is slow)")
+    parser.add_argument("--seed-vectors", type=int, default=2_000, help="vectors per seed run (it is slow)")
     parser.add_argument("--fleets", default="100,1000", help="fleet sizes")
     parser.add_argument("--qos", default="0,1", help="QoS levels")
     parser.add_argument("--no-seed", action="store_true", help="skip the seed's architecture")
