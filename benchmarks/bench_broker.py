@@ -352,6 +352,37 @@ def report(out: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plot(out: dict[str, Any], path: Path) -> None:
+    """Bars of vectors/s per fleet size and QoS: bare, ours, seed side by side (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by = {(r["kind"], r["vehicles"], r["qos"]): r["per_s"] for r in out["results"]}
+    groups = sorted({(r["vehicles"], r["qos"]) for r in out["results"]})
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    width = 0.27
+    for i, kind in enumerate(("bare", "ours", "seed")):
+        xs = [g + (i - 1) * width for g in range(len(groups))]
+        ys = [by.get((kind, v, q), 0.0) for v, q in groups]
+        ax.bar(
+            xs,
+            ys,
+            width,
+            label={"bare": "bare paho", "ours": "mtrr serve", "seed": "seed architecture"}[kind],
+        )
+    ax.axhline(10_000, color="grey", linestyle="--", linewidth=0.8, label="target 10,000 /s")
+    ax.set_xticks(range(len(groups)), [f"{v:,} vehicles\nQoS {q}" for v, q in groups])
+    ax.set_yscale("log")
+    ax.set_ylabel("state vectors / s")
+    ax.set_title(f"Intake through Mosquitto ({out['when']}, load {out['load_before'].split(' / ')[0]})")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.bench_broker", description=__doc__.split("\n\n")[0]
@@ -397,7 +428,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     )
     out["load_after"] = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     (out_dir / "broker.json").write_text(json.dumps(out, indent=2) + "\n")
-    (out_dir / "broker.md").write_text(report(out))
+    (out_dir / "broker.md").write_text(report(out) + "\n![vectors/s](broker.png)\n")
+    plot(out, out_dir / "broker.png")
     print(report(out))
     return out
 
