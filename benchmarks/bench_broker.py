@@ -80,6 +80,7 @@ def _publisher(
     client.loop_start()
     ready.set()
     go.wait(120)
+    cpu0 = sum(os.times()[:2])  # publishing only, not making the vectors
     start = time.perf_counter()
     infos = [client.publish(topic, payload, qos=qos) for topic, payload in messages]
     for info in infos:
@@ -87,7 +88,7 @@ def _publisher(
     elapsed = time.perf_counter() - start
     client.disconnect()
     client.loop_stop()
-    out.put({"sent": len(messages), "send_s": elapsed, "cpu_s": sum(os.times()[:2])})
+    out.put({"sent": len(messages), "send_s": elapsed, "cpu_s": sum(os.times()[:2]) - cpu0})
 
 
 def _bare(url: str, qos: int, total: int, ready: Any, out: Any) -> None:
@@ -113,11 +114,14 @@ def _bare(url: str, qos: int, total: int, ready: Any, out: Any) -> None:
     client.subscribe(STATE, qos=qos)
     client.loop_start()
     time.sleep(0.5)  # the SUBACK
+    cpu0 = sum(os.times()[:2])  # from here: not the imports and the connection
     ready.set()
     _wait_count(lambda: int(seen["n"]), total)
     client.disconnect()
     client.loop_stop()
-    out.put({"received": seen["n"], "span_s": seen["last"] - seen["first"], "cpu_s": sum(os.times()[:2])})
+    out.put(
+        {"received": seen["n"], "span_s": seen["last"] - seen["first"], "cpu_s": sum(os.times()[:2]) - cpu0}
+    )
 
 
 def _seed(url: str, qos: int, total: int, server_http: str, folder: str, ready: Any, out: Any) -> None:
@@ -149,6 +153,7 @@ def _seed(url: str, qos: int, total: int, server_http: str, folder: str, ready: 
     deadline = time.monotonic() + 0.5
     while time.monotonic() < deadline:
         client.loop(0.05)
+    cpu0 = sum(os.times()[:2])  # from here: not the imports and the connection
     ready.set()
     _wait_count(lambda: int(seen["n"]), total, pump=lambda: client.loop(0.05))
     client.disconnect()
@@ -158,7 +163,7 @@ def _seed(url: str, qos: int, total: int, server_http: str, folder: str, ready: 
         {
             "received": seen["n"],
             "span_s": seen["last"] - seen["first"],
-            "cpu_s": sum(os.times()[:2]),
+            "cpu_s": sum(os.times()[:2]) - cpu0,
             "db_ms_per_vector": t.sv_db_ms / max(t.vectors, 1),
             "graph_ms_per_vector": (t.sv_graph_ms + t.salinity_ms) / max(t.vectors, 1),
         }
@@ -278,23 +283,27 @@ def run(
         args: tuple[Any, ...] = (broker.url, qos, total, sub_ready, sub_out)
         if kind == "seed":
             (folder / tag).mkdir(parents=True)
-            args = (broker.url, qos, total, extra, str(folder / tag), sub_ready, sub_out)
+            args = (broker.url, qos, total, extra.http, str(folder / tag), sub_ready, sub_out)
         consumer = ctx.Process(target=_bare if kind == "bare" else _seed, args=args)
         consumer.start()
         sub_ready.wait(60)
         publisher.start()
         ready.wait(120)
-        bcpu0 = _cpu(broker_proc)
+        graph = psutil.Process(extra.process.pid) if kind == "seed" else None
+        bcpu0, gcpu0 = _cpu(broker_proc), _cpu(graph) if graph else 0.0
         go.set()
         got = sub_out.get(timeout=900)
         result["broker_cpu_s"] = _cpu(broker_proc) - bcpu0
+        if graph is not None:  # the seed's graph is a server of its own: its CPU is the seed's too
+            result["graph_server_cpu_s"] = _cpu(graph) - gcpu0
         result["consumer_cpu_s"] = got.pop("cpu_s")
         result.update(got)
         result["publisher"] = out.get(timeout=120)
         consumer.join(30)
     publisher.join(30)
     result["per_s"] = result["received"] / result["span_s"] if result["span_s"] > 0 else 0.0
-    result["consumer_cpu_us_per_vector"] = result["consumer_cpu_s"] / max(result["received"], 1) * 1e6
+    own = result["consumer_cpu_s"] + result.get("graph_server_cpu_s", 0.0)
+    result["consumer_cpu_us_per_vector"] = own / max(result["received"], 1) * 1e6
     print(
         f"{kind:>4} {vehicles:>5} vehicles QoS {qos}: {result['received']:>6} of {total} in "
         f"{result['span_s']:.2f} s = {result['per_s']:,.0f} /s (consumer CPU "
@@ -309,7 +318,7 @@ def _table(results: list[dict[str, Any]]) -> list[str]:
     by = {(r["kind"], r["vehicles"], r["qos"]): r for r in results}
     lines = [
         "| vehicles | QoS | bare paho /s | ours /s | ours / bare | seed /s | ours / seed"
-        " | ours CPU µs/vector | stored / offered |",
+        " | CPU µs/vector: ours / seed | stored / offered |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for vehicles, qos in sorted({(r["vehicles"], r["qos"]) for r in results}):
@@ -320,7 +329,8 @@ def _table(results: list[dict[str, Any]]) -> list[str]:
         cells.append(f"{ours['per_s'] / bare['per_s']:.2f}" if ours and bare and bare["per_s"] else "")
         cells.append(f"{seed['per_s']:,.0f}" if seed else "")
         cells.append(f"{ours['per_s'] / seed['per_s']:.1f}×" if ours and seed and seed["per_s"] else "")
-        cells.append(f"{ours['consumer_cpu_us_per_vector']:.0f}" if ours else "")
+        cpu = f"{ours['consumer_cpu_us_per_vector']:.0f}" if ours else ""
+        cells.append(cpu + (f" / {seed['consumer_cpu_us_per_vector']:.0f}" if seed else ""))
         cells.append(f"{ours['received']:,} / {ours['offered']:,}" if ours else "")
         lines.append("| " + " | ".join(cells) + " |")
     return lines
@@ -340,13 +350,15 @@ def report(out: dict[str, Any]) -> str:
         " seed = one committed SQLite INSERT + one SPARQL UPDATE (Oxigraph server) per vector. Publisher,"
         " broker and consumer share the machine's 2 cores.",
         "",
-        "| run | consumer CPU s | broker CPU s | publisher send s | publisher CPU s |",
+        "| run | consumer CPU s (seed: + its graph server) | broker CPU s | publisher send s"
+        " | publisher CPU s |",
         "|---|---:|---:|---:|---:|",
     ]
     for r in out["results"]:
         p = r["publisher"]
         lines.append(
-            f"| {r['kind']} {r['vehicles']} QoS {r['qos']} | {r['consumer_cpu_s']:.2f} "
+            f"| {r['kind']} {r['vehicles']} QoS {r['qos']} "
+            f"| {r['consumer_cpu_s'] + r.get('graph_server_cpu_s', 0.0):.2f} "
             f"| {r['broker_cpu_s']:.2f} | {p['send_s']:.2f} | {p['cpu_s']:.2f} |"
         )
     return "\n".join(lines) + "\n"
@@ -423,9 +435,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
             for qos in levels:
                 with oxigraph_server(Path(tmp) / f"oxigraph-q{qos}") as server:
-                    results.append(
-                        run(broker, "seed", fleets[0], qos, args.seed_vectors, Path(tmp), server.http)
-                    )
+                    results.append(run(broker, "seed", fleets[0], qos, args.seed_vectors, Path(tmp), server))
     out["load_after"] = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     (out_dir / "broker.json").write_text(json.dumps(out, indent=2) + "\n")
     (out_dir / "broker.md").write_text(report(out) + "\n![vectors/s](broker.png)\n")
