@@ -197,3 +197,65 @@ def test_the_manager_acknowledges_a_vector_only_after_the_commit_that_holds_it(
     assert transport.pubacks.sent == 3 and transport.pubacks.waiting == 0
     assert len(history.state_vectors(vehicle="NTNU")) == 3
     station.close()
+
+
+# --- the intake, stepped in process -------------------------------------------------------------------
+
+
+class _Token:
+    def __init__(self, log: list[str], name: str) -> None:
+        self.log, self.name = log, name
+
+    def ack(self) -> None:
+        self.log.append(f"ack {self.name}")
+
+    def abandon(self) -> None:
+        self.log.append(f"abandon {self.name}")
+
+
+class _DeferringBus(InProcessBus):
+    """An in-process bus whose state vectors carry acknowledgement tokens, as QoS 1 ones do on MQTT."""
+
+    def __init__(self, log: list[str]) -> None:
+        super().__init__()
+        self.acks = log
+        self.waiting = True
+        self.current: str | None = None
+
+    def defer_ack(self) -> AckToken | None:
+        return None if self.current is None else _Token(self.acks, self.current)
+
+    def more_waiting(self) -> bool:
+        return self.waiting
+
+
+def test_held_vectors_are_acknowledged_after_their_commit_in_arrival_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log: list[str] = []
+    bus = _DeferringBus(log)
+    station = Station.open(
+        bus,
+        data=tmp_path,
+        graph_url="memory:",
+        threaded_writer=False,
+        intake_batch=200,
+        accept_unregistered=True,
+    )
+    history = station.manager.history
+    append = history.append_state_vectors
+
+    def logged(batch: list[Any], iris: Any) -> int:
+        log.append(f"commit {len(batch)}")
+        return append(batch, iris)
+
+    monkeypatch.setattr(history, "append_state_vectors", logged)
+    for n in range(3):
+        bus.current = f"held-{n}"
+        station.manager.on_state(protocol.state_topic("NTNU"), _vector("NTNU", n))
+    assert log == []  # more messages wait behind them: held, not acknowledged
+    bus.waiting = False  # the end of the burst: the fourth vector closes the group
+    bus.current = "held-3"
+    station.manager.on_state(protocol.state_topic("NTNU"), _vector("NTNU", 3))
+    assert log == ["commit 4", "ack held-0", "ack held-1", "ack held-2", "ack held-3"]
+    station.close()
