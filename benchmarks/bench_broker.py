@@ -253,6 +253,26 @@ def _watch_rows(db: Path, total: int) -> dict[str, float]:
     return {"received": n, "span_s": last - first}
 
 
+_COUNT = "SELECT (COUNT(?s) AS ?n) WHERE { GRAPH ?g { ?s a <https://w3id.org/mtrr#StateVector> } }"
+
+
+def _graph_lag(http: str, rows: int, limit: float = 120.0) -> float:
+    """Seconds from the last history row to the graph holding as many state vectors (the SPARQL
+    endpoint of ``mtrr serve``, polled every 50 ms); ``limit`` if it never does."""
+    import httpx
+
+    start = time.perf_counter()
+    with httpx.Client(timeout=30) as client:
+        while time.perf_counter() - start < limit:
+            answer = client.get(f"{http}/sparql", params={"query": _COUNT, "format": "json"})
+            if answer.status_code == 200:
+                n = int(answer.json()["results"]["bindings"][0]["n"]["value"])
+                if n >= rows:
+                    return time.perf_counter() - start
+            time.sleep(0.05)
+    return limit
+
+
 def run(
     broker: Any, kind: str, vehicles: int, qos: int, total: int, folder: Path, extra: Any = None
 ) -> dict[str, Any]:
@@ -275,6 +295,9 @@ def run(
             go.set()
             got = _watch_rows(folder / tag / "history.sqlite", total)
             result["consumer_cpu_s"] = _cpu(serve_ps) - cpu0
+            result["graph_lag_s"] = _graph_lag(
+                (folder / tag / "http.url").read_text().strip(), int(got["received"])
+            )
             result["broker_cpu_s"] = _cpu(broker_proc) - bcpu0
             result.update(got)
             result["publisher"] = out.get(timeout=120)
@@ -318,8 +341,8 @@ def _table(results: list[dict[str, Any]]) -> list[str]:
     by = {(r["kind"], r["vehicles"], r["qos"]): r for r in results}
     lines = [
         "| vehicles | QoS | bare paho /s | ours /s | ours / bare | seed /s | ours / seed"
-        " | CPU µs/vector: ours / seed | stored / offered |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        " | CPU µs/vector: ours / seed | graph lag s | stored / offered |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for vehicles, qos in sorted({(r["vehicles"], r["qos"]) for r in results}):
         bare, ours, seed = (by.get((k, vehicles, qos)) for k in ("bare", "ours", "seed"))
@@ -331,6 +354,7 @@ def _table(results: list[dict[str, Any]]) -> list[str]:
         cells.append(f"{ours['per_s'] / seed['per_s']:.1f}×" if ours and seed and seed["per_s"] else "")
         cpu = f"{ours['consumer_cpu_us_per_vector']:.0f}" if ours else ""
         cells.append(cpu + (f" / {seed['consumer_cpu_us_per_vector']:.0f}" if seed else ""))
+        cells.append(f"{ours['graph_lag_s']:.2f}" if ours and "graph_lag_s" in ours else "")
         cells.append(f"{ours['received']:,} / {ours['offered']:,}" if ours else "")
         lines.append("| " + " | ".join(cells) + " |")
     return lines

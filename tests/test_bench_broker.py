@@ -27,4 +27,4 @@ def test_broker_benchmark_stores_every_vector_and_reports(tmp_path: Path) -> Non
     saved = json.loads((tmp_path / "broker.json").read_text())
     assert len(saved["results"]) == 6
     table = (tmp_path / "broker.md").read_text()
-    assert "| 10 | 1 |" in table and "ours / seed" in table
+    assert "| 10 | 1 |" in table and "graph lag s" in table
