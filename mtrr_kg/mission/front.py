@@ -38,7 +38,7 @@ from mtrr_kg.store.base import GraphStore
 from mtrr_kg.store.history import History
 from mtrr_kg.store.writer import GraphWriter
 from mtrr_kg.timing import TimingLedger
-from mtrr_kg.transport.base import Subscription, Transport
+from mtrr_kg.transport.base import AckToken, Subscription, Transport
 
 log = logging.getLogger("mtrr_kg.manager")
 
@@ -127,7 +127,7 @@ class MissionManager:
     _fleet_graph: _Alias[Graph] = _Alias("book.fleet_graph")
     _vehicle_mission: _Alias[dict[str, str]] = _Alias("book.vehicle_mission")
     _waits: _Alias[list[Any]] = _Alias("book.waits")
-    _intake: _Alias[list[tuple[StateVector, str | None]]] = _Alias("book.intake")
+    _intake: _Alias[list[tuple[StateVector, str | None, AckToken | None]]] = _Alias("book.intake")
     graph: _Alias[GraphStore] = _Alias("ports.graph")
     history: _Alias[History] = _Alias("ports.history")
     transport: _Alias[Transport] = _Alias("ports.transport")
@@ -410,15 +410,19 @@ class MissionManager:
         writer, which moves the vehicle's current state with its next flush.
 
         With ``intake_batch`` > 1, vectors are group-committed: held until that many arrived or
-        :meth:`flush_intake` is called (the serve loop does every ``intake_delay`` seconds). Use it
-        only where vectors are not acknowledged one by one (QoS 0, the default): a held vector is not
-        yet durable. A repeated ``msg_id`` is stored once.
+        :meth:`flush_intake` is called (the serve loop does every ``intake_delay`` seconds). A held
+        vector is not yet durable, so when it arrived as a QoS 1 message its acknowledgement is taken
+        from the transport (:meth:`~mtrr_kg.transport.base.Transport.defer_ack`) and sent only once the
+        group commit that holds it returned; such vectors are also committed as soon as no further
+        message waits behind them (the batch is then what arrived during the previous commit).
+        A repeated ``msg_id`` is stored once.
         """
         with self._locked():
             reports.handle_state_vector(self.book, self.ports, vector)
 
     def flush_intake(self) -> int:
-        """Commit the held state vectors; returns how many were new."""
+        """Commit the held state vectors, then acknowledge those that wait for it; returns how many
+        were new."""
         with self._locked():
             return reports.flush_intake(self.book, self.ports)
 

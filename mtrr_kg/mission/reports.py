@@ -355,25 +355,41 @@ def handle_state_vector(book: Book, ports: Ports, vector: StateVector) -> None:
     if stamped_ahead(book, ports, "state vector", vector.vehicle, vector.msg_id, vector.time, refuse=True):
         heard(book, ports, vector.vehicle)  # it arrived: the vehicle is in contact, whatever its clock
         return
-    book.intake.append((vector, book.vehicle_mission.get(vector.vehicle)))
-    if len(book.intake) >= ports.settings.intake_batch:
+    ack = ports.transport.defer_ack() if ports.settings.intake_batch > 1 else None
+    book.intake.append((vector, book.vehicle_mission.get(vector.vehicle), ack))
+    # A vector owed an acknowledgement is committed at the end of its burst: the broker sends no more
+    # than its in-flight window unacknowledged, so a timer would stall it.
+    if len(book.intake) >= ports.settings.intake_batch or (
+        ack is not None and not ports.transport.more_waiting()
+    ):
         flush_intake(book, ports)
     heard(book, ports, vector.vehicle)
 
 
 def flush_intake(book: Book, ports: Ports) -> int:
-    """Commit the held state vectors (under the lock); returns how many were new."""
+    """Commit the held state vectors (under the lock), then acknowledge those that wait for it;
+    returns how many were new."""
     if not book.intake:
         return 0
-    batch, book.intake = book.intake, []
+    held, book.intake = book.intake, []
+    batch = [(v, m) for v, m, _ in held]
     watch = Stopwatch()
     try:
-        stored = ports.history.append_state_vectors(batch, book.journal_iris())
-    except HistoryRefused:
-        # One vector the history refuses (a value it cannot hold) must not take the batch with it:
-        # each is stored on its own, and only the refused ones are lost, each notified.
-        stored = _store_each(book, ports, batch)
+        try:
+            stored = ports.history.append_state_vectors(batch, book.journal_iris())
+        except HistoryRefused:
+            # One vector the history refuses (a value it cannot hold) must not take the batch with
+            # it: each is stored on its own, and only the refused ones are lost, each notified.
+            stored = _store_each(book, ports, batch)
+    except BaseException:
+        # Nothing of the batch is durable: vectors still owed an acknowledgement are held for the
+        # next flush (the broker's in-flight window bounds them); the others are lost, as before.
+        book.intake = [item for item in held if item[2] is not None] + book.intake
+        raise
     watch.lap("history")
+    for _, _, ack in held:  # in arrival order; the transport keeps MQTT's order across topics
+        if ack is not None:
+            ack.ack()
     ports.writer.notify()
     watch.lap("graph")
     # Salinity is a property of the vector's node (no second write, unlike the seed, where it took

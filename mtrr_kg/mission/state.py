@@ -20,6 +20,7 @@ from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.model import Mission, MissionState, StateVector, TaskState, Vehicle
 from mtrr_kg.outcome import MissionOutcome
 from mtrr_kg.registry import AvailabilityTracker
+from mtrr_kg.transport.base import AckToken
 
 Mode = Literal["task", "full"]
 #: What the manager does with the remaining work of a vehicle that failed, lost contact or was
@@ -137,7 +138,8 @@ class Book:
     #: Pending starts and refreshes waiting for vehicles to answer REPORT_STATE.
     waits: list[Wait] = field(default_factory=list)
     #: State vectors held for a group commit, with the mission each was routed to.
-    intake: list[tuple[StateVector, str | None]] = field(default_factory=list)
+    #: Held state vectors: (vector, its mission, the acknowledgement owed once committed).
+    intake: list[tuple[StateVector, str | None, AckToken | None]] = field(default_factory=list)
     #: Every vehicle's availability (docs/fleet.md).
     registry: AvailabilityTracker = field(default_factory=AvailabilityTracker)
     #: Missions that ended and whose end hook (final flush, rules) has not run yet: the front
