@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from rdflib import URIRef
 
 from mtrr_kg import protocol, vocab
+from mtrr_kg.adaptation import sequence_key
 from mtrr_kg.errors import StoreError
 from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.mission.ports import Ports
@@ -225,3 +226,29 @@ def release_waiting(ports: Ports, rt: MissionRuntime, touched: set[str] | None =
             held.append(vv)
     if held:
         dispatch(ports, rt, held)
+
+
+def units(rt: MissionRuntime, vv: VirtualVehicle) -> list[tuple[str, tuple[str, ...]]]:
+    """The work ``vv`` left undone, as ``(high-level action, undone steps)`` in its order. For a
+    vehicle that received high-level actions, the steps are the action's decomposition in the plan."""
+    grouped: dict[str, list[str]] = {}
+    for t in vv.tasks:
+        if vv.states[t.task] is TaskState.COMPLETED:
+            continue
+        parent = t.params.get("parent")
+        if isinstance(parent, str) and t.level == "low":
+            grouped.setdefault(parent, []).append(t.task)
+        else:
+            grouped.setdefault(t.task, [])
+    out: list[tuple[str, tuple[str, ...]]] = []
+    for high, steps in grouped.items():
+        if not steps:
+            kids = [
+                a
+                for a in rt.plan.subjects(vocab.parentAction, URIRef(high))
+                if (a, vocab.PROV.wasInvalidatedBy, None) not in rt.plan
+            ]
+            kids.sort(key=lambda a: sequence_key(rt.plan.value(a, vocab.sequence)))
+            steps = [str(a) for a in kids]
+        out.append((high, tuple(steps)))
+    return out

@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from mtrr_kg.inference import EventChange, MissionScope
-from mtrr_kg.mission import control, proposals
+from mtrr_kg.mission import ending, proposals
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import Book
 
@@ -61,7 +61,7 @@ def _lost_contact(book: Book, ports: Ports, change: EventChange) -> None:
         return
     if change.kind == "raised":
         proposals.lost_contact(book, ports, rt, vv, e.iri, e.description)
-        control.check_mission_end(book, ports, rt)
+        ending.check_mission_end(book, ports, rt)
     elif (p := rt.proposals.get(e.vehicle_iri)) is not None and p.lost:
         # It came back before its plan was ended: nothing to take over.
         del rt.proposals[e.vehicle_iri]
@@ -71,4 +71,4 @@ def _lost_contact(book: Book, ports: Ports, change: EventChange) -> None:
             vv.codename,
             {"reason": "contact regained", "actions": [u[0] for u in p.units]},
         )
-        control.check_mission_end(book, ports, rt)
+        ending.check_mission_end(book, ports, rt)

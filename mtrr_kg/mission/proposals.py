@@ -16,10 +16,11 @@ from typing import Any, Literal
 from rdflib import URIRef
 
 from mtrr_kg import protocol, vocab
-from mtrr_kg.adaptation import sequence_key
 from mtrr_kg.errors import MissionError, MtrrError, StoreError, UnknownVehicle
 from mtrr_kg.fleet import PlanState, VirtualVehicle
 from mtrr_kg.mission import changes
+from mtrr_kg.mission.dispatch import units
+from mtrr_kg.mission.ending import check_mission_end
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import Book, MissionRuntime, Proposal
 from mtrr_kg.model import TaskState
@@ -29,32 +30,6 @@ from mtrr_kg.registry import Availability
 log = logging.getLogger("mtrr_kg.manager")
 
 Candidates = dict[str, tuple[str, list[int]]]  # vehicle IRI → (level, indexes of units it can take)
-
-
-def units(rt: MissionRuntime, vv: VirtualVehicle) -> list[tuple[str, tuple[str, ...]]]:
-    """The work ``vv`` left undone, as ``(high-level action, undone steps)`` in its order. For a
-    vehicle that received high-level actions, the steps are the action's decomposition in the plan."""
-    grouped: dict[str, list[str]] = {}
-    for t in vv.tasks:
-        if vv.states[t.task] is TaskState.COMPLETED:
-            continue
-        parent = t.params.get("parent")
-        if isinstance(parent, str) and t.level == "low":
-            grouped.setdefault(parent, []).append(t.task)
-        else:
-            grouped.setdefault(t.task, [])
-    out: list[tuple[str, tuple[str, ...]]] = []
-    for high, steps in grouped.items():
-        if not steps:
-            kids = [
-                a
-                for a in rt.plan.subjects(vocab.parentAction, URIRef(high))
-                if (a, vocab.PROV.wasInvalidatedBy, None) not in rt.plan
-            ]
-            kids.sort(key=lambda a: sequence_key(rt.plan.value(a, vocab.sequence)))
-            steps = [str(a) for a in kids]
-        out.append((high, tuple(steps)))
-    return out
 
 
 def reassigned(rt: MissionRuntime, iri: str) -> bool:
@@ -345,7 +320,6 @@ def reassign(
 ) -> dict[str, Any]:
     """The operator's answer to a proposal (see :meth:`MissionManager.reassign
     <mtrr_kg.mission.front.MissionManager.reassign>`); ``rt`` is active."""
-    from mtrr_kg.mission.control import check_mission_end
 
     mission_id = rt.mission_id
     source = rt.by_codename(vehicle)

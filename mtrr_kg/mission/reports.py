@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 from mtrr_kg import protocol, vocab
 from mtrr_kg.errors import HistoryRefused, MessageError, MtrrError, StoreError
 from mtrr_kg.fleet import PlanState, VirtualVehicle
-from mtrr_kg.mission import control, proposals
+from mtrr_kg.mission import ending, proposals
 from mtrr_kg.mission.dispatch import dispatch, release_waiting, touched
 from mtrr_kg.mission.fleet import heard
 from mtrr_kg.mission.ports import Ports
@@ -320,7 +320,7 @@ def _plan_over(
             str(vocab.data_iri("status", r.vehicle, r.msg_id)),
         )
     proposals.adapt(book, ports, rt)
-    control.check_mission_end(book, ports, rt)
+    ending.check_mission_end(book, ports, rt)
 
 
 def decide(rt: MissionRuntime, vv: VirtualVehicle, task: Task, status: TaskStatus) -> Decision:

@@ -17,7 +17,7 @@ from mtrr_kg import recovery, vocab
 from mtrr_kg.adaptation import apply_to_graph, from_ntriples
 from mtrr_kg.errors import StoreError
 from mtrr_kg.fleet import PlanState, build_virtual_vehicles
-from mtrr_kg.mission import control, proposals
+from mtrr_kg.mission import ending, proposals
 from mtrr_kg.mission.dispatch import dispatch
 from mtrr_kg.mission.fleet import describe, load_registry, replace_descriptions
 from mtrr_kg.mission.ports import Ports
@@ -86,7 +86,7 @@ def restore_mission(
         dispatch(ports, rt, list(vvs.values()))
     ports.notify("mission_restored", mission_id, None, rt.summary()["vehicles"])
     proposals.adapt(book, ports, rt)
-    control.check_mission_end(book, ports, rt)
+    ending.check_mission_end(book, ports, rt)
 
 
 def _plan_as_started(

@@ -21,7 +21,7 @@ from mtrr_kg import protocol, recovery, vocab
 from mtrr_kg.errors import InputError, StoreError
 from mtrr_kg.fleet import build_virtual_vehicles
 from mtrr_kg.limits import Limits
-from mtrr_kg.mission import control
+from mtrr_kg.mission import ending
 from mtrr_kg.mission.dispatch import dispatch
 from mtrr_kg.mission.fleet import describe, replace_descriptions, request_state
 from mtrr_kg.mission.ports import Ports
@@ -134,7 +134,7 @@ def start(
         {"mode": mode, "vehicles": sorted(vv.codename for vv in rt.vehicles.values())},
     )
     ports.writer.notify()
-    control.check_mission_end(book, ports, rt)
+    ending.check_mission_end(book, ports, rt)
     return StartResult(mission.mission_id, True, (), report, laps, first, dropped=dropped, availability=avail)
 
 
