@@ -24,7 +24,7 @@ from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import Book, MissionRuntime
 from mtrr_kg.model import MissionState, TaskState
 from mtrr_kg.start_check import input_size, read_plan_input
-from mtrr_kg.validation import validate_plan
+from mtrr_kg.validation import cross_vehicle_dependencies, validate_plan
 
 log = logging.getLogger("mtrr_kg.manager")
 
@@ -144,9 +144,7 @@ def validate_change(book: Book, rt: MissionRuntime, change: PlanChange) -> Graph
         owner = {str(a): str(v) for a, v in changed.subject_objects(vocab.assignedTo)}
         problems += [
             f"action {a.iri} depends on {d}, an action of another vehicle: full mode cannot hold a task back"
-            for a in change.actions
-            for d in a.depends_on
-            if owner.get(d, a.vehicle) != a.vehicle
+            for a, d in cross_vehicle_dependencies(change.actions, owner)
         ]
     if problems:
         raise MissionError(

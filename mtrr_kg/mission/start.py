@@ -31,7 +31,7 @@ from mtrr_kg.plan import parse_fleet, parse_mission
 from mtrr_kg.registry import Availability
 from mtrr_kg.start_check import Precheck, read_plan_input
 from mtrr_kg.timing import Stopwatch
-from mtrr_kg.validation import PreconditionState, ValidationReport, validate_plan
+from mtrr_kg.validation import PreconditionState, ValidationReport, cross_vehicle_dependencies, validate_plan
 
 
 @dataclass(frozen=True)
@@ -176,9 +176,7 @@ def _crossing_dependencies(mission: Mission) -> list[str]:
     return [
         f"action {a.iri} depends on {d}, an action of another vehicle: full mode sends each "
         "vehicle's whole plan at once and cannot hold a task back (start it in task mode)"
-        for a in mission.actions
-        for d in a.depends_on
-        if owner.get(d, a.vehicle) != a.vehicle
+        for a, d in cross_vehicle_dependencies(mission.actions, owner)
     ]
 
 
