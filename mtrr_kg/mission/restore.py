@@ -19,7 +19,7 @@ from mtrr_kg.errors import StoreError
 from mtrr_kg.fleet import PlanState, build_virtual_vehicles
 from mtrr_kg.mission import ending, proposals
 from mtrr_kg.mission.dispatch import dispatch
-from mtrr_kg.mission.fleet import describe, load_registry, replace_descriptions
+from mtrr_kg.mission.fleet import load_registry, store_fleet
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.start import skolemizer, split_coordinates
 from mtrr_kg.mission.state import Book, MissionRuntime, Proposal
@@ -70,9 +70,7 @@ def restore_mission(
     for rec in changes:
         apply_to_graph(plan, from_ntriples(rec.removed), from_ntriples(rec.added))
     _ensure_stored(ports, mission_id, plan)
-    desc = describe(vehicles, record)
-    replace_descriptions(ports, vehicles, desc)
-    book.remember_fleet(desc, vehicles)
+    store_fleet(book, ports, record, vehicles)
     vvs = build_virtual_vehicles(ports.graph, mission_id, vehicles)
     states = ports.history.task_states(mission_id)
     sent = {d.task.task for d in ports.history.dispatches(mission_id)}
