@@ -54,14 +54,16 @@ def _vector(codename: str, tick: int, k: int) -> dict[str, Any]:
     }
 
 
-def _fleet(url: str, n: int, seconds: float, probe_every: int, sent: Any, probes: Any) -> None:
-    """Sender process: ``n`` vehicles at 1 Hz for ``seconds``, in 20 slices a second; every
-    ``probe_every``-th vector's ordinal and send time go to ``probes``."""
+def _fleet(url: str, n: int, seconds: float, probe_every: int, qos: int, sent: Any, probes: Any) -> None:
+    """Sender process: ``n`` vehicles at 1 Hz for ``seconds``, in 20 slices a second, at ``qos``;
+    every ``probe_every``-th vector's ordinal and send time go to ``probes``."""
     from mtrr_kg import protocol
     from mtrr_kg.config import BrokerSettings
     from mtrr_kg.transport.mqtt import MqttTransport
 
-    bus = MqttTransport(BrokerSettings(url=url), client_id="bench-soak-fleet", clean_start=True)
+    bus = MqttTransport(
+        BrokerSettings(url=url), client_id="bench-soak-fleet", clean_start=True, state_qos=qos
+    )
     bus.connect(10)
     names = [f"S{k:05d}" for k in range(n)]
     topics = [protocol.state_topic(c) for c in names]
@@ -207,7 +209,7 @@ def _plot(
     plt.close(fig)
 
 
-def run(n: int, seconds: float, sample: float, probe_every: int) -> dict[str, Any]:
+def run(n: int, seconds: float, sample: float, probe_every: int, qos: int = 1) -> dict[str, Any]:
     """One soak: a private broker, a real ``mtrr serve``, the sender process."""
     from mtrr_kg.testing.browser import ServeProcess
     from mtrr_kg.testing.mosquitto import running_mosquitto
@@ -219,7 +221,7 @@ def run(n: int, seconds: float, sample: float, probe_every: int) -> dict[str, An
         try:
             ctx = multiprocessing.get_context("spawn")
             sent, probes = ctx.Value("q", 0), ctx.Queue()
-            sender = ctx.Process(target=_fleet, args=(broker.url, n, seconds, probe_every, sent, probes))
+            sender = ctx.Process(target=_fleet, args=(broker.url, n, seconds, probe_every, qos, sent, probes))
             sender.start()
             polls, samples = _watch(serve.data / "history.sqlite", serve.proc.pid, sender, sent, sample)
             sender.join()
@@ -245,10 +247,11 @@ def _report(result: dict[str, Any], args: argparse.Namespace) -> str:
             f"({datetime.now(UTC):%Y-%m-%d %H:%M} UTC)",
             "",
             "`python -m benchmarks.bench_soak "
-            f"--vehicles {args.vehicles} --seconds {args.seconds:g} --sample {args.sample:g}`: a real "
-            "`mtrr serve` (defaults, HTTP on, rules on) on a private Mosquitto, the vehicles in another "
-            "process, all on this machine's 2 cores. Latency: publication → in the history, to within "
-            "10 ms; backlog and RSS every sample; the verdicts over the run's last 80 %.",
+            f"--vehicles {args.vehicles} --seconds {args.seconds:g} --sample {args.sample:g} "
+            f"--qos {args.qos}`: a real `mtrr serve` (defaults, HTTP on, rules on) on a private Mosquitto, "
+            "the vehicles in another process, all on this machine's 2 cores. Latency: publication → in "
+            "the history, to within 10 ms; backlog and RSS every sample; the verdicts over the run's "
+            "last 80 %.",
             "",
             "| figure | target | measured | holds |",
             "|---|---|---:|---|",
@@ -275,6 +278,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seconds", type=float, default=600.0)
     parser.add_argument("--sample", type=float, default=10.0, help="seconds between backlog/RSS samples")
     parser.add_argument("--probe-every", type=int, default=500, help="one latency probe per N vectors")
+    parser.add_argument(
+        "--qos", type=int, choices=(0, 1), default=1, help="the vehicles' QoS (1: durable end to end)"
+    )
     parser.add_argument("--quick", action="store_true", help="smoke run: 100 vehicles for 15 s")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
@@ -282,9 +288,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         args.vehicles, args.seconds, args.sample, args.probe_every = 100, 15.0, 1.0, 20
     out = args.out or (Path(tempfile.gettempdir()) / "mtrr-bench-quick" if args.quick else RESULTS)
     out.mkdir(parents=True, exist_ok=True)
-    result = run(args.vehicles, args.seconds, args.sample, args.probe_every)
+    result = run(args.vehicles, args.seconds, args.sample, args.probe_every, args.qos)
     (out / "soak.json").write_text(json.dumps(result, indent=1))
-    title = f"{args.vehicles:,} vehicles at 1 Hz through Mosquitto, mtrr serve defaults"
+    title = f"{args.vehicles:,} vehicles at 1 Hz (QoS {args.qos}) through Mosquitto, mtrr serve defaults"
     _plot(result["samples"], result["timeline"], out / "soak.png", title)
     text = _report(result, args)
     (out / "soak.md").write_text(text)
