@@ -9,11 +9,16 @@ from pathlib import Path
 
 import pyshacl
 import pytest
-from rdflib import BNode, Graph, URIRef
+from rdflib import BNode, Graph, Literal, URIRef
 from rdflib.namespace import RDFS
 
+from mtrr_kg import vocab as V
 from mtrr_kg.plan import local_name, read_rdf
 from mtrr_kg.validation import MTRRSH, plan_data_graph, validate_fleet, validate_plan
+from mtrr_kg.validation.core import run_checks
+from mtrr_kg.validation.data import DataGraph
+from mtrr_kg.validation.report import Result
+from mtrr_kg.validation.shacl import ontology_extract, shapes_of
 from mtrr_kg.vocab import SH
 from tests.conftest import DATA, EXAMPLES, REPO
 
@@ -212,3 +217,88 @@ def test_sparql_constraints_fit_the_fast_path() -> None:
         assert "$this" in projection, f"{constraint}: does not project $this"
         assert len(list(shapes.objects(constraint, SH.message))) == 1, f"{constraint}: needs one sh:message"
         assert shapes.value(constraint, RDFS.comment) is not None, f"{constraint}: undocumented"
+
+
+# --- The compiled property shapes (mtrr_kg/validation/core.py) -----------------------------------
+
+
+def test_every_plan_property_shape_is_compiled() -> None:
+    # What keeps a large start linear: no plan shape's property constraint is left to pySHACL's
+    # per-focus-node evaluation (the fleet's range constraints, on a few vehicles, are).
+    shapes = shapes_of(("plan.ttl", "fleet.ttl"))
+    compiled = {local_name(str(c.shape)) for c in shapes.compiled}
+    plan_shapes = Graph().parse(REPO / "shapes" / "plan.ttl")
+    assert {local_name(str(p)) for p in plan_shapes.objects(None, SH.property)} <= compiled
+    assert shapes.core is not None
+    left = {local_name(str(n)) for n in shapes.core.subjects(SH.property, None)}
+    assert left == {"VehicleShape"}
+
+
+def _keys(results: list[Result]) -> set[tuple[str, ...]]:
+    return {
+        (str(r.focus), str(r.shape), str(r.component), str(r.path), str(r.value), r.message, str(r.severity))
+        for r in results
+    }
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("path", [*INVALID, *VALID], ids=lambda p: p.stem)
+def test_compiled_shapes_give_exactly_pyshacls_results(path: Path, fleet: Graph) -> None:
+    # Every field of every result, not only focus and source: component, path, value, message.
+    plan = read_rdf(path)
+    shapes = shapes_of(("plan.ttl", "fleet.ttl"))
+    ours = run_checks(DataGraph([plan, fleet], ontology_extract()), shapes.compiled)
+    only = _full_shapes()
+    only.remove((None, SH.sparql, None))
+    compiled = {c.shape for c in shapes.compiled}
+    for node_shape, prop in list(only.subject_objects(SH.property)):
+        if prop not in compiled:
+            only.remove((node_shape, SH.property, prop))
+    _, report, _ = pyshacl.validate(plan_data_graph(plan, fleet), shacl_graph=only, inference="none")
+    reference = [
+        Result(
+            focus=report.value(r, SH.focusNode),
+            message=str(report.value(r, SH.resultMessage)),
+            shape=report.value(r, SH.sourceShape),
+            constraint=None,
+            component=report.value(r, SH.sourceConstraintComponent),
+            severity=report.value(r, SH.resultSeverity),
+            path=report.value(r, SH.resultPath),
+            value=report.value(r, SH.value),
+        )
+        for r in report.subjects(None, SH.ValidationResult)
+    ]
+    assert _keys(ours) == _keys(reference)
+    assert len(ours) == len(reference)
+
+
+def test_a_wrong_datatype_and_an_empty_id_are_found_by_the_compiled_shapes(fleet: Graph) -> None:
+    plan = read_rdf(EXAMPLES / "plan-fig4.ttl")
+    mission = next(plan.subjects(V.RDF.type, V.Mission))
+    action = next(plan.subjects(V.RDF.type, V.HighLevelAction))
+    plan.set((mission, V.missionId, Literal("")))
+    plan.set(
+        (action, V.sequence, Literal("1.5", datatype=URIRef("http://www.w3.org/2001/XMLSchema#integer")))
+    )  # ill-typed
+    found = {
+        (local_name(str(r.shape)), local_name(str(r.component)))
+        for r in run_checks(
+            DataGraph([plan, fleet], ontology_extract()), shapes_of(("plan.ttl", "fleet.ttl")).compiled
+        )
+    }
+    assert found == {
+        ("MissionId", "MinLengthConstraintComponent"),
+        ("ActionSequence", "DatatypeConstraintComponent"),
+    }
+
+
+def test_the_union_view_holds_each_triple_once_and_is_read_only(fleet: Graph) -> None:
+    plan = read_rdf(EXAMPLES / "plan-fig4.ttl")
+    view = DataGraph([plan, fleet, fleet], ontology_extract()).graph
+    copy = plan_data_graph(plan, fleet)
+    assert len(view) == len(copy) == len(set(view))
+    assert set(view) == set(copy)
+    vehicle = next(fleet.subjects(V.RDF.type, None))
+    assert set(view.objects(vehicle, None)) == set(copy.objects(vehicle, None))
+    with pytest.raises(TypeError):
+        view.add((vehicle, V.codename, Literal("X")))

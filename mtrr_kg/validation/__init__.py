@@ -3,8 +3,10 @@
 What is checked lives in ``shapes/`` (plan.ttl, fleet.ttl) and in the ontology (which capabilities
 and vehicle classes a task type needs); this package runs it and explains the outcome in plan terms.
 
-* :mod:`~mtrr_kg.validation.shacl` — the data graph (plan, fleet, ontology extract) and the shapes:
-  core SHACL in pySHACL, the shapes' SPARQL constraints on Oxigraph.
+* :mod:`~mtrr_kg.validation.data` — the data graph (plan, fleet, ontology extract), kept in parts: an
+  rdflib union view and one Oxigraph copy, nothing copied twice.
+* :mod:`~mtrr_kg.validation.shacl` — the shapes: the SPARQL constraints and (:mod:`~mtrr_kg.validation.core`)
+  the simple core property shapes on Oxigraph, the rest of core SHACL in pySHACL.
 * :mod:`~mtrr_kg.validation.geometry` — WKT parses, the area is a polygon, targets inside it (shapely).
 * :mod:`~mtrr_kg.validation.order` — ``mtrr:dependsOn`` and the vehicles' sequence order never
   deadlock; the cross-vehicle dependencies a full-mode mission refuses.
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 from rdflib import Graph
 
+from mtrr_kg.validation.data import DataGraph, gc_paused
 from mtrr_kg.validation.geometry import geometry_checks
 from mtrr_kg.validation.order import cross_vehicle_dependencies, dependency_order_checks
 from mtrr_kg.validation.preconditions import PreconditionState, precondition_checks
@@ -67,18 +70,19 @@ def validate_plan(
         The report; ``conforms`` is false when any violation was found. Never raises on bad plan
         content: every problem is reported.
     """
-    data = plan_data_graph(plan, fleet)
-    results = _run_shapes(data, shapes_of(_PLAN_SHAPES))
-    results += geometry_checks(data)
-    results += dependency_order_checks(data)
-    if state is not None:
-        results += precondition_checks(data, state)
-    return report_of(data, results)
+    with gc_paused():
+        # The parts side by side, not copied into one graph (data.py); the code checks read the union.
+        view = DataGraph([plan] if fleet is None else [plan, fleet], ontology_extract())
+        results = _run_shapes(view, shapes_of(_PLAN_SHAPES))
+        data = view.graph
+        results += geometry_checks(data)
+        results += dependency_order_checks(data)
+        if state is not None:
+            results += precondition_checks(data, state)
+        return report_of(data, results)
 
 
 def validate_fleet(fleet: Graph) -> ValidationReport:
     """Validate a fleet description: codenames (one, unique), maxDepth (decimal ≥ 0), capabilities."""
-    data = Graph()
-    data += ontology_extract()
-    data += fleet
-    return report_of(data, _run_shapes(data, shapes_of(_FLEET_SHAPES)))
+    view = DataGraph([fleet], ontology_extract())
+    return report_of(view.graph, _run_shapes(view, shapes_of(_FLEET_SHAPES)))

@@ -1,7 +1,9 @@
-"""Running the shapes: core SHACL in pySHACL, the shapes' SPARQL constraints on Oxigraph.
+"""Running the shapes: SPARQL constraints and simple property shapes on Oxigraph, the rest in pySHACL.
 
 The data graph is the plan, the fleet and a small extract of the ontology (class hierarchy,
-individuals' types, task type requirements). Core SHACL constraints run in pySHACL. The shapes'
+individuals' types, task type requirements), kept in parts (validation/data.py). The property shapes
+that use only cardinality, class, datatype and length run compiled (validation/core.py: one query per
+shape over every focus node); the other core constraints run in pySHACL. The shapes'
 SPARQL constraints (``sh:sparql``) run on an in-memory Oxigraph copy of the same data graph, with
 ``$this`` pre-bound through query substitutions: they are standard SHACL-SPARQL and any engine gives
 the same results (a test checks this against pySHACL on every test plan); pySHACL 0.40 re-parses each
@@ -17,12 +19,13 @@ from typing import Any
 
 import pyoxigraph as ox
 import pyshacl
-from rdflib import BNode, Graph, Literal, URIRef
+from rdflib import Graph, URIRef
 from rdflib.term import Node
 
 from mtrr_kg import vocab as V
-from mtrr_kg.errors import InputError
 from mtrr_kg.resources import ontology_dir, shapes_dir
+from mtrr_kg.validation.core import PropertyCheck, compile_shapes, run_checks
+from mtrr_kg.validation.data import DataGraph
 from mtrr_kg.validation.report import MTRRSH, SH, Result
 
 
@@ -64,13 +67,15 @@ class SparqlConstraint:
 
 @dataclass(frozen=True)
 class Shapes:
-    core: Graph  # the shapes without their sh:sparql constraints (run by pySHACL)
+    core: Graph | None  # the shapes pySHACL runs: neither compiled nor SPARQL (None: nothing left)
     sparql: tuple[SparqlConstraint, ...]  # run on Oxigraph
+    compiled: tuple[PropertyCheck, ...] = ()  # core property shapes run on Oxigraph (validation/core.py)
 
 
 @cache
 def shapes_of(names: tuple[str, ...]) -> Shapes:
-    """The shapes files, split into core shapes (for pySHACL) and SPARQL constraints (for Oxigraph).
+    """The shapes files, split into SPARQL constraints and compiled core property shapes (both run on
+    Oxigraph) and the core shapes left for pySHACL.
 
     The split supports what the mtrr-kg shapes use, and the tests hold them to it: SPARQL
     constraints are named nodes with one ``sh:select`` projecting ``$this`` and one ``sh:message``,
@@ -105,93 +110,57 @@ def shapes_of(names: tuple[str, ...]) -> Shapes:
                     severity=URIRef(str(severity)),
                 )
             )
-    core = Graph()
-    core += full
-    core.remove((None, SH.sparql, None))
+    compiled, rest = compile_shapes(full)
+    rest.remove((None, SH.sparql, None))
     constraints.sort(key=lambda c: str(c.constraint))
-    return Shapes(core=core, sparql=tuple(constraints))
-
-
-def run_shapes(data: Graph, shapes: Shapes) -> list[Result]:
-    results: list[Result] = []
-    conforms, report, _ = pyshacl.validate(
-        data, shacl_graph=shapes.core, inference="none", advanced=False, allow_warnings=False
+    # pySHACL runs only if some shape still has a constraint for it.
+    left = any(True for _ in rest.subject_objects(SH.property)) or any(
+        True for s in rest.subjects(V.RDF.type, SH.NodeShape) if _own_constraints(rest, s)
     )
-    if not conforms:
-        for r in report.subjects(V.RDF.type, SH.ValidationResult):
-            shape = report.value(r, SH.sourceShape)
-            results.append(
-                Result(
-                    focus=report.value(r, SH.focusNode),
-                    message=str(report.value(r, SH.resultMessage) or ""),
-                    shape=shape if isinstance(shape, URIRef) else URIRef(f"{MTRRSH}anonymous"),
-                    constraint=None,
-                    component=report.value(r, SH.sourceConstraintComponent),
-                    severity=report.value(r, SH.resultSeverity) or SH.Violation,
-                    path=report.value(r, SH.resultPath),
-                    value=report.value(r, SH.value),
+    return Shapes(core=rest if left else None, sparql=tuple(constraints), compiled=compiled)
+
+
+_NOT_CONSTRAINTS = frozenset({V.RDF.type, SH.targetClass, SH.property, SH.name, SH.description})
+
+
+def _own_constraints(shapes: Graph, node_shape: Node) -> bool:
+    return any(
+        p not in _NOT_CONSTRAINTS and not str(p).startswith("http://www.w3.org/2000/01/rdf-schema#")
+        for p, _ in shapes.predicate_objects(node_shape)
+    )
+
+
+def run_shapes(data: DataGraph, shapes: Shapes) -> list[Result]:
+    """Every finding of ``shapes`` on ``data``: compiled and SPARQL constraints on Oxigraph, the
+    rest in pySHACL (over the union view: nothing is copied).
+
+    Raises:
+        InputError: a triple or term RDF does not allow (which rdflib's parser let through).
+    """
+    store = data.store()  # first: refuses input Oxigraph cannot hold before any engine runs
+    results: list[Result] = run_checks(data, shapes.compiled)
+    if shapes.core is not None:
+        conforms, report, _ = pyshacl.validate(
+            data.graph, shacl_graph=shapes.core, inference="none", advanced=False, allow_warnings=False
+        )
+        if not conforms:
+            for r in report.subjects(V.RDF.type, SH.ValidationResult):
+                shape = report.value(r, SH.sourceShape)
+                results.append(
+                    Result(
+                        focus=report.value(r, SH.focusNode),
+                        message=str(report.value(r, SH.resultMessage) or ""),
+                        shape=shape if isinstance(shape, URIRef) else URIRef(f"{MTRRSH}anonymous"),
+                        constraint=None,
+                        component=report.value(r, SH.sourceConstraintComponent),
+                        severity=report.value(r, SH.resultSeverity) or SH.Violation,
+                        path=report.value(r, SH.resultPath),
+                        value=report.value(r, SH.value),
+                    )
                 )
-            )
     if shapes.sparql:
-        results += _run_sparql(_to_oxigraph(data), shapes.sparql)
+        results += _run_sparql(data, store, shapes.sparql)
     return results
-
-
-def _ox_term(term: Node) -> ox.NamedNode | ox.BlankNode | ox.Literal:
-    if isinstance(term, URIRef):
-        try:
-            return ox.NamedNode(str(term))
-        except ValueError as exc:
-            # rdflib's Turtle parser lets some invalid IRIs through (spaces, '<'); refuse the input here
-            # instead of failing with a bare ValueError (found by the plan fuzzer).
-            raise InputError(f"invalid IRI <{term}> in the RDF input: {exc}") from None
-    if isinstance(term, BNode):
-        return ox.BlankNode(str(term))
-    assert isinstance(term, Literal)
-    try:
-        if term.language:
-            return ox.Literal(str(term), language=term.language)
-        if term.datatype is not None:
-            return ox.Literal(str(term), datatype=ox.NamedNode(str(term.datatype)))
-    except ValueError as exc:
-        # The same leniency for datatype IRIs and language tags (found by the plan fuzzer).
-        raise InputError(f"invalid literal {term.n3()} in the RDF input: {exc}") from None
-    return ox.Literal(str(term))
-
-
-def _rdflib_term(term: Any) -> Node:
-    if isinstance(term, ox.NamedNode):
-        return URIRef(term.value)
-    if isinstance(term, ox.BlankNode):
-        return BNode(term.value)
-    if term.language:
-        return Literal(term.value, lang=term.language)
-    return Literal(term.value, datatype=URIRef(term.datatype.value))
-
-
-def _to_oxigraph(data: Graph) -> ox.Store:
-    store = ox.Store()
-    convert: dict[Node, Any] = {}
-
-    def term(t: Node) -> Any:
-        # The same IRIs recur on every triple (predicates, vehicles): convert each term once.
-        found = convert.get(t)
-        if found is None:
-            found = convert[t] = _ox_term(t)
-        return found
-
-    quads = []
-    for s, p, o in data:
-        if isinstance(s, Literal) or not isinstance(p, URIRef):
-            # rdflib's Turtle parser accepts a literal in the predicate position (`[ "x" "y" ]`), which
-            # RDF does not: refuse the input with the offending triple (found by the plan fuzzer).
-            raise InputError(
-                f"invalid triple in the RDF input: {s.n3()} {p.n3()} {o.n3()} "
-                "(a subject is an IRI or a blank node, a predicate an IRI)"
-            )
-        quads.append(ox.Quad(term(s), term(p), term(o)))
-    store.bulk_extend(quads)
-    return store
 
 
 _FOCUS_QUERY = """
@@ -201,14 +170,14 @@ SELECT DISTINCT ?class ?focus WHERE { ?focus rdf:type/rdfs:subClassOf* ?class }
 """
 
 
-def _run_sparql(store: ox.Store, constraints: Iterable[SparqlConstraint]) -> list[Result]:
+def _run_sparql(data: DataGraph, store: ox.Store, constraints: Iterable[SparqlConstraint]) -> list[Result]:
     results: list[Result] = []
     focus_cache: dict[URIRef, list[Any]] = {}
     this = ox.Variable("this")
     for c in constraints:
         if c.target_class not in focus_cache:
             solutions = store.query(
-                _FOCUS_QUERY, substitutions={ox.Variable("class"): _ox_term(c.target_class)}
+                _FOCUS_QUERY, substitutions={ox.Variable("class"): ox.NamedNode(c.target_class)}
             )
             focus_cache[c.target_class] = [s["focus"] for s in solutions]  # type: ignore[union-attr]
         for focus in focus_cache[c.target_class]:
@@ -224,14 +193,14 @@ def _run_sparql(store: ox.Store, constraints: Iterable[SparqlConstraint]) -> lis
                 path = bound.get("path")
                 results.append(
                     Result(
-                        focus=_rdflib_term(bound.get("this", focus)),
+                        focus=data.term(bound.get("this", focus)),
                         message=_fill(c.message, bound),
                         shape=c.shape,
                         constraint=c.constraint,
                         component=SH.SPARQLConstraintComponent,
                         severity=c.severity,
-                        path=None if path is None else _rdflib_term(path),
-                        value=None if value is None else _rdflib_term(value),
+                        path=None if path is None else data.term(path),
+                        value=None if value is None else data.term(value),
                     )
                 )
     return results
