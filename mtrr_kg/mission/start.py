@@ -32,6 +32,7 @@ from mtrr_kg.registry import Availability
 from mtrr_kg.start_check import Precheck, read_plan_input
 from mtrr_kg.timing import Stopwatch
 from mtrr_kg.validation import PreconditionState, ValidationReport, validate_plan
+from mtrr_kg.validation.data import gc_paused
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,20 @@ def start(
     prechecked: Precheck | None = None,
 ) -> StartResult:
     """Start a mission (under the lock): the steps of the module docstring, in order."""
+    with gc_paused():  # a large plan's graphs are long-lived: see validation/data.py
+        return _start(book, ports, plan_in, fleet_in, mode, on_done, waited_ms, prechecked)
+
+
+def _start(
+    book: Book,
+    ports: Ports,
+    plan_in: Graph | str | Path,
+    fleet_in: Graph | str | Path | None,
+    mode: Mode,
+    on_done: Callable[[StartResult], None] | None,
+    waited_ms: float | None,
+    prechecked: Precheck | None,
+) -> StartResult:
     watch = Stopwatch()
     now = ports.clock()
     plan = as_graph(plan_in, "plan", ports.limits)
@@ -297,9 +312,19 @@ def store(
     mgraph = vocab.mission_graph(mission.mission_id)
     skolem = skolemizer(mission.mission_id)
     coords, rest = split_coordinates(plan, URIRef(mission.iri))
-    coord_quads = [(skolem(s), p, skolem(o), mgraph) for s, p, o in coords]
+    # The plan as stored (blank nodes named): a restart then rebuilds the very same node names,
+    # which the graph and later plan changes use. Also the runtime's plan (MissionRuntime.plan).
+    stored_plan = Graph()
+    for s, p, o in coords:
+        stored_plan.add((skolem(s), p, skolem(o)))
     watch.lap("store_coordinates")
-    plan_quads = [(skolem(s), p, skolem(o), mgraph) for s, p, o in rest]
+    for s, p, o in rest:
+        stored_plan.add((skolem(s), p, skolem(o)))
+    # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
+    # rdflib's pretty Turtle writer; the same text goes to the graph store, which parses it in one
+    # transaction with no per-term Python work (converting 100,000 rdflib quads one by one took
+    # seconds), and to the history.
+    plan_nt = stored_plan.serialize(format="nt")
     watch.lap("store_plan")
     # The assigned vehicles, and every other vehicle of a fleet given with the plan (it joins the
     # registry, so later plans may name it without a fleet).
@@ -307,25 +332,17 @@ def store(
     vehicle_desc = describe(stored, known)
     watch.lap("store_vehicles")
     try:
-        ports.graph.add(coord_quads + plan_quads)
-    except StoreError as exc:
+        ports.graph.load(plan_nt, "ntriples", graph=mgraph)
+    except (StoreError, InputError) as exc:
         return refused(ports, mission.mission_id, [f"the graph store refused the plan: {exc}"], report)
     watch.lap("store_plan")
     replace_descriptions(ports, stored, vehicle_desc)
     book.remember_fleet(vehicle_desc, stored)
     watch.lap("store_vehicles")
 
-    # The history keeps the plan and the vehicles' descriptions as Turtle: on restart they are
-    # re-stored if the (not fsync'd) embedded graph lost them.
-    # The plan as stored (blank nodes already named): a restart then rebuilds the very same
-    # node names, which the graph and later plan changes use.
-    stored_plan = Graph()  # also the runtime's plan (MissionRuntime.plan)
-    for q_s, q_p, q_o, _g in coord_quads + plan_quads:
-        stored_plan.add((q_s, q_p, q_o))
-    # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
-    # rdflib's pretty Turtle writer, which was a third of a 62-action start; two N-Triples
-    # documents concatenated are one.
-    plan_text = stored_plan.serialize(format="nt") + vehicle_desc.serialize(format="nt")
+    # The history keeps the plan and the vehicles' descriptions: on restart they are re-stored if
+    # the (not fsync'd) embedded graph lost them. Two N-Triples documents concatenated are one.
+    plan_text = plan_nt + vehicle_desc.serialize(format="nt")
     try:
         ports.history.record_mission(
             mission, checked.vehicles, mode=mode, plan_text=plan_text, state=MissionState.ACTIVE, time=now
