@@ -223,15 +223,13 @@ def test_sparql_constraints_fit_the_fast_path() -> None:
 
 
 def test_every_plan_property_shape_is_compiled() -> None:
-    # What keeps a large start linear: no plan shape's property constraint is left to pySHACL's
-    # per-focus-node evaluation (the fleet's range constraints, on a few vehicles, are).
+    # What keeps a start fast and a large one linear: no property shape is left to pySHACL's
+    # per-focus-node evaluation (and its fixed cost of a few milliseconds per run).
     shapes = shapes_of(("plan.ttl", "fleet.ttl"))
     compiled = {local_name(str(c.shape)) for c in shapes.compiled}
-    plan_shapes = Graph().parse(REPO / "shapes" / "plan.ttl")
-    assert {local_name(str(p)) for p in plan_shapes.objects(None, SH.property)} <= compiled
-    assert shapes.core is not None
-    left = {local_name(str(n)) for n in shapes.core.subjects(SH.property, None)}
-    assert left == {"VehicleShape"}
+    shipped = _full_shapes()
+    assert {local_name(str(p)) for p in shipped.objects(None, SH.property)} == compiled
+    assert shapes.core is None
 
 
 def _keys(results: list[Result]) -> set[tuple[str, ...]]:
@@ -254,7 +252,26 @@ def test_compiled_shapes_give_exactly_pyshacls_results(path: Path, fleet: Graph)
     for node_shape, prop in list(only.subject_objects(SH.property)):
         if prop not in compiled:
             only.remove((node_shape, SH.property, prop))
-    _, report, _ = pyshacl.validate(plan_data_graph(plan, fleet), shacl_graph=only, inference="none")
+    assert _same_as_pyshacl(ours, plan_data_graph(plan, fleet), only)
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("case", sorted(BAD_FLEETS))
+def test_compiled_fleet_shapes_give_exactly_pyshacls_results(case: str) -> None:
+    # The fleet's ranges (minInclusive, maxExclusive "INF"), pattern, lengths and node kinds.
+    bad = read_rdf(FLEET_HEAD + BAD_FLEETS[case][0], name=case)
+    shapes = shapes_of(("fleet.ttl",))
+    ours = run_checks(DataGraph([bad], ontology_extract()), shapes.compiled)
+    only = Graph().parse(REPO / "shapes" / "fleet.ttl")
+    only.remove((None, SH.sparql, None))
+    data = Graph()
+    data += ontology_extract()
+    data += bad
+    assert _same_as_pyshacl(ours, data, only)
+
+
+def _same_as_pyshacl(ours: list[Result], data: Graph, shapes: Graph) -> bool:
+    _, report, _ = pyshacl.validate(data, shacl_graph=shapes, inference="none")
     reference = [
         Result(
             focus=report.value(r, SH.focusNode),
@@ -268,8 +285,7 @@ def test_compiled_shapes_give_exactly_pyshacls_results(path: Path, fleet: Graph)
         )
         for r in report.subjects(None, SH.ValidationResult)
     ]
-    assert _keys(ours) == _keys(reference)
-    assert len(ours) == len(reference)
+    return _keys(ours) == _keys(reference) and len(ours) == len(reference)
 
 
 def test_a_wrong_datatype_and_an_empty_id_are_found_by_the_compiled_shapes(fleet: Graph) -> None:

@@ -11,13 +11,15 @@ them on every test plan), the value checks written as pySHACL 0.40 writes them.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import re
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from datetime import date, datetime, time
 from decimal import Decimal
 from typing import Any
 
 import pyoxigraph as ox
+from pyshacl.rdfutil.compare import compare_literal
 from rdflib import BNode, Graph, Literal, URIRef
 from rdflib.term import Node
 
@@ -42,8 +44,31 @@ _PARAMETERS = frozenset(
         SH["class"],
         SH.datatype,
         SH.minLength,
+        SH.maxLength,
+        SH.pattern,
+        SH.nodeKind,
+        SH.minInclusive,
+        SH.maxInclusive,
+        SH.minExclusive,
+        SH.maxExclusive,
     }
 )
+#: The value-range components: parameter, component, and whether a comparison result passes.
+_RANGES: tuple[tuple[URIRef, str, Callable[[int], bool]], ...] = (
+    (SH.minInclusive, "MinInclusiveConstraintComponent", lambda c: c >= 0),
+    (SH.maxInclusive, "MaxInclusiveConstraintComponent", lambda c: c <= 0),
+    (SH.minExclusive, "MinExclusiveConstraintComponent", lambda c: c > 0),
+    (SH.maxExclusive, "MaxExclusiveConstraintComponent", lambda c: c < 0),
+)
+#: sh:nodeKind → the rdflib term classes it admits.
+_KINDS: dict[URIRef, tuple[type, ...]] = {
+    SH.IRI: (URIRef,),
+    SH.BlankNode: (BNode,),
+    SH.Literal: (Literal,),
+    SH.BlankNodeOrIRI: (BNode, URIRef),
+    SH.BlankNodeOrLiteral: (BNode, Literal),
+    SH.IRIOrLiteral: (URIRef, Literal),
+}
 #: What a node shape whose property shapes are compiled may say (its own sh:sparql runs apart).
 _NODE_PARAMETERS = frozenset({V.RDF.type, RDFS_COMMENT, SH.targetClass, SH.property, SH.sparql, SH.name})
 
@@ -62,6 +87,10 @@ class PropertyCheck:
     classes: tuple[URIRef, ...]
     datatype: URIRef | None
     min_length: int | None
+    max_length: int | None = None
+    pattern: re.Pattern[str] | None = None
+    node_kind: tuple[type, ...] | None = None
+    ranges: tuple[tuple[str, Literal, Callable[[int], bool]], ...] = ()
 
 
 def compile_shapes(full: Graph) -> tuple[tuple[PropertyCheck, ...], Graph]:
@@ -102,9 +131,17 @@ def _compile(full: Graph, node_shape: Node, prop: Node) -> PropertyCheck | None:
     targets = tuple(sorted(t for t in full.objects(node_shape, SH.targetClass) if isinstance(t, URIRef)))
     if not isinstance(path, URIRef) or len(messages) != 1 or not targets:
         return None
-    single = (SH.minCount, SH.maxCount, SH.datatype, SH.minLength)
-    if any(len(list(full.objects(prop, p))) > 1 for p in single):
+    if any(len(list(full.objects(prop, p))) > 1 for p in _PARAMETERS - {V.RDF.type, RDFS_COMMENT}):
         return None
+    pattern, kind = full.value(prop, SH.pattern), full.value(prop, SH.nodeKind)
+    if kind is not None and kind not in _KINDS:
+        return None
+    ranges = tuple(
+        (component, bound, passes)
+        for param, component, passes in _RANGES
+        for bound in full.objects(prop, param)
+        if isinstance(bound, Literal)
+    )
     datatype = full.value(prop, SH.datatype)
     severity = full.value(prop, SH.severity) or SH.Violation
     return PropertyCheck(
@@ -118,7 +155,17 @@ def _compile(full: Graph, node_shape: Node, prop: Node) -> PropertyCheck | None:
         classes=tuple(sorted(c for c in full.objects(prop, SH["class"]) if isinstance(c, URIRef))),
         datatype=datatype if isinstance(datatype, URIRef) else None,
         min_length=_int(full, prop, SH.minLength),
+        max_length=_int(full, prop, SH.maxLength),
+        # As pySHACL compiles it (no sh:flags: a shape with flags is not compiled).
+        pattern=None if pattern is None else re.compile(_pattern_text(pattern)),
+        node_kind=None if kind is None else _KINDS[URIRef(str(kind))],
+        ranges=ranges,
     )
+
+
+def _pattern_text(pattern: Node) -> str:
+    value = pattern.value if isinstance(pattern, Literal) else None
+    return str(value) if value is not None and len(str(value)) > 1 else str(pattern)
 
 
 _VALUES = """
@@ -140,7 +187,7 @@ SELECT DISTINCT ?node ?class WHERE { ?node rdf:type/rdfs:subClassOf* ?class }
 def run_checks(data: DataGraph, checks: Iterable[PropertyCheck]) -> list[Result]:
     """The results of ``checks`` on ``data``, as pySHACL reports them."""
     store = data.store()
-    instances: dict[URIRef, set[Any]] = {}
+    instances: dict[URIRef, set[Node]] = {}
     results: list[Result] = []
     for check in checks:
         values: dict[Any, set[Any]] = {}
@@ -150,36 +197,45 @@ def run_checks(data: DataGraph, checks: Iterable[PropertyCheck]) -> list[Result]
                 ox.Variable("target"): ox.NamedNode(target),
                 ox.Variable("path"): ox.NamedNode(path),
             }
-            solutions = store.query(_VALUES, substitutions=bind)
-            for row in solutions:  # type: ignore[union-attr]
+            for row in store.query(_VALUES, substitutions=bind):  # type: ignore[union-attr]
                 found = values.setdefault(row["this"], set())
                 if row["value"] is not None:
                     found.add(row["value"])
         for cls in check.classes:
             if cls not in instances:
                 rows = store.query(_INSTANCES, substitutions={ox.Variable("class"): ox.NamedNode(cls)})
-                instances[cls] = {r["node"] for r in rows}  # type: ignore[union-attr]
+                instances[cls] = {data.term(r["node"]) for r in rows}  # type: ignore[union-attr]
         for focus, nodes in values.items():
-            results += _findings(data, check, focus, nodes, instances)
+            subject = data.term(focus)
+            results += _findings(check, subject, _input_values(data, subject, path, nodes), instances)
     return results
 
 
+def _input_values(data: DataGraph, focus: Node, path: URIRef, nodes: set[Any]) -> set[Node]:
+    """The value nodes as the input holds them (what pySHACL counts and reports): the store's
+    own, unless it changed one (a canonical literal) — then the input's, looked up."""
+    exact = {data.exact(v) for v in nodes}
+    if None in exact:
+        return set(data.graph.objects(focus, path))
+    return {t for t in exact if t is not None}
+
+
 def _findings(
-    data: DataGraph, check: PropertyCheck, focus: Any, nodes: set[Any], instances: dict[URIRef, set[Any]]
+    check: PropertyCheck, focus: Node, nodes: set[Node], instances: dict[URIRef, set[Node]]
 ) -> list[Result]:
     out: list[Result] = []
 
-    def result(component: str, value: Any | None = None) -> None:
+    def result(component: str, value: Node | None = None) -> None:
         out.append(
             Result(
-                focus=data.term(focus),
+                focus=focus,
                 message=check.message,
                 shape=check.shape,
                 constraint=None,
                 component=SH[component],
                 severity=check.severity,
                 path=check.path,
-                value=None if value is None else data.term(value),
+                value=value,
             )
         )
 
@@ -192,16 +248,55 @@ def _findings(
             if v not in instances[cls]:  # a literal is an instance of no class
                 result("ClassConstraintComponent", v)
     for v in nodes:
-        term = data.term(v)
-        if check.datatype is not None and not _datatype_matches(term, check.datatype):
-            result("DatatypeConstraintComponent", v)
-        # A minimum of 0 always passes; a blank node never passes a positive one.
-        if check.min_length and (isinstance(term, BNode) or len(str(term)) < check.min_length):
-            result("MinLengthConstraintComponent", v)
+        for component in _value_failures(check, v):
+            result(component, v)
     return out
 
 
+def _value_failures(check: PropertyCheck, term: Node) -> list[str]:
+    """The value-based components ``term`` fails, as pySHACL 0.40 decides each."""
+    failed = []
+    if check.datatype is not None and not _datatype_matches(term, check.datatype):
+        failed.append("DatatypeConstraintComponent")
+    if check.node_kind is not None and not isinstance(term, check.node_kind):
+        failed.append("NodeKindConstraintComponent")
+    # A blank node passes no length or pattern (but a minimum length of 0).
+    text = None if isinstance(term, BNode) else _as_string(term)
+    if check.min_length and (text is None or len(text) < check.min_length):
+        failed.append("MinLengthConstraintComponent")
+    if check.max_length is not None and (text is None or len(text) > check.max_length):
+        failed.append("MaxLengthConstraintComponent")
+    if check.pattern is not None and (text is None or not check.pattern.search(text)):
+        failed.append("PatternConstraintComponent")
+    failed += [component for component, bound, passes in check.ranges if not _in_range(term, bound, passes)]
+    return failed
+
+
+def _as_string(term: Node) -> str:
+    if (
+        isinstance(term, Literal)
+        and term.value is not None
+        and term.datatype in (None, V.RDF.langString, _XSD_STRING)
+    ):
+        return str(term.value)
+    return str(term)
+
+
+def _in_range(term: Node, bound: Literal, passes: Callable[[int], bool]) -> bool:
+    """A value-range comparison as pySHACL 0.40 makes it: literals only, a string against a string
+    only, and a comparison rdflib cannot make fails."""
+    if not isinstance(term, Literal):
+        return False
+    if isinstance(term.value, str) != isinstance(bound.value, str):
+        return False
+    try:
+        return passes(compare_literal(term, bound))  # type: ignore[no-untyped-call]
+    except (TypeError, NotImplementedError):
+        return False
+
+
 _XSD = "http://www.w3.org/2001/XMLSchema#"
+_XSD_STRING = URIRef(_XSD + "string")
 _PYTHON_TYPES: dict[str, type | tuple[type, ...]] = {
     _XSD + "string": (str, bytes),
     _XSD + "integer": int,

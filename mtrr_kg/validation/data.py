@@ -100,6 +100,8 @@ class _Converter:
     def __init__(self) -> None:
         self.to_ox: dict[Node, Any] = {}
         self.back: dict[Any, Node] = {}
+        #: Oxigraph terms two distinct rdflib terms map to ("x" and "x"^^xsd:string).
+        self.shared: set[Any] = set()
 
     def quads(self, graph: Graph) -> list[ox.Quad]:
         to_ox, back = self.to_ox, self.back
@@ -117,7 +119,8 @@ class _Converter:
                 found = to_ox.get(t)
                 if found is None:
                     found = to_ox[t] = ox_term(t)
-                    back.setdefault(found, t)
+                    if back.setdefault(found, t) != t:
+                        self.shared.add(found)
                 terms.append(found)
             out.append(ox.Quad(terms[0], terms[1], terms[2]))
         return out
@@ -143,6 +146,7 @@ class DataGraph:
         self.graph = UnionView([*self.parts, *([fixed] if fixed is not None else [])])
         self._store: ox.Store | None = None
         self._back: dict[Any, Node] = {}
+        self._shared: set[Any] = set()
 
     def store(self) -> ox.Store:
         """The data graph in an in-memory Oxigraph store (built on the first call).
@@ -159,11 +163,20 @@ class DataGraph:
                 fixed, terms = _fixed_quads(self.fixed)
                 quads += fixed
                 for rdf_term, ox_t in terms:
-                    conv.back.setdefault(ox_t, rdf_term)
+                    if conv.back.setdefault(ox_t, rdf_term) != rdf_term:
+                        conv.shared.add(ox_t)
             store = ox.Store()
             store.bulk_extend(quads)
-            self._store, self._back = store, conv.back
+            self._store, self._back, self._shared = store, conv.back, conv.shared
         return self._store
+
+    def exact(self, term: Any) -> Node | None:
+        """The one rdflib term of the input that ``term`` (found in :meth:`store`) stands for, or None
+        when the store changed it (a canonical literal: ``"10"`` for ``"10.0"^^xsd:decimal``) or two
+        input terms share it."""
+        if term in self._shared:
+            return None
+        return self._back.get(term)
 
     def term(self, term: Any) -> Node:
         """The rdflib term of the input for an Oxigraph term found in :meth:`store`."""
