@@ -5,7 +5,8 @@ Run: ``python -m benchmarks bench_manager [--quick]``. Writes ``benchmarks/resul
 1. **Start**: a 62-action plan over the four example vehicles (12 high-level, 50 low-level: Table 3's
    largest missions), validation included, on a manager set up as ``mtrr serve`` (embedded graph on
    disk, SQLite history WAL + synchronous=FULL). Warm: after 3 starts, the next ones are timed (each
-   mission is aborted after its start so its vehicles are free). Target ≤ 60 ms (the seed: 548–569 ms).
+   mission is aborted after its start so its vehicles are free). Target ≤ 40 ms (issue 20 item 4;
+   the seed: 548–569 ms).
 2. **COMPLETED → next task published**, in process: from just before a vehicle's COMPLETED report is
    published on the in-process bus to the manager's publication of that vehicle's next task (the
    report is parsed, decided, committed to history, then the task goes out). Target p99 ≤ 1 ms.
@@ -41,6 +42,8 @@ from mtrr_kg.transport.inprocess import InProcessBus
 RESULTS = Path(__file__).resolve().parent / "results" / "manager.md"
 VEHICLES = ["NTNU", "PORTO1", "PORTO2", "MAROB"]
 T0 = datetime(2026, 3, 1, 8, 0, tzinfo=UTC)
+#: The 62-action start's target (median, validation included): issue 20 item 4.
+START_TARGET_MS = 40.0
 
 
 class StampedBus(InProcessBus):
@@ -227,14 +230,15 @@ def _summary(say: Callable[..., None], results: dict[str, dict[str, Any]], quick
         t, c, h = r["start_ms"], r["start_cpu_ms"], r["handover_ms"]
         med = statistics.median(t)
         say(
-            f"| start, 62 actions / 4 vehicles, warm, validation included (wall) | {name} | ≤ 60 ms | "
+            "| start, 62 actions / 4 vehicles, warm, validation included (wall) | "
+            f"{name} | ≤ {START_TARGET_MS:.0f} ms | "
             f"{med:.1f} ms | p95 {pct(t, 0.95):.1f} | {min(t):.1f} / {max(t):.1f} | {len(t)} | "
-            f"{'yes' if med <= 60 else 'no'} |"
+            f"{'yes' if med <= START_TARGET_MS else 'no'} |"
         )
         say(
-            f"| start, same (CPU) | {name} | ≤ 60 ms | {statistics.median(c):.1f} ms | "
+            f"| start, same (CPU) | {name} | ≤ {START_TARGET_MS:.0f} ms | {statistics.median(c):.1f} ms | "
             f"p95 {pct(c, 0.95):.1f} | {min(c):.1f} / {max(c):.1f} | {len(c)} | "
-            f"{'yes' if statistics.median(c) <= 60 else 'no'} |"
+            f"{'yes' if statistics.median(c) <= START_TARGET_MS else 'no'} |"
         )
         p99 = pct(h, 0.99)
         say(
@@ -260,7 +264,7 @@ def _laps(say: Callable[..., None], results: dict[str, dict[str, Any]]) -> None:
 
 def _profiles(say: Callable[..., None], disk: Rig, r0: dict[str, Any]) -> None:
     """A cProfile of what missed its target on disk (a start, the handovers), if anything did."""
-    if statistics.median(r0["start_ms"]) > 60:
+    if statistics.median(r0["start_ms"]) > START_TARGET_MS:
 
         def one_start() -> None:
             m, _, _ = disk.start()
