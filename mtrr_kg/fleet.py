@@ -10,10 +10,12 @@ A virtual vehicle is a pure state machine: it never blocks, publishes or stores;
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-from rdflib import Literal
+from rdflib import Graph, Literal, URIRef
 from rdflib.term import Node
 
 from mtrr_kg import vocab
@@ -217,3 +219,129 @@ def build_virtual_vehicles(
             vv.plan_state = PlanState.COMPLETED
         result[iri] = vv
     return result
+
+
+def plan_virtual_vehicles(
+    mission_id: str, plan: Graph, vehicles: Mapping[str, Vehicle], planners: Iterable[str]
+) -> dict[str, VirtualVehicle] | None:
+    """What :func:`build_virtual_vehicles` answers, read from the stored plan in memory (``plan``:
+    the mission graph's triples; ``planners``: the vehicles whose fleet description has
+    ``mtrr:OnboardPlanning`` or ``mtrr:PlanningVehicle``), in one pass per property instead of the
+    dispatch query over the store (0.9 s of a 10,000-action start).
+
+    Returns None when the plan is not one the shapes accept (a property with two values, a
+    sequence that is no integer, two tasks in the same place of a vehicle's order): the dispatch
+    query, whose answer is then the reference, must decide it.
+    """
+    one = _single_values(plan)
+    if one is None:
+        return None
+    planning = set(planners)
+    assigned = {str(v) for v in plan.objects(None, vocab.assignedVehicle)}
+    withdrawn = set(plan.subjects(vocab.PROV.wasInvalidatedBy, None))
+    rows: dict[str, list[tuple[int, int, Task]]] = {iri: [] for iri in vehicles}
+    for action, vehicle in one[vocab.assignedTo].items():
+        iri = str(vehicle)
+        if iri not in rows or iri not in assigned or action in withdrawn:
+            continue
+        row = _row(mission_id, action, one, iri in planning, plan)
+        if row is False:
+            return None
+        if isinstance(row, tuple):
+            rows[iri].append(row)
+    result: dict[str, VirtualVehicle] = {}
+    for iri, found in rows.items():
+        found.sort(key=lambda r: (r[0], r[1]))
+        if any(a[:2] == b[:2] for a, b in itertools.pairwise(found)):
+            return None  # the query's order would be the store's
+        tasks = [replace_seq(t, i + 1) for i, (_, _, t) in enumerate(found)]
+        level: Level = ("high" if iri in planning else "low") if tasks else "low"
+        vv = VirtualVehicle(mission_id=mission_id, vehicle=vehicles[iri], level=level, tasks=tasks)
+        if not tasks:
+            vv.plan_state = PlanState.COMPLETED
+        result[iri] = vv
+    return result
+
+
+_SINGLE = (
+    vocab.assignedTo,
+    vocab.sequence,
+    vocab.taskType,
+    vocab.parentAction,
+    vocab.target,
+    vocab.GEO.asWKT,
+    vocab.speed,
+    vocab.depth,
+    vocab.altitude,
+    vocab.duration,
+)
+
+
+def _single_values(plan: Graph) -> dict[URIRef, dict[Node, Node]] | None:
+    """Property → subject → its one value, for the properties the dispatch reads; None when some
+    subject has two values of one."""
+    out: dict[URIRef, dict[Node, Node]] = {}
+    for prop in _SINGLE:
+        values: dict[Node, Node] = {}
+        for s, o in plan.subject_objects(prop):
+            if values.setdefault(s, o) != o:
+                return None
+        out[prop] = values
+    return out
+
+
+def _int(term: Node | None) -> int | None:
+    if not isinstance(term, Literal) or term.datatype != vocab.XSD.integer:
+        return None
+    value = term.toPython()
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
+def _row(
+    mission_id: str, action: Node, one: Mapping[URIRef, Mapping[Node, Node]], planner: bool, plan: Graph
+) -> tuple[int, int, Task] | bool | None:
+    """The action's place (parent sequence, sequence) and task, None when the vehicle does not
+    receive it, False when only the query can say."""
+    level = vocab.HighLevelAction if planner else vocab.LowLevelAction
+    kind = one[vocab.taskType].get(action)
+    seq_term = one[vocab.sequence].get(action)
+    if (action, vocab.RDF.type, level) not in plan or kind is None or seq_term is None:
+        return None
+    parent = one[vocab.parentAction].get(action) if not planner else None
+    parent_seq_term = one[vocab.sequence].get(parent) if parent is not None else None
+    if not planner and parent_seq_term is None:
+        return None  # a step without a parent (with a sequence) is not dispatched
+    seq, parent_seq = _int(seq_term), 0 if planner else _int(parent_seq_term)
+    if seq is None or parent_seq is None:
+        return False
+    params: dict[str, object] = {}
+    geometry = one[vocab.target].get(action)
+    wkt = one[vocab.GEO.asWKT].get(geometry) if geometry is not None else None
+    if wkt is not None:
+        params["target"] = str(wkt)
+    for name, prop in (
+        ("speed", vocab.speed),
+        ("depth", vocab.depth),
+        ("altitude", vocab.altitude),
+        ("duration", vocab.duration),
+    ):
+        value = _float(one[prop].get(action))
+        if value is not None:
+            params[name] = value
+    if parent is not None:
+        params["parent"] = str(parent)
+    type_iri = str(kind)
+    task = Task(
+        mission_id=mission_id,
+        task=str(action),
+        type=type_iri.rsplit("#", 1)[-1] if "#" in type_iri else type_iri,
+        level="high" if planner else "low",
+        seq=0,
+        params=params,
+    )
+    return parent_seq, seq, task
+
+
+def replace_seq(task: Task, seq: int) -> Task:
+    """``task`` at place ``seq`` of its vehicle's order."""
+    return dataclasses.replace(task, seq=seq)

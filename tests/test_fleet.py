@@ -2,16 +2,25 @@
 
 from __future__ import annotations
 
-from rdflib import URIRef
+from pathlib import Path
 
+import pytest
+from rdflib import Graph, Literal, URIRef
+
+from benchmarks.plans import build_plan
 from mtrr_kg import vocab
-from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles
+from mtrr_kg.fleet import PlanState, VirtualVehicle, build_virtual_vehicles, plan_virtual_vehicles
+from mtrr_kg.manager import MissionManager
+from mtrr_kg.mission.start import planners
 from mtrr_kg.model import Task, TaskState, Vehicle
 from mtrr_kg.plan import parse_fleet, parse_mission, read_rdf
 from mtrr_kg.store.graph import open_graph_store
+from mtrr_kg.store.history import History
+from mtrr_kg.transport.inprocess import InProcessBus
 from tests.conftest import DATA, EXAMPLES
 
 V = Vehicle("https://example.org/v/A", "A", "AUV")
+VEHICLES = ("NTNU", "PORTO1", "PORTO2", "MAROB")
 
 
 def _vv(n: int = 3) -> VirtualVehicle:
@@ -111,3 +120,53 @@ def test_an_action_without_target_is_dispatched_when_others_have_one() -> None:
     ntnu = next(vv for vv in vvs.values() if vv.codename == "NTNU")
     assert [(t.type, "target" in t.params) for t in ntnu.tasks] == [("SURVEY", True), ("SAMPLE_WATER", False)]
     assert ntnu.tasks[0].params["speed"] == 2.0 and ntnu.tasks[0].params["depth"] == 20.0
+
+
+# --- the start's dispatch order, read from the stored plan (fleet.plan_virtual_vehicles) ----------
+
+
+def _started(plan: Graph, fleet_path: Path, tmp: Path) -> tuple[MissionManager, str]:
+    graph = open_graph_store("memory:")
+    manager = MissionManager(graph, History(f"sqlite:///{tmp / 'h.sqlite'}"), InProcessBus())
+    result = manager.start_mission(plan, read_rdf(fleet_path))
+    assert result.accepted, result.explain()
+    assert result.mission_id is not None
+    return manager, result.mission_id
+
+
+def _plans() -> list[tuple[str, Graph, Path]]:
+    fleet = EXAMPLES / "fleet.ttl"
+    out = [(p.stem, read_rdf(p), fleet) for p in sorted((DATA / "plans" / "valid").glob("*.ttl"))]
+    out += [(n, read_rdf(EXAMPLES / f"{n}.ttl"), fleet) for n in ("plan-fig4", "plan-relay", "plan-trial")]
+    out.append(("plan-mixed", read_rdf(EXAMPLES / "plan-mixed.ttl"), EXAMPLES / "fleet-mixed.ttl"))
+    for high, low in ((12, 50), (3, 0), (40, 0), (250, 750)):
+        out.append((f"bench-{high}-{low}", build_plan(f"b{high}-{low}", high, low, list(VEHICLES))[0], fleet))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("name", "plan", "fleet_path"), _plans(), ids=lambda x: x if isinstance(x, str) else ""
+)
+def test_the_stored_plan_gives_the_dispatch_querys_answer(
+    name: str, plan: Graph, fleet_path: Path, tmp_path: Path
+) -> None:
+    manager, mid = _started(plan, fleet_path, tmp_path)
+    rt = manager.missions[mid]
+    vehicles = {iri: vv.vehicle for iri, vv in rt.vehicles.items()}
+    ours = plan_virtual_vehicles(mid, rt.plan, vehicles, planners(manager.book, vehicles))
+    reference = build_virtual_vehicles(manager.graph, mid, vehicles)
+    assert ours is not None
+    assert {i: (v.level, v.tasks, v.plan_state) for i, v in ours.items()} == {
+        i: (v.level, v.tasks, v.plan_state) for i, v in reference.items()
+    }
+    assert any(v.tasks for v in ours.values())
+    manager.close()
+
+
+def test_a_plan_the_shapes_refuse_is_left_to_the_dispatch_query() -> None:
+    plan = read_rdf(EXAMPLES / "plan-fig4.ttl")
+    action = next(plan.subjects(vocab.RDF.type, vocab.HighLevelAction))
+    plan.add((action, vocab.speed, Literal(2.5)))
+    plan.add((action, vocab.speed, Literal(3.5)))  # two speeds: the query would give two rows
+    fleet = parse_fleet(read_rdf(EXAMPLES / "fleet.ttl"))
+    assert plan_virtual_vehicles("m", plan, fleet, set(fleet)) is None

@@ -19,7 +19,7 @@ from rdflib.term import Node
 
 from mtrr_kg import protocol, recovery, vocab
 from mtrr_kg.errors import InputError, StoreError
-from mtrr_kg.fleet import build_virtual_vehicles
+from mtrr_kg.fleet import build_virtual_vehicles, plan_virtual_vehicles
 from mtrr_kg.limits import Limits
 from mtrr_kg.mission import ending
 from mtrr_kg.mission.dispatch import dispatch
@@ -370,11 +370,12 @@ def launch(
     # --- parse vehicles: one virtual vehicle each, by the dispatch query
     if dropped:
         drop_vehicles(ports, mission, vehicles, dropped, avail)
-    vvs = build_virtual_vehicles(
-        ports.graph,
-        mission.mission_id,
-        {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
-    )
+    taken = {iri: v for iri, v in vehicles.items() if v.codename not in dropped}
+    # The plan as stored is in memory: read the dispatch order from it (linear), and ask the
+    # dispatch query (which restore and plan changes use) only for a plan it cannot read alone.
+    vvs = plan_virtual_vehicles(mission.mission_id, stored_plan, taken, planners(book, taken))
+    if vvs is None:
+        vvs = build_virtual_vehicles(ports.graph, mission.mission_id, taken)
     rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs, stored_plan)
     watch.lap("parse_vehicles")
 
@@ -385,6 +386,18 @@ def launch(
 
     # --- publish the first actions
     return rt, dispatch(ports, rt, list(vvs.values()))
+
+
+def planners(book: Book, vehicles: Mapping[str, Vehicle]) -> set[str]:
+    """The vehicles whose stored description makes them plan onboard (what the dispatch query
+    matches: the materialized mtrr:PlanningVehicle, or the mtrr:OnboardPlanning capability)."""
+    fleet = book.fleet_graph
+    return {
+        iri
+        for iri in vehicles
+        if (URIRef(iri), vocab.RDF.type, vocab.PlanningVehicle) in fleet
+        or (URIRef(iri), vocab.hasCapability, vocab.OnboardPlanning) in fleet
+    }
 
 
 def drop_vehicles(
