@@ -19,7 +19,7 @@ from rdflib.term import Node
 
 from mtrr_kg import protocol, recovery, vocab
 from mtrr_kg.errors import InputError, StoreError
-from mtrr_kg.fleet import build_virtual_vehicles
+from mtrr_kg.fleet import build_virtual_vehicles, plan_virtual_vehicles
 from mtrr_kg.limits import Limits
 from mtrr_kg.mission import ending
 from mtrr_kg.mission.dispatch import dispatch
@@ -32,6 +32,7 @@ from mtrr_kg.registry import Availability
 from mtrr_kg.start_check import Precheck, read_plan_input
 from mtrr_kg.timing import Stopwatch
 from mtrr_kg.validation import PreconditionState, ValidationReport, cross_vehicle_dependencies, validate_plan
+from mtrr_kg.validation.data import gc_paused
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,20 @@ def start(
     prechecked: Precheck | None = None,
 ) -> StartResult:
     """Start a mission (under the lock): the steps of the module docstring, in order."""
+    with gc_paused():  # a large plan's graphs are long-lived: see validation/data.py
+        return _start(book, ports, plan_in, fleet_in, mode, on_done, waited_ms, prechecked)
+
+
+def _start(
+    book: Book,
+    ports: Ports,
+    plan_in: Graph | str | Path,
+    fleet_in: Graph | str | Path | None,
+    mode: Mode,
+    on_done: Callable[[StartResult], None] | None,
+    waited_ms: float | None,
+    prechecked: Precheck | None,
+) -> StartResult:
     watch = Stopwatch()
     now = ports.clock()
     plan = as_graph(plan_in, "plan", ports.limits)
@@ -295,9 +310,19 @@ def store(
     mgraph = vocab.mission_graph(mission.mission_id)
     skolem = skolemizer(mission.mission_id)
     coords, rest = split_coordinates(plan, URIRef(mission.iri))
-    coord_quads = [(skolem(s), p, skolem(o), mgraph) for s, p, o in coords]
+    # The plan as stored (blank nodes named): a restart then rebuilds the very same node names,
+    # which the graph and later plan changes use. Also the runtime's plan (MissionRuntime.plan).
+    stored_plan = Graph()
+    for s, p, o in coords:
+        stored_plan.add((skolem(s), p, skolem(o)))
     watch.lap("store_coordinates")
-    plan_quads = [(skolem(s), p, skolem(o), mgraph) for s, p, o in rest]
+    for s, p, o in rest:
+        stored_plan.add((skolem(s), p, skolem(o)))
+    # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
+    # rdflib's pretty Turtle writer; the same text goes to the graph store, which parses it in one
+    # transaction with no per-term Python work (converting 100,000 rdflib quads one by one took
+    # seconds), and to the history.
+    plan_nt = stored_plan.serialize(format="nt")
     watch.lap("store_plan")
     # The assigned vehicles, and every other vehicle of a fleet given with the plan (it joins the
     # registry, so later plans may name it without a fleet).
@@ -305,25 +330,17 @@ def store(
     vehicle_desc = describe(stored, known)
     watch.lap("store_vehicles")
     try:
-        ports.graph.add(coord_quads + plan_quads)
-    except StoreError as exc:
+        ports.graph.load(plan_nt, "ntriples", graph=mgraph)
+    except (StoreError, InputError) as exc:
         return refused(ports, mission.mission_id, [f"the graph store refused the plan: {exc}"], report)
     watch.lap("store_plan")
     replace_descriptions(ports, stored, vehicle_desc)
     book.remember_fleet(vehicle_desc, stored)
     watch.lap("store_vehicles")
 
-    # The history keeps the plan and the vehicles' descriptions as Turtle: on restart they are
-    # re-stored if the (not fsync'd) embedded graph lost them.
-    # The plan as stored (blank nodes already named): a restart then rebuilds the very same
-    # node names, which the graph and later plan changes use.
-    stored_plan = Graph()  # also the runtime's plan (MissionRuntime.plan)
-    for q_s, q_p, q_o, _g in coord_quads + plan_quads:
-        stored_plan.add((q_s, q_p, q_o))
-    # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
-    # rdflib's pretty Turtle writer, which was a third of a 62-action start; two N-Triples
-    # documents concatenated are one.
-    plan_text = stored_plan.serialize(format="nt") + vehicle_desc.serialize(format="nt")
+    # The history keeps the plan and the vehicles' descriptions: on restart they are re-stored if
+    # the (not fsync'd) embedded graph lost them. Two N-Triples documents concatenated are one.
+    plan_text = plan_nt + vehicle_desc.serialize(format="nt")
     try:
         ports.history.record_mission(
             mission, checked.vehicles, mode=mode, plan_text=plan_text, state=MissionState.ACTIVE, time=now
@@ -351,11 +368,12 @@ def launch(
     # --- parse vehicles: one virtual vehicle each, by the dispatch query
     if dropped:
         drop_vehicles(ports, mission, vehicles, dropped, avail)
-    vvs = build_virtual_vehicles(
-        ports.graph,
-        mission.mission_id,
-        {iri: v for iri, v in vehicles.items() if v.codename not in dropped},
-    )
+    taken = {iri: v for iri, v in vehicles.items() if v.codename not in dropped}
+    # The plan as stored is in memory: read the dispatch order from it (linear), and ask the
+    # dispatch query (which restore and plan changes use) only for a plan it cannot read alone.
+    vvs = plan_virtual_vehicles(mission.mission_id, stored_plan, taken, planners(book, taken))
+    if vvs is None:
+        vvs = build_virtual_vehicles(ports.graph, mission.mission_id, taken)
     rt = MissionRuntime(mission, mode, MissionState.ACTIVE, vvs, stored_plan)
     watch.lap("parse_vehicles")
 
@@ -366,6 +384,18 @@ def launch(
 
     # --- publish the first actions
     return rt, dispatch(ports, rt, list(vvs.values()))
+
+
+def planners(book: Book, vehicles: Mapping[str, Vehicle]) -> set[str]:
+    """The vehicles whose stored description makes them plan onboard (what the dispatch query
+    matches: the materialized mtrr:PlanningVehicle, or the mtrr:OnboardPlanning capability)."""
+    fleet = book.fleet_graph
+    return {
+        iri
+        for iri in vehicles
+        if (URIRef(iri), vocab.RDF.type, vocab.PlanningVehicle) in fleet
+        or (URIRef(iri), vocab.hasCapability, vocab.OnboardPlanning) in fleet
+    }
 
 
 def drop_vehicles(
