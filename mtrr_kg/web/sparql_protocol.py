@@ -17,11 +17,13 @@ otherwise open an HTTP connection to any host a query names.
 
 from __future__ import annotations
 
+import io
 import json
 import threading
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from typing import IO, cast
 
 import pyoxigraph as ox
 from rdflib import BNode, Literal, URIRef
@@ -115,7 +117,8 @@ class EndpointLimits:
 @dataclass
 class Answer:
     """A query's answer, held in full (it was counted against the cap): solutions with their
-    ``variables``, a ``boolean``, or ``triples``."""
+    ``variables``, a ``boolean``, or ``triples``. On the embedded store, solutions come as ``tsv``
+    instead (the engine's own SPARQL TSV document, one line per solution), never as Python rows."""
 
     form: str
     variables: list[str] = field(default_factory=list)
@@ -124,6 +127,7 @@ class Answer:
     )
     boolean: bool | None = None
     triples: list[ox.Triple] = field(default_factory=list)
+    tsv: bytes | None = None
 
 
 # --- content negotiation
@@ -233,6 +237,42 @@ class _Deadline:
             self.check()
 
 
+class _CountingSink(io.RawIOBase):
+    """Where the engine writes a SELECT's answer as SPARQL TSV: one line per solution after the
+    header, so counting newlines counts rows, and past the cap or the deadline ``write`` refuses
+    (the engine stops there and reports an OSError; :attr:`refusal` says why).
+
+    Why TSV written by the engine rather than rows taken one by one: every solution fetched from
+    Python takes the GIL back from the graph writer's thread (measured: the 10-minute track's 601
+    rows cost 2-3x the engine's own time that way, far more while the writer runs), while the
+    engine writes the whole document in a few large chunks. TSV spells every term exactly (IRIs,
+    blank node labels, literals with datatype or language), so the other formats are converted
+    from it losslessly."""
+
+    def __init__(self, deadline: _Deadline) -> None:
+        super().__init__()
+        self.deadline = deadline
+        self.parts: list[bytes] = []
+        self.lines = 0
+        self.refusal: ProtocolError | None = None
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:  # type: ignore[override]
+        chunk = bytes(data)
+        self.lines += chunk.count(b"\n")
+        try:
+            self.deadline.check()
+            if self.lines - 1 > self.deadline.limits.max_rows:  # the header is the first line
+                self.deadline.count(self.lines - 1, "rows")
+        except ProtocolError as exc:
+            self.refusal = exc
+            raise OSError(exc.message) from None
+        self.parts.append(chunk)
+        return len(chunk)
+
+
 def _graph_nodes(iris: Iterable[str]) -> list[ox.NamedNode]:
     nodes = []
     for iri in iris:
@@ -294,19 +334,20 @@ def _evaluate_oxigraph(
     if named_graphs:
         options["named_graphs"] = _graph_nodes(named_graphs)
     result: ox.QuerySolutions | ox.QueryBoolean | ox.QueryTriples | None = None
-    solution: ox.QuerySolution | None = None
     try:
         result = store.query(text, **options)  # type: ignore[arg-type]
         if isinstance(result, ox.QueryBoolean):
             return Answer(form, boolean=bool(result))
         if isinstance(result, ox.QuerySolutions):
             names = [v.value for v in result.variables]
-            answer = Answer(form, variables=names)
-            width = range(len(names))
-            for solution in result:
-                answer.rows.append(tuple(solution[i] for i in width))
-                deadline.count(len(answer.rows), "rows")
-            return answer
+            sink = _CountingSink(deadline)
+            try:
+                result.serialize(cast("IO[bytes]", sink), format=ox.QueryResultsFormat.TSV)
+            except OSError:
+                if sink.refusal is not None:  # the cap or the deadline, raised inside write()
+                    raise sink.refusal from None
+                raise
+            return Answer(form, variables=names, tsv=b"".join(sink.parts))
         answer = Answer(form)
         for triple in result:
             answer.triples.append(triple)
@@ -321,7 +362,7 @@ def _evaluate_oxigraph(
     finally:
         # pyoxigraph's result iterators must be dropped on the thread that made them; a raised
         # ProtocolError's traceback would otherwise carry them to the event loop's thread.
-        result = solution = None
+        result = None
 
 
 def _evaluate_generic(graph: GraphStore, text: str, form: str, deadline: _Deadline) -> Answer:
@@ -391,8 +432,13 @@ def serialize(answer: Answer, media_type: str) -> bytes:
     """The answer as a document of ``media_type`` (a key of RESULT_TYPES or GRAPH_TYPES as fits)."""
     if answer.form in ("CONSTRUCT", "DESCRIBE"):
         return ox.serialize(answer.triples, format=GRAPH_TYPES[media_type], prefixes=_prefixes()) or b""
-    document = _solutions_json(answer)
     target = RESULT_TYPES[media_type]
+    if answer.tsv is not None:
+        if target == ox.QueryResultsFormat.TSV:
+            return answer.tsv
+        parsed_tsv = ox.parse_query_results(answer.tsv, ox.QueryResultsFormat.TSV)
+        return parsed_tsv.serialize(format=target) or b""
+    document = _solutions_json(answer)
     if target == ox.QueryResultsFormat.JSON:
         return document
     # Oxigraph's own serializers write XML, CSV and TSV exactly to their specs; the collected
