@@ -140,7 +140,9 @@ def _analyst_loop(base: str, span_s: int, n: int, stop: Any, answers: Any) -> No
         with httpx.Client(timeout=60) as client:
             while not stop.is_set():
                 for url, params in analyst_requests(base, span_s, rng):
-                    client.get(url, params=params).raise_for_status()
+                    response = client.get(url, params=params)
+                    if response.status_code != 200:  # say why, not only that it failed
+                        raise RuntimeError(f"{url}: {response.status_code} {response.text[:500]}")
                     with answers.get_lock():
                         answers.value += 1
 

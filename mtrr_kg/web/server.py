@@ -13,6 +13,7 @@ import importlib
 import importlib.util
 import logging
 import socket
+import sys
 import threading
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
@@ -32,6 +33,13 @@ log = logging.getLogger(__name__)
 
 DEFAULT_HTTP = "127.0.0.1:8080"
 URL_FILE = "http.url"
+
+#: The interpreter's GIL switch interval while a server runs (s; Python's default is 0.005). A
+#: request hops between the event loop and a worker thread several times, and each hop waits for
+#: the thread holding the GIL (the graph writer's, the intake's) to be asked to let go: at the
+#: default 5 ms, a 0.5 ms query took 8-14 ms as a round trip while the writer ingested 1,000
+#: vectors/s; at 0.5 ms, 2 ms (docs/performance.md, "Issue 16").
+SWITCH_INTERVAL = 0.0005
 
 #: Feature modules, each with ``routes(ctx: WebContext) -> list[BaseRoute]``; missing ones are skipped.
 ROUTE_MODULES = ("mtrr_kg.web.sparql", "mtrr_kg.web.console")
@@ -143,6 +151,8 @@ class WebServer:
     def start(self, url_file: Path | None = None) -> None:
         """Start serving; with ``url_file``, write the URL there (removed again by :meth:`stop`)."""
         self._url_file = url_file
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._switch_interval, SWITCH_INTERVAL))
         self._thread.start()
         if url_file is not None:
             url_file.parent.mkdir(parents=True, exist_ok=True)
@@ -152,6 +162,8 @@ class WebServer:
         self._server.should_exit = True
         self._thread.join(timeout)
         self._sock.close()
+        if hasattr(self, "_switch_interval"):
+            sys.setswitchinterval(self._switch_interval)
         if getattr(self, "_url_file", None) is not None:
             self._url_file.unlink(missing_ok=True)  # type: ignore[union-attr]
 

@@ -24,14 +24,18 @@ Feature options (``WebSettings.options``): ``sparql_timeout`` (s), ``sparql_max_
 
 from __future__ import annotations
 
+import asyncio
 import functools
 import json
 import logging
+import os
+import sys
+import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import anyio
-import anyio.to_thread
 import pyoxigraph as ox
 
 from mtrr_kg.errors import MtrrError, QueryError
@@ -122,11 +126,37 @@ def _guarded(handler: Callable[[Request], Any]) -> Callable[[Request], Any]:
     return run
 
 
-async def _in_worker(limits: EndpointLimits, work: Callable[[], T]) -> T:
-    """``work()`` in a worker thread, given up after the timeout (plus a grace second): the worker
-    stops on its own at its next check of the deadline."""
+#: How much lower than the manager's threads the endpoint's workers run (Linux ``nice`` steps).
+QUERY_NICENESS = 10
+#: Worker threads of one endpoint (the ``max_running`` semaphore still caps evaluations).
+MAX_WORKERS = 16
+
+
+def _lower_priority() -> None:
+    """Initializer of the endpoint's worker threads: run them ``QUERY_NICENESS`` below the caller.
+
+    Why: on a station's few cores, analysts' queries compete for the CPU with the graph writer and
+    the intake, which must keep up with the vehicles; the engine evaluates with the GIL released, so
+    a niced worker yields the cores to the manager's threads whenever both are runnable (measured
+    in docs/performance.md, "Issue 16"). Linux only: elsewhere a thread id is no process id, and the
+    workers keep the manager's priority."""
+    if sys.platform != "linux":
+        return
+    try:
+        own = os.getpriority(os.PRIO_PROCESS, 0)
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), min(19, own + QUERY_NICENESS))
+    except OSError:  # a sandbox that forbids it: run at the manager's priority
+        log.debug("cannot lower the priority of the SPARQL worker threads", exc_info=True)
+
+
+async def _in_worker(executor: ThreadPoolExecutor, limits: EndpointLimits, work: Callable[[], T]) -> T:
+    """``work()`` in one of the endpoint's worker threads, given up after the timeout (plus a grace
+    second): a query not yet started is dropped; a running one stops on its own at its next check
+    of the deadline."""
+    future = executor.submit(work)
     with anyio.move_on_after(limits.timeout + 1.0) as scope:
-        return await anyio.to_thread.run_sync(work, abandon_on_cancel=True)
+        return await asyncio.wrap_future(future)
+    future.cancel()
     assert scope.cancelled_caught
     raise ProtocolError(
         503,
@@ -143,6 +173,10 @@ class Endpoint:
         self.graph = ctx.station.graph
         self.limits = limits_of(ctx.settings.options)
         self.allow_update = bool(ctx.settings.options.get("sparql_update", False))
+        self.executor = ThreadPoolExecutor(
+            MAX_WORKERS, thread_name_prefix="mtrr-sparql", initializer=_lower_priority
+        )
+        ctx.on_shutdown.append(lambda: self.executor.shutdown(wait=False, cancel_futures=True))
 
     # --- reading the request
     async def _body(self, request: Request) -> str:
@@ -221,6 +255,7 @@ class Endpoint:
         default_graphs = params.get("default-graph-uri", [])
         named_graphs = params.get("named-graph-uri", [])
         answer = await _in_worker(
+            self.executor,
             self.limits,
             lambda: evaluate(
                 self.graph, text, self.limits, default_graphs=default_graphs, named_graphs=named_graphs
@@ -263,7 +298,7 @@ class Endpoint:
             except QueryError as exc:
                 raise ProtocolError(400, exc.message) from None
 
-        await _in_worker(self.limits, run)
+        await _in_worker(self.executor, self.limits, run)
         log.info("SPARQL update applied by operator %s", operator)
         return Response(status_code=204, headers=_HEADERS)
 
@@ -313,7 +348,9 @@ class Endpoint:
             request.headers.get("accept"), list(GRAPH_TYPES), ",".join(params.getlist("format"))
         )
         name = names[0] if names else None
-        body = await _in_worker(self.limits, lambda: graph_document(self.graph, name, media, self.limits))
+        body = await _in_worker(
+            self.executor, self.limits, lambda: graph_document(self.graph, name, media, self.limits)
+        )
         charset = "; charset=utf-8" if media.startswith("text/") else ""
         return Response(body, headers={**_HEADERS, "Content-Type": media + charset})
 
@@ -369,7 +406,7 @@ class Endpoint:
             text = bind_into_where(query.text, bindings) if bindings else query.text
             return evaluate(self.graph, text, self.limits)
 
-        answer = await _in_worker(self.limits, run)
+        answer = await _in_worker(self.executor, self.limits, run)
         return self._answer(request, answer, fmt)
 
 
