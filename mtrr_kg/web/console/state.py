@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
 
+import msgspec
+
 from mtrr_kg.model import Notification, StateVector
 
 #: Notification kinds an operator is asked to acknowledge, by severity (the rest is information).
@@ -124,11 +126,12 @@ class ConsoleState:
         """Call ``callback()`` (no arguments, outside the lock) after each new event."""
         self._listeners.append(callback)
 
-    def _emit(self, type_: str, data: Mapping[str, Any]) -> Event:
+    def _emit(self, type_: str, data: Mapping[str, Any], text: str | None = None) -> Event:
         # Called with the lock held: numbering and buffering are one step, so no event is numbered
-        # out of order or lost between the two.
+        # out of order or lost between the two. ``text``: ``data`` already encoded (one line).
         self._seq += 1
-        text = json.dumps(data, separators=(",", ":"), default=str)  # one line: JSON escapes newlines
+        if text is None:
+            text = json.dumps(data, separators=(",", ":"), default=str)  # one line: JSON escapes newlines
         wire = f"id: {self.epoch}:{self._seq}\nevent: {type_}\ndata: {text}\n\n".encode()
         event = Event(self._seq, type_, text, wire)
         self._ring.append(event)
@@ -181,16 +184,19 @@ class ConsoleState:
         seen = self._clock()
         with self._lock:
             for v in vectors:
+                t = v.time.timestamp()
                 last = self._positions.get(v.vehicle)
-                if last is not None and last["t"] > v.time.timestamp():
+                if last is not None and last["t"] > t:
                     continue  # a late vector does not move the vehicle back
-                pos = _position(v, seen)
+                pos = _position(v, t, seen)
                 self._positions[v.vehicle] = pos
                 trail = self._trails.setdefault(v.vehicle, deque(maxlen=self.trail_points))
-                trail.append((pos["t"], v.lat, v.lon))
-                while trail and trail[0][0] < pos["t"] - self.trail_seconds:
+                trail.append((t, v.lat, v.lon))
+                while trail and trail[0][0] < t - self.trail_seconds:
                     trail.popleft()
-                self._emit("vehicle", pos)
+                # msgspec: a position is strings, numbers and nulls only, and its encoder takes a
+                # fifth of json.dumps's time, on the intake's thread (docs/performance.md, console).
+                self._emit("vehicle", pos, _encode(pos).decode())
         self._tell()
 
     def add_notification(self, n: Notification) -> dict[str, Any]:
@@ -291,10 +297,13 @@ def _iso(t: datetime) -> str:
     return t.isoformat().replace("+00:00", "Z")
 
 
-def _position(v: StateVector, seen: float) -> dict[str, Any]:
+_encode = msgspec.json.Encoder().encode
+
+
+def _position(v: StateVector, t: float, seen: float) -> dict[str, Any]:
     return {
         "vehicle": v.vehicle,
-        "t": v.time.timestamp(),
+        "t": t,
         "seen": round(seen, 4),
         "time": _iso(v.time),
         "lat": v.lat,
