@@ -298,7 +298,12 @@ def evaluate(
     Raises ProtocolError: 400 for an update sent as a query, SERVICE, a syntax error (with the
     parser's message) or too many rows; 503 past the timeout or when ``max_running`` queries run."""
     refuse_service(text)
-    form = query_form(text)
+    store = getattr(graph, "store", None) if graph.embedded else None
+    embedded = isinstance(store, ox.Store)
+    # On the embedded store the engine's parser tells a query from anything else, and its answer
+    # tells the form: rdflib's parser (query_form) holds the GIL ~10 ms for every text it has not
+    # seen, i.e. for every named query with new parameter values.
+    form = "" if embedded else query_form(text)
     if form == "UPDATE":
         _refuse_non_query(text)
     # A query waits its turn (up to the timeout) rather than being refused at once: bursts of
@@ -310,9 +315,8 @@ def evaluate(
         )
     try:
         deadline = _Deadline(limits)  # the time spent waiting for a turn does not count
-        store = getattr(graph, "store", None) if graph.embedded else None
         if isinstance(store, ox.Store):
-            return _evaluate_oxigraph(store, text, form, deadline, default_graphs, named_graphs)
+            return _evaluate_oxigraph(store, text, deadline, default_graphs, named_graphs)
         if default_graphs or named_graphs:
             raise ProtocolError(400, f"default-graph-uri/named-graph-uri are not supported on {graph.url}")
         return _evaluate_generic(graph, text, form, deadline)
@@ -323,11 +327,13 @@ def evaluate(
 def _evaluate_oxigraph(
     store: ox.Store,
     text: str,
-    form: str,
     deadline: _Deadline,
     default_graphs: Sequence[str],
     named_graphs: Sequence[str],
 ) -> Answer:
+    """The query on the embedded store; its form is the kind of answer the engine gives (CONSTRUCT
+    and DESCRIBE are sent alike), a text the engine does not parse is refused as
+    :func:`_refuse_non_query` says (an update, or the syntax error)."""
     options: dict[str, object] = {}
     if default_graphs:
         options["default_graph"] = _graph_nodes(default_graphs)
@@ -337,7 +343,7 @@ def _evaluate_oxigraph(
     try:
         result = store.query(text, **options)  # type: ignore[arg-type]
         if isinstance(result, ox.QueryBoolean):
-            return Answer(form, boolean=bool(result))
+            return Answer("ASK", boolean=bool(result))
         if isinstance(result, ox.QuerySolutions):
             names = [v.value for v in result.variables]
             sink = _CountingSink(deadline)
@@ -347,13 +353,15 @@ def _evaluate_oxigraph(
                 if sink.refusal is not None:  # the cap or the deadline, raised inside write()
                     raise sink.refusal from None
                 raise
-            return Answer(form, variables=names, tsv=b"".join(sink.parts))
-        answer = Answer(form)
+            return Answer("SELECT", variables=names, tsv=b"".join(sink.parts))
+        answer = Answer("CONSTRUCT")
         for triple in result:
             answer.triples.append(triple)
             deadline.count(len(answer.triples), "triples")
         return answer
     except SyntaxError as exc:
+        if query_form(text) == "UPDATE":  # only on this error path: the parser is slow
+            _refuse_non_query(text)
         raise ProtocolError(400, f"SPARQL syntax error: {exc}") from None
     except RuntimeError as exc:  # evaluation errors the engine reports (unsupported function, …)
         raise ProtocolError(400, f"the query cannot be evaluated: {exc}") from None
