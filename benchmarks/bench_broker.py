@@ -29,6 +29,7 @@ import json
 import multiprocessing
 import os
 import platform
+import signal
 import sqlite3
 import subprocess
 import sys
@@ -216,15 +217,33 @@ def _serve(url: str, data: Path, qos: int, tag: str) -> Iterator[subprocess.Pope
             proc.kill()
             raise RuntimeError(f"mtrr serve did not start:\n{log.read_text()[-2000:]}")
         time.sleep(0.05)
+    spy = _profiler(proc.pid, data / f"profile-{tag}.txt")
     try:
         yield proc
     finally:
+        if spy is not None:
+            spy.send_signal(signal.SIGINT)  # py-spy writes its samples on SIGINT
+            spy.wait(60)
         proc.terminate()
         try:
             proc.wait(60)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def _profiler(pid: int, path: Path) -> subprocess.Popen[bytes] | None:
+    """With ``MTRR_BENCH_PROFILE=<folder>``: py-spy (installed by hand, not a dependency) sampling
+    ``mtrr serve`` for the run, its collapsed stacks written there; None otherwise."""
+    folder = os.environ.get("MTRR_BENCH_PROFILE")
+    if not folder:
+        return None
+    target = Path(folder) / path.name
+    target.parent.mkdir(parents=True, exist_ok=True)
+    spy = Path(sys.executable).with_name("py-spy")
+    cmd = [str(spy), "record", "--pid", str(pid), "--rate", "250", "--format", "raw", "--nonblocking",
+           "--threads", "-o", str(target)]  # fmt: skip
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def _rows(db: Path) -> int:
