@@ -222,6 +222,7 @@ def _serve(url: str, data: Path, qos: int, tag: str) -> Iterator[subprocess.Pope
         yield proc
     finally:
         if spy is not None:
+            _thread_cpu(proc.pid, data / f"threads-{tag}.txt")
             spy.send_signal(signal.SIGINT)  # py-spy writes its samples on SIGINT
             spy.wait(60)
         proc.terminate()
@@ -244,6 +245,19 @@ def _profiler(pid: int, path: Path) -> subprocess.Popen[bytes] | None:
     cmd = [str(spy), "record", "--pid", str(pid), "--rate", "250", "--format", "raw", "--nonblocking",
            "--threads", "-o", str(target)]  # fmt: skip
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _thread_cpu(pid: int, path: Path) -> None:
+    """CPU seconds of each thread of ``pid`` (native ones too: RocksDB's), beside the profile."""
+    lines = []
+    for t in psutil.Process(pid).threads():
+        try:
+            comm = Path(f"/proc/{pid}/task/{t.id}/comm").read_text().strip()
+        except OSError:
+            comm = "?"
+        lines.append(f"{t.user_time + t.system_time:8.2f} {t.id} {comm}")
+    target = Path(os.environ["MTRR_BENCH_PROFILE"]) / path.name
+    target.write_text("\n".join(sorted(lines, reverse=True)) + "\n")
 
 
 def _rows(db: Path) -> int:

@@ -135,13 +135,8 @@ class GraphWriter:
             :meth:`start`/:meth:`flush` to retry).
         bulk: load batches with the store's bulk loader (:meth:`GraphStore.bulk_load`: not atomic,
             which replays make harmless; embedded pyoxigraph's is the fast one) when a write holds at
-            least ``bulk_min`` entries (a full live batch under load, a replay, a deep backlog). On disk,
-            embedded pyoxigraph's atomic load costs about 140 µs of CPU per state vector (12 quads, one
-            RocksDB transaction) whatever the batch; its bulk loader about 80 µs at 500 vectors a call
-            and 55 µs at 2,000 (it writes SST files: a fixed cost per call, so not for small batches).
-            A reader may see part of a bulk-loaded batch for the duration of the call (new report nodes
-            only: states and pointers are set by the updates after it). False always uses the atomic
-            ``GraphStore.load``.
+            least ``bulk_min`` entries (a replay, a deep backlog): each embedded bulk call costs ~100 ms
+            on disk whatever its size. False always uses the atomic ``GraphStore.load``.
         checkpoint_every: for a graph whose writes are not durable on return, how often (s) to flush
             it and persist the watermark; longer means fewer flushes and a longer (harmless) replay.
     """
@@ -161,7 +156,7 @@ class GraphWriter:
         retry_max: float = 5.0,
         checkpoint_every: float = 5.0,
         bulk: bool = True,
-        bulk_min: int = 400,
+        bulk_min: int = 2000,
     ) -> None:
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
@@ -326,9 +321,8 @@ class GraphWriter:
                 self.stats.skipped += 1
                 log.error("graph writer %s: journal entry %d (%s) skipped: %s", self.name, e.seq, e.kind, exc)
         if chunks:
-            # The bulk loader writes SST files per call, a fixed cost that a small batch does not repay:
-            # batches from a trickle go through the atomic load, full ones (under load) through the
-            # bulk loader, which costs the intake's process about half the CPU per quad.
+            # The bulk loader writes SST files per call: ~100 ms whatever the size, so it only pays off
+            # when catching up on a deep backlog; live batches go through the atomic load.
             self._load("".join(chunks), bulk=len(entries) >= self.bulk_min)
         if values:
             rows = [(g, s, p, o) for (g, s, p), o in values.items()]
