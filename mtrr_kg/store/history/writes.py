@@ -12,12 +12,12 @@ are written at once, as before. Duplicate checks see the rows a batch has collec
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from datetime import UTC, datetime
 from functools import lru_cache
 from typing import Any
 
-from sqlalchemy import Connection, Select, Table, and_, bindparam, or_, select, update
+from sqlalchemy import Connection, Table, bindparam, select, update
 
 from mtrr_kg.errors import HistoryError, HistoryRefused
 from mtrr_kg.model import (
@@ -82,23 +82,23 @@ def _json(value: Mapping[str, Any], what: str) -> str:
 _REPORT_TABLES = {table.name: table for table in (t.status_reports, t.state_vectors, t.events)}
 
 
-@lru_cache(maxsize=256)
-def _known_statement(table_name: str, vehicles: int) -> Select[str, str]:
-    """Which (vehicle, msg_id) pairs a report table holds, for ``vehicles`` vehicles: an OR of
-    per-vehicle ``vehicle = ? AND msg_id IN (…)`` (each served by the (vehicle, msg_id) index), built
-    once per shape and bound with expanding parameters."""
-    table = _REPORT_TABLES[table_name]
-    return select(table.c.vehicle, table.c.msg_id).where(
-        or_(
-            *(
-                and_(
-                    table.c.vehicle == bindparam(f"v{i}"),
-                    table.c.msg_id.in_(bindparam(f"i{i}", expanding=True)),
-                )
-                for i in range(vehicles)
-            )
-        )
-    )
+#: Placeholders of the drivers' paramstyles (SQLite qmark; psycopg and PyMySQL format/pyformat).
+_PLACEHOLDER = {"qmark": "?", "format": "%s", "pyformat": "%s"}
+
+
+@lru_cache(maxsize=512)
+def _known_sql(table_name: str, sizes: tuple[int, ...], placeholder: str, quote: Callable[[str], str]) -> str:
+    """Which (vehicle, msg_id) pairs a report table holds, for one group of ``sizes[i]`` msg ids per
+    vehicle: an OR of per-vehicle ``vehicle = ? AND msg_id IN (…)`` (each served by the (vehicle,
+    msg_id) index), as driver SQL with positional parameters (vehicle, then its ids, per group).
+
+    Text, not an expression with expanding parameters: SQLAlchemy renders those anew on every
+    execution (one literal per msg id), which cost the intake more than the query itself. Only
+    placeholders and schema names go into it; every value is bound."""
+    table = quote(table_name)
+    vehicle, msg_id = quote("vehicle"), quote("msg_id")
+    groups = [f"({vehicle} = {placeholder} AND {msg_id} IN ({', '.join([placeholder] * n)}))" for n in sizes]
+    return f"SELECT {vehicle}, {msg_id} FROM {table} WHERE " + " OR ".join(groups)
 
 
 _SET_TASK_STATE = (
@@ -401,11 +401,15 @@ class HistoryBatch:
         return found
 
     def _known_in(self, table: Table, chunk: dict[str, list[str]]) -> set[tuple[str, str]]:
-        params: dict[str, Any] = {}
-        for i, (vehicle, ids) in enumerate(chunk.items()):
-            params[f"v{i}"] = vehicle
-            params[f"i{i}"] = ids
-        rows = self._c.execute(_known_statement(table.name, len(chunk)), params)
+        dialect = self._c.dialect
+        params: list[str] = []
+        for vehicle, ids in chunk.items():
+            params.append(vehicle)
+            params.extend(ids)
+        sizes = tuple(len(ids) for ids in chunk.values())
+        mark = _PLACEHOLDER[dialect.paramstyle]
+        sql = _known_sql(table.name, sizes, mark, dialect.identifier_preparer.quote)
+        rows = self._c.exec_driver_sql(sql, tuple(params))
         return {(r[0], r[1]) for r in rows}
 
     def append_status(
