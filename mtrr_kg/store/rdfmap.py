@@ -32,6 +32,7 @@ import re
 from collections.abc import Iterable
 from datetime import UTC, datetime, timedelta
 from functools import lru_cache
+from typing import Any
 
 import pyoxigraph as ox
 from rdflib import URIRef
@@ -220,9 +221,59 @@ def state_vector_nquads(v: StateVector, vehicle_iri: str, mission_iri: str | Non
     return "".join(parts)
 
 
-@lru_cache(maxsize=1024)
+@lru_cache(maxsize=16384)
 def _graph_term(graph: str) -> str:
+    """``iri(graph)``, cached: graphs, vehicles and missions recur in every batch."""
     return iri(graph)
+
+
+#: Fields of a journaled state vector after (vehicle, msg_id, time): their predicates, in the order
+#: :func:`state_vector_nquads` writes them (the optional ones last, after the mission).
+_SV_VALUES = ("latitude", "longitude", "depth", "altitude", "speed", "heading")
+_SV_OPTIONAL = ("battery", "salinity", "temperature")
+
+
+@lru_cache(maxsize=16384)
+def _bucket_text(codename: str, start: str) -> str:
+    return f"<{vocab.data_iri('track', codename, start)}>"
+
+
+def utc_key(time: datetime) -> str:
+    """``time`` in UTC as ``isoformat()`` writes it (``…+00:00``): such strings sort as the times do
+    (microseconds have six digits when present, and ``+`` sorts before ``.``)."""
+    return time.astimezone(UTC).isoformat()
+
+
+def journaled_state_vector_nquads(
+    p: list[Any], vehicle_iri: str, mission_iri: str | None, graph: URIRef
+) -> tuple[str, str, str, str] | None:
+    """The N-Quads of a journaled state vector (payload of :func:`journal.sv_payload
+    <mtrr_kg.store.history.journal.sv_payload>`), exactly as :func:`state_vector_nquads` writes the
+    record, without rebuilding it: ``(nquads, node, time literal, utc_key)``; None unless its time is
+    written in UTC (``…+00:00``, as the wire parser stamps every vector), when the caller takes the
+    record's path. The writer's hot loop: this skips the datetime round trip of each vector."""
+    when = p[2]
+    if not (isinstance(when, str) and when.endswith("+00:00") and len(when) in (25, 32) and when[0] != "0"):
+        return None
+    codename, msg_id = p[0], p[1]
+    node = f"<{report_node('sv', codename, msg_id)}>"
+    g = f" {_graph_term(graph)} .\n"
+    s, pr = node + " ", _P
+    literal = f'"{when[:-6]}Z"{_DATETIME}'
+    parts = [
+        f"{s}{_A} {_SV}{g}",
+        f"{s}{pr['reportedBy']} {_graph_term(vehicle_iri)}{g}",
+        f"{s}{pr['time']} {literal}{g}",
+    ]
+    parts += [f"{s}{pr[name]} {double(value)}{g}" for name, value in zip(_SV_VALUES, p[3:9], strict=True)]
+    parts.append(f"{s}{pr['msgId']} {string(msg_id)}{g}")
+    parts.append(f"{s}{pr['bucket']} {_bucket_text(codename, when[:15] + '0')}{g}")
+    if mission_iri is not None:
+        parts.append(f"{s}{pr['inMission']} {_graph_term(mission_iri)}{g}")
+    for name, value in zip(_SV_OPTIONAL, p[9:12], strict=True):
+        if value is not None:
+            parts.append(f"{s}{pr[name]} {double(value)}{g}")
+    return "".join(parts), node, literal, when
 
 
 def _node(subject: str, graph: URIRef, pairs: Iterable[tuple[str, str]]) -> str:

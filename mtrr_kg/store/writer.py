@@ -313,7 +313,8 @@ class GraphWriter:
     def _apply(self, entries: list[JournalEntry]) -> None:
         chunks: list[str] = []
         values: dict[tuple[str, str, str], str] = {}  # (graph, subject, predicate) → object, all serialized
-        pointer: dict[str, tuple[datetime, str, str]] = {}  # vehicle IRI → (time, vector, time literal)
+        # vehicle IRI → (rdfmap.utc_key of the time, vector, time literal)
+        pointer: dict[str, tuple[str, str, str]] = {}
         for e in entries:
             try:
                 self._entry(e, chunks, values, pointer)
@@ -336,19 +337,13 @@ class GraphWriter:
         e: JournalEntry,
         chunks: list[str],
         values: dict[tuple[str, str, str], str],
-        pointer: dict[str, tuple[datetime, str, str]],
+        pointer: dict[str, tuple[str, str, str]],
     ) -> None:
         p, mid = e.payload, e.mission_id
         graph = rdfmap.mission_graph_of(mid)
         mission_iri = self._mission(mid)[0] if mid is not None else None
         if e.kind == journal.SV:
-            v = journal.sv_record(p)
-            vehicle = self._vehicle(v.vehicle, mid, journal.vehicle_iri_of(e.kind, p))
-            chunks.append(rdfmap.state_vector_nquads(v, vehicle, mission_iri, graph))
-            latest = pointer.get(vehicle)
-            if latest is None or v.time >= latest[0]:
-                node = f"<{rdfmap.report_node('sv', v.vehicle, v.msg_id)}>"
-                pointer[vehicle] = (v.time, node, rdfmap.date_time(v.time))
+            self._state_vector(p, mid, mission_iri, graph, chunks, pointer)
         elif e.kind == journal.STATUS and mid is not None and mission_iri is not None:
             r = journal.status_record(mid, p)
             vehicle = self._vehicle(r.vehicle, mid, journal.vehicle_iri_of(e.kind, p))
@@ -371,6 +366,29 @@ class GraphWriter:
             _plan_change(rdfmap.iri(graph), p, chunks, values)
         else:
             raise ValueError(f"unknown journal entry kind {e.kind!r} (mission {mid!r})")
+
+    def _state_vector(
+        self,
+        p: list[Any],
+        mid: str | None,
+        mission_iri: str | None,
+        graph: URIRef,
+        chunks: list[str],
+        pointer: dict[str, tuple[str, str, str]],
+    ) -> None:
+        vehicle = self._vehicle(p[0], mid, journal.vehicle_iri_of(journal.SV, p))
+        fast = rdfmap.journaled_state_vector_nquads(p, vehicle, mission_iri, graph)
+        if fast is not None:
+            text, node, literal, key = fast
+        else:  # a time not written in UTC: through the record
+            v = journal.sv_record(p)
+            text = rdfmap.state_vector_nquads(v, vehicle, mission_iri, graph)
+            node = f"<{rdfmap.report_node('sv', v.vehicle, v.msg_id)}>"
+            literal, key = rdfmap.date_time(v.time), rdfmap.utc_key(v.time)
+        chunks.append(text)
+        latest = pointer.get(vehicle)
+        if latest is None or key >= latest[0]:
+            pointer[vehicle] = (key, node, literal)
 
     def _load(self, data: str, *, bulk: bool) -> None:
         if bulk and self.bulk:
