@@ -69,6 +69,8 @@ log = logging.getLogger(__name__)
 DEFAULT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 #: Messages kept while no handler matches them yet (see the module docstring).
 MAX_EARLY_MESSAGES = 10_000
+#: Topics whose handlers are remembered (see ``MqttTransport._routes``); the table is emptied when full.
+MAX_ROUTES = 65_536
 
 
 @dataclass(frozen=True)
@@ -131,6 +133,10 @@ class MqttTransport(Transport):
         self.published = 0
         self.dropped = 0
         self._subs: list[Subscription] = []
+        #: topic → the handlers of the subscriptions matching it (cleared when these change): a
+        #: fleet's topics recur with every message, and matching each against every pattern twice per
+        #: message was a tenth of the transport's own time.
+        self._routes: dict[str, list[Handler]] = {}
         self._lock = threading.Lock()
         self._connected = threading.Event()
         self._answered = threading.Event()  # the first CONNACK, accepted or not
@@ -289,6 +295,7 @@ class MqttTransport(Transport):
             with self._lock:
                 first = all(s.pattern != pattern for s in self._subs)
                 self._subs.append(sub)
+                self._routes = {}
             # Messages that came before any handler for them (a resumed session's queue) go first.
             early = sorted(
                 (e for kept in self._early for e in kept if topic_matches(pattern, e[1].topic)),
@@ -316,6 +323,7 @@ class MqttTransport(Transport):
         with self._lock:
             before = len(self._subs)
             self._subs = [s for s in self._subs if s.id != subscription.id]
+            self._routes = {}
             last = before != len(self._subs) and all(s.pattern != subscription.pattern for s in self._subs)
         if last and not keep_session:
             self._client.unsubscribe(subscription.pattern)
@@ -400,9 +408,8 @@ class MqttTransport(Transport):
 
     def _on_message(self, client: paho.Client, userdata: Any, message: paho.MQTTMessage) -> None:
         with self._deliver:
-            with self._lock:
-                matched = any(topic_matches(s.pattern, message.topic) for s in self._subs)
-            if not matched:
+            handlers = self._handlers(message.topic)
+            if not handlers:
                 kept = self._early[min(message.qos, 1)]
                 if len(kept) == kept.maxlen:
                     # Once, then every 1,000: a warning per message would slow a start under load.
@@ -417,7 +424,18 @@ class MqttTransport(Transport):
                 self._early_seq += 1
                 kept.append((self._early_seq, message))
                 return
-            self._dispatch(message)
+            self._dispatch(message, handlers)
+
+    def _handlers(self, topic: str) -> list[Handler]:
+        """The handlers of the subscriptions matching ``topic``, in subscription order."""
+        with self._lock:
+            found = self._routes.get(topic)
+            if found is None:
+                found = [s.handler for s in self._subs if topic_matches(s.pattern, topic)]
+                if len(self._routes) >= MAX_ROUTES:  # topics are untrusted: the table stays bounded
+                    self._routes = {}
+                self._routes[topic] = found
+            return found
 
     def defer_ack(self) -> AckToken | None:
         """From a handler: the token of the QoS 1 message being delivered (see the module docstring);
@@ -446,11 +464,11 @@ class MqttTransport(Transport):
     def _send_puback(self, mid: int, qos: int) -> None:
         self._client.ack(mid, qos)
 
-    def _dispatch(self, message: paho.MQTTMessage) -> None:
+    def _dispatch(self, message: paho.MQTTMessage, handlers: list[Handler] | None = None) -> None:
         """Run the matching handlers (the caller holds ``_deliver``), then acknowledge if asked to."""
         topic = message.topic
-        with self._lock:
-            handlers = [s.handler for s in self._subs if topic_matches(s.pattern, topic)]
+        if handlers is None:
+            handlers = self._handlers(topic)
         ok = True
         manual = self.ack_after_handler and message.qos > 0
         slot = self.pubacks.enter(message.mid, message.qos) if manual else None
