@@ -101,8 +101,24 @@ def reply_topic(request_id: str) -> str:
     return f"{REPLIES}/{request_id}"
 
 
+#: Vehicle topics already read (each is read by the gate, the announcement and the parser of every
+#: message); emptied when full, since topics are untrusted.
+_READ: dict[str, tuple[str, str]] = {}
+_READ_MAX = 65_536
+
+
 def vehicle_of(topic: str) -> tuple[str, str]:
     """``(codename, kind)`` of a ``mtrr/vehicles/{v}/{kind}`` topic; MessageError for any other topic."""
+    found = _READ.get(topic)
+    if found is None:
+        found = _vehicle_of(topic)
+        if len(_READ) >= _READ_MAX:
+            _READ.clear()
+        _READ[topic] = found
+    return found
+
+
+def _vehicle_of(topic: str) -> tuple[str, str]:
     parts = topic.split("/")
     if (
         len(parts) != 4

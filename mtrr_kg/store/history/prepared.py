@@ -9,6 +9,7 @@ looked up once, and each batch goes to the driver with :meth:`Connection.exec_dr
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from typing import Any
 
@@ -38,12 +39,28 @@ class _Insert:
         self.processors: list[tuple[str, Callable[[Any], Any] | None]] = [
             (key, by_name[key].type.dialect_impl(dialect).bind_processor(dialect)) for key in self.keys
         ]
+        self._get = operator.itemgetter(*self.keys)
+        self._converted = [(i, p) for i, (_, p) in enumerate(self.processors) if p is not None]
 
     def parameters(self, rows: list[dict[str, Any]]) -> list[Any]:
         procs = self.processors
         if self.positional:
-            return [tuple(p(r.get(k)) if p else r.get(k) for k, p in procs) for r in rows]
+            return [self._row(r) for r in rows]
         return [{k: p(r.get(k)) if p else r.get(k) for k, p in procs} for r in rows]
+
+    def _row(self, r: dict[str, Any]) -> tuple[Any, ...]:
+        # A row holding every column (the batches' own rows do) is read in one C call and only the
+        # columns with a bind processor are touched; a row missing some takes the general path.
+        try:
+            values = self._get(r)
+        except KeyError:
+            return tuple([p(r.get(k)) if p else r.get(k) for k, p in self.processors])
+        if not self._converted:
+            return values if isinstance(values, tuple) else (values,)
+        out = list(values) if isinstance(values, tuple) else [values]
+        for i, p in self._converted:
+            out[i] = p(out[i])
+        return tuple(out)
 
 
 class PreparedInserts:
