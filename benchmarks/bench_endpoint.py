@@ -132,8 +132,12 @@ def round_trips(base: str, span_s: int, runs: int) -> dict[str, list[float]]:
     return out
 
 
-def _analyst_loop(base: str, span_s: int, n: int, stop: Any, answers: Any) -> None:
-    """In its own process (analysts are other programs): ``n`` threads querying in a loop."""
+def _analyst_loop(base: str, span_s: int, n: int, stop: Any, answers: Any, nice: int = 0) -> None:
+    """In its own process (analysts are other programs): ``n`` threads querying in a loop, at CPU
+    priority ``nice`` (analysts run on their own machines; on this one their client's own CPU would
+    otherwise be counted as the server's cost)."""
+    if nice:
+        os.nice(nice)
 
     def loop(k: int) -> None:
         rng = random.Random(k)
@@ -153,12 +157,13 @@ def _analyst_loop(base: str, span_s: int, n: int, stop: Any, answers: Any) -> No
         thread.join()
 
 
-def analysts(base: str, span_s: int, n: int) -> tuple[Any, Any, Any]:
-    """Start ``n`` analysts in another process; returns (process, stop event, answer counter)."""
+def analysts(base: str, span_s: int, n: int, nice: int = 0) -> tuple[Any, Any, Any]:
+    """Start ``n`` analysts in another process (at CPU priority ``nice``); returns (process, stop
+    event, answer counter)."""
     context = multiprocessing.get_context("spawn")
     stop = context.Event()
     answers = context.Value("q", 0)
-    process = context.Process(target=_analyst_loop, args=(base, span_s, n, stop, answers), daemon=True)
+    process = context.Process(target=_analyst_loop, args=(base, span_s, n, stop, answers, nice), daemon=True)
     process.start()
     return process, stop, answers
 
@@ -170,6 +175,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--runs", type=int, help="round trips per query (300)")
     parser.add_argument("--burst", type=int, help="vectors per ingest-rate run (30,000)")
     parser.add_argument("--analysts", type=int, default=10, help="analysts querying in a loop (10)")
+    parser.add_argument(
+        "--analyst-nice",
+        type=int,
+        default=0,
+        help="CPU priority of the analysts' process (0; 19 leaves the cores to the server, as when the "
+        "analysts are on machines of their own)",
+    )
     parser.add_argument("--out", type=Path, default=RESULTS, help="where to write the Markdown results")
     args = parser.parse_args(argv)
     n = args.vectors or (50_000 if args.quick else 1_000_000)
@@ -217,7 +229,7 @@ def main(argv: list[str] | None = None) -> None:
             alone = Ingest(history, graph, ingest.next)
             t_alone = alone.burst(burst)
             print(f"(ingest alone: {burst / t_alone:,.0f} vectors/s)", flush=True)
-            process, stop, answers = analysts(base, span_s, args.analysts)
+            process, stop, answers = analysts(base, span_s, args.analysts, args.analyst_nice)
             deadline = time.monotonic() + 120
             while answers.value < args.analysts:  # every analyst is querying
                 if not process.is_alive() or time.monotonic() > deadline:
