@@ -59,8 +59,17 @@ def states(bus: InProcessBus) -> list[StateVector]:
 def test_a_task_completes_over_udp_while_garbage_hits_the_bridge_port(tmp_path: Path) -> None:
     port = free_udp_port()
     bus = InProcessBus()
+    # What is under test is the garbage, not CPU starvation: on a loaded machine (a CI run beside
+    # benchmarks) parsing the flood could delay HEARTBEATs past the default 3 s and drop the link,
+    # with base and head alike (1 run in 7 each under three busy loops): a longer timeout keeps the test
+    # about what it says.
     config = BridgeConfig(
-        "BOAT", f"udpin:127.0.0.1:{port}", system_id=1, state_rate_hz=10.0, state_file=tmp_path / "b.json"
+        "BOAT",
+        f"udpin:127.0.0.1:{port}",
+        system_id=1,
+        state_rate_hz=10.0,
+        state_file=tmp_path / "b.json",
+        heartbeat_timeout=10.0,
     )
     link = open_link(config.connect)
     runner = BridgeRunner(MavlinkBridge(config), link, bus)
