@@ -15,6 +15,10 @@ evenly over the second (as a fleet's clocks are). For ``--seconds`` it measures:
 - **RSS** of the ``mtrr serve`` process (with its children) every ``--sample`` seconds, and whether it
   stays within ±10 % of its mean over the run's last 80 %.
 
+The vehicles publish at QoS 1 by default (the durable path). One sending connection at QoS 1 waits
+for the broker's acknowledgements: in the 180 s run of 2026-12-24 it offered 2,463 vectors/s of the
+10,000 (``--qos 0`` offers the full rate from one connection).
+
 Targets (issue 20): 10,000 vehicles at 1 Hz, no backlog growth, p99 ≤ 100 ms, RSS flat (±10 %) over
 the last 8 minutes of 10. ``make bench`` runs it at its budget (fewer vehicles, shorter);
 ``python -m benchmarks.bench_soak`` at the full size. Results: ``benchmarks/results/soak.md``,

@@ -32,7 +32,6 @@ import os
 import sys
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import anyio
@@ -51,6 +50,7 @@ from mtrr_kg.web.sparql_protocol import (
     refuse_service,
     serialize,
 )
+from mtrr_kg.web.workers import QueryWorkers
 
 if TYPE_CHECKING:
     from starlette.requests import Request
@@ -149,7 +149,7 @@ def _lower_priority() -> None:
         log.debug("cannot lower the priority of the SPARQL worker threads", exc_info=True)
 
 
-async def _in_worker(executor: ThreadPoolExecutor, limits: EndpointLimits, work: Callable[[], T]) -> T:
+async def _in_worker(executor: QueryWorkers, limits: EndpointLimits, work: Callable[[], T]) -> T:
     """``work()`` in one of the endpoint's worker threads, given up after the timeout (plus a grace
     second): a query not yet started is dropped; a running one stops on its own at its next check
     of the deadline."""
@@ -173,9 +173,7 @@ class Endpoint:
         self.graph = ctx.station.graph
         self.limits = limits_of(ctx.settings.options)
         self.allow_update = bool(ctx.settings.options.get("sparql_update", False))
-        self.executor = ThreadPoolExecutor(
-            MAX_WORKERS, thread_name_prefix="mtrr-sparql", initializer=_lower_priority
-        )
+        self.executor = QueryWorkers(MAX_WORKERS, "mtrr-sparql", initializer=_lower_priority)
         ctx.on_shutdown.append(lambda: self.executor.shutdown(wait=False, cancel_futures=True))
 
     # --- reading the request
