@@ -269,15 +269,21 @@ def _rows(db: Path) -> int:
 
 
 def _watch_rows(db: Path, total: int) -> dict[str, float]:
-    """Poll the history until ``total`` rows or 5 s without growth: (rows, first → last span)."""
+    """Poll the history until ``total`` rows or 5 s without growth: (rows, first → last span).
+
+    The span starts at the last poll that saw no row (the first rows came after it), so it is never
+    shorter than one poll, and the rate it gives is a lower bound: a small run committed in one group
+    between two polls used to measure a span of 0 (and a rate of 0)."""
     first = last = 0.0
     n = prev = 0
     since = start = time.monotonic()
+    before = time.perf_counter()
     while time.monotonic() - start < 600:
         n = _rows(db)
         now = time.perf_counter()
         if n and not first:
-            first = now
+            first = before
+        before = now
         if n != prev:
             prev, last, since = n, now, time.monotonic()
         if n >= total or time.monotonic() - since > 5:
