@@ -15,22 +15,19 @@ from mtrr_kg import protocol
 from mtrr_kg.errors import MessageError
 from mtrr_kg.protocol import fast
 from mtrr_kg.protocol.messages import _vehicle_report
+from mtrr_kg.testing import state_vector
 
 TOPIC = protocol.state_topic("NTNU")
-BASE: dict[str, Any] = {
-    "vehicle": "NTNU",
-    "time": "2026-05-04T10:30:15.5Z",
-    "lat": 63.44,
-    "lon": 10.35,
-    "depth": 12.0,
-    "altitude": 100.0,
-    "speed": 1.5,
-    "heading": 90.0,
-    "battery": 80.0,
-    "salinity": 31.5,
-    "temperature": 8.0,
-    "msg_id": "NTNU-2",
-}
+BASE: dict[str, Any] = state_vector(
+    "NTNU",
+    time="2026-05-04T10:30:15.5Z",
+    msg_id="NTNU-2",
+    depth=12.0,
+    altitude=100.0,
+    battery=80.0,
+    salinity=31.5,
+    temperature=8.0,
+)
 FIELDS = sorted(protocol.SCHEMAS["state"]["properties"])
 values = (
     st.none()
