@@ -559,3 +559,19 @@ def test_any_iri_binds_harmlessly_or_is_refused(suffix: str) -> None:
                 "DELETE { GRAPH ?g { ?s ?p ?o } } WHERE { GRAPH ?g { ?s ?p ?o } }", {"s": URIRef(EX + suffix)}
             )
         assert store.count() == (0 if suffix == "a" else 1)
+
+
+def test_an_embedded_store_closed_after_a_bound_query_can_be_reopened_in_the_same_process(
+    tmp_path: Path,
+) -> None:
+    # A bound count (the binder parses the text with rdflib, whose caught parse errors leave frames in
+    # reference cycles) used to keep the folder locked after close() until the next garbage collection.
+    from rdflib import URIRef
+
+    from mtrr_kg.store.graph import open_graph_store
+
+    url = f"oxigraph:{tmp_path / 'graph'}"
+    store = open_graph_store(url)
+    assert store.count(URIRef("https://w3id.org/mtrr/graph/fleet")) == 0
+    store.close()
+    open_graph_store(url).close()  # StoreUnavailable ("lock hold by current process") before the fix

@@ -14,6 +14,7 @@ Only one process may open a folder at a time (RocksDB holds a lock on it).
 
 from __future__ import annotations
 
+import gc
 import os
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -261,6 +262,15 @@ class OxigraphStore(GraphStore):
 
     def close(self) -> None:
         """Release the folder (and its lock); the store is unusable afterwards."""
-        if self._store is not None and self.path is not None:
+        if self._store is None:
+            return
+        on_disk = self.path is not None
+        if on_disk:
             self.flush()
         self._store = None
+        if on_disk:
+            # The folder's lock goes with the last reference to the engine, and a query's answer holds
+            # one. A caller's frame with such an answer in it can outlive the call in a reference cycle
+            # (a parse error caught below it, in rdflib's parser, keeps its traceback's frames): so an
+            # in-process reopen found the folder locked. Collect the cycles now, once per close.
+            gc.collect()
