@@ -16,6 +16,7 @@ from mtrr_kg.transport.mqtt import MqttTransport, parse_broker_url
 from tests.conftest import free_port, unavailable
 from tests.mosquitto import (
     Broker,
+    client_factory,
     make_tls_files,
     mosquitto,
     mosquitto_binary,
@@ -23,7 +24,7 @@ from tests.mosquitto import (
     running_mosquitto,
 )
 
-__all__ = ["mosquitto"]  # the fixture, re-exported for pytest
+__all__ = ["client_factory", "mosquitto"]  # the fixtures, re-exported for pytest
 
 
 class Inbox:
@@ -42,22 +43,6 @@ class Inbox:
         with self._cond:
             self._cond.wait_for(lambda: len(self.items) >= n, timeout)
             return list(self.items)
-
-
-@pytest.fixture
-def client_factory(mosquitto: Broker) -> Iterator[Callable[..., MqttTransport]]:
-    made: list[MqttTransport] = []
-
-    def make(client_id: str, *, connect: bool = True, **kwargs: object) -> MqttTransport:
-        t = MqttTransport(BrokerSettings(url=mosquitto.url), client_id=client_id, **kwargs)  # type: ignore[arg-type]
-        if connect:
-            t.connect(timeout=5)
-        made.append(t)
-        return t
-
-    yield make
-    for t in made:
-        t.close()
 
 
 def test_parse_broker_url() -> None:

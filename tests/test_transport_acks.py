@@ -6,23 +6,22 @@ from __future__ import annotations
 import json
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from mtrr_kg import protocol
-from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import StoreError
 from mtrr_kg.station import Station
 from mtrr_kg.transport import InProcessBus
 from mtrr_kg.transport.acks import OrderedAcks
 from mtrr_kg.transport.base import AckToken
 from mtrr_kg.transport.mqtt import MqttTransport
-from tests.mosquitto import Broker, mosquitto
+from tests.mosquitto import client_factory, mosquitto
 
-__all__ = ["mosquitto"]
+__all__ = ["client_factory", "mosquitto"]
 
 
 def test_acks_leave_in_delivery_order_whatever_order_they_are_released_in() -> None:
@@ -66,22 +65,6 @@ def test_the_in_process_bus_has_nothing_to_defer() -> None:
 # --- through Mosquitto ------------------------------------------------------------------------------
 
 
-@pytest.fixture
-def clients(mosquitto: Broker) -> Iterator[Callable[..., MqttTransport]]:
-    made: list[MqttTransport] = []
-
-    def make(client_id: str, *, connect: bool = True, **kwargs: object) -> MqttTransport:
-        t = MqttTransport(BrokerSettings(url=mosquitto.url), client_id=client_id, **kwargs)  # type: ignore[arg-type]
-        if connect:
-            t.connect(timeout=5)
-        made.append(t)
-        return t
-
-    yield make
-    for t in made:
-        t.close()
-
-
 def _redelivered(make: Callable[..., MqttTransport], topic: str, wait: float = 0.7) -> list[bytes]:
     got: list[bytes] = []
     again = make("manager", connect=False, ack_after_handler=True)
@@ -93,12 +76,14 @@ def _redelivered(make: Callable[..., MqttTransport], topic: str, wait: float = 0
 
 
 @pytest.mark.real
-def test_a_deferred_message_is_acknowledged_only_by_its_token(clients: Callable[..., MqttTransport]) -> None:
+def test_a_deferred_message_is_acknowledged_only_by_its_token(
+    client_factory: Callable[..., MqttTransport],
+) -> None:
     tokens: list[AckToken | None] = []
-    sub = clients("manager", connect=False, ack_after_handler=True)
+    sub = client_factory("manager", connect=False, ack_after_handler=True)
     sub.subscribe("mtrr/held", lambda t, p: tokens.append(sub.defer_ack()), qos=1)
     sub.connect(timeout=5)
-    pub = clients("vehicle", clean_start=True)
+    pub = client_factory("vehicle", clean_start=True)
     pub.publish("mtrr/held", b"first", qos=1)
     pub.publish("mtrr/held", b"second", qos=1)
     deadline = time.monotonic() + 5
@@ -108,9 +93,12 @@ def test_a_deferred_message_is_acknowledged_only_by_its_token(clients: Callable[
     assert first is not None and second is not None
     second.ack()  # held behind the first: nothing is acknowledged yet
     sub.close()
-    assert _redelivered(clients, "mtrr/held") == [b"first", b"second"]  # the handler returned: not enough
+    assert _redelivered(client_factory, "mtrr/held") == [
+        b"first",
+        b"second",
+    ]  # the handler returned: not enough
     tokens.clear()
-    sub = clients("manager", connect=False, ack_after_handler=True)
+    sub = client_factory("manager", connect=False, ack_after_handler=True)
     sub.subscribe("mtrr/held", lambda t, p: tokens.append(sub.defer_ack()), qos=1)
     sub.connect(timeout=5)
     deadline = time.monotonic() + 5
@@ -121,21 +109,21 @@ def test_a_deferred_message_is_acknowledged_only_by_its_token(clients: Callable[
         token.ack()
     time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
     sub.close()
-    assert _redelivered(clients, "mtrr/held") == []
+    assert _redelivered(client_factory, "mtrr/held") == []
 
 
 @pytest.mark.real
-def test_qos0_messages_have_no_token(clients: Callable[..., MqttTransport]) -> None:
+def test_qos0_messages_have_no_token(client_factory: Callable[..., MqttTransport]) -> None:
     seen: list[AckToken | None] = []
     done = threading.Event()
-    sub = clients("manager", ack_after_handler=True, state_qos=0)
+    sub = client_factory("manager", ack_after_handler=True, state_qos=0)
 
     def handler(topic: str, payload: bytes) -> None:
         seen.append(sub.defer_ack())
         done.set()
 
     sub.subscribe(protocol.ALL_STATE, handler)
-    clients("vehicle", clean_start=True).publish(protocol.state_topic("NTNU"), b"{}", qos=1)
+    client_factory("vehicle", clean_start=True).publish(protocol.state_topic("NTNU"), b"{}", qos=1)
     assert done.wait(5)
     assert seen == [None]
     assert sub.defer_ack() is None  # outside a delivery
@@ -159,10 +147,10 @@ def _vector(codename: str, n: int) -> bytes:
 
 @pytest.mark.real
 def test_the_manager_acknowledges_a_vector_only_after_the_commit_that_holds_it(
-    clients: Callable[..., MqttTransport], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    client_factory: Callable[..., MqttTransport], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # As mtrr serve runs it: state vectors at QoS 1, group-committed (200 at most, or a burst's end).
-    transport = clients("manager", connect=False, ack_after_handler=True, state_qos=1)
+    transport = client_factory("manager", connect=False, ack_after_handler=True, state_qos=1)
     transport.connect(timeout=5)
     station = Station.open(
         transport,
@@ -182,7 +170,7 @@ def test_the_manager_acknowledges_a_vector_only_after_the_commit_that_holds_it(
         raise StoreError("history unreachable")
 
     monkeypatch.setattr(history, "append_state_vectors", down)
-    vehicle = clients("vehicle", clean_start=True, state_qos=1)
+    vehicle = client_factory("vehicle", clean_start=True, state_qos=1)
     for n in range(3):
         vehicle.publish(protocol.state_topic("NTNU"), _vector("NTNU", n), qos=1)
     deadline = time.monotonic() + 5

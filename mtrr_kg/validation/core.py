@@ -291,7 +291,7 @@ def _in_range(term: Node, bound: Literal, passes: Callable[[int], bool]) -> bool
         return False
     try:
         return passes(compare_literal(term, bound))  # type: ignore[no-untyped-call]
-    except (TypeError, NotImplementedError):
+    except (TypeError, NotImplementedError):  # values pySHACL cannot order (it raises these): not in range
         return False
 
 
