@@ -459,3 +459,71 @@ def test_bulk_load_defaults_to_the_atomic_load() -> None:
         rdfmap.state_vector_nquads(vector(1), "https://example.org/v", None, rdfmap.OBSERVATIONS_GRAPH)
     )
     assert inner.count() > 10
+
+
+class RecordingStore(FlakyStore):
+    """Delegates to ``inner``, recording every update and select text."""
+
+    def __init__(self, inner: GraphStore) -> None:
+        super().__init__(inner)
+        self.updates: list[str] = []
+        self.selects: list[str] = []
+
+    def select(self, query: str, bindings: Bindings | None = None) -> list[Row]:
+        self.selects.append(query)
+        return super().select(query, bindings)
+
+    def update(self, update: str, bindings: Bindings | None = None) -> None:
+        self.updates.append(update)
+        super().update(update, bindings)
+
+
+def test_a_known_pointer_moves_without_reading_the_graph(history: History, graph: GraphStore) -> None:
+    started(history)
+    store = RecordingStore(graph)
+    w = GraphWriter(history, store, batch_size=10)
+    history.append_state_vectors([(vector(n), "m1") for n in (1, 2)])
+    w.flush()
+    assert len(store.selects) == 1  # the first batch with AUV1 reads its pointer (none yet)
+    for n in (3, 4, 5):
+        history.append_state_vectors([(vector(n), "m1")])
+        w.flush()
+    assert len(store.selects) == 1, "a pointer the writer set is not read back"
+    moves = [u for u in store.updates if "currentState" in u]
+    assert len(moves) == 4 and all("WHERE" not in u for u in moves), moves
+    assert pointers(graph) == {AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-5"))}
+    history.append_state_vectors([(vector(0), "m1")])  # a late report: the pointer stays
+    w.flush()
+    assert pointers(graph) == {AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-5"))}
+
+
+def test_a_new_writer_reads_the_pointers_the_graph_holds(history: History, graph: GraphStore) -> None:
+    started(history)
+    history.append_state_vectors([(vector(n), "m1") for n in (7, 9)])
+    GraphWriter(history, graph).flush()
+    # A second pointer, as an older graph could hold: the next move leaves exactly one.
+    stale = vocab.data_iri("sv", "AUV1", "sv-7")
+    graph.add([(URIRef(AUV.iri), vocab.currentState, stale, vocab.FLEET_GRAPH)])
+    history.append_state_vectors([(vector(3), "m1")])  # earlier than what the graph points to
+    fresh = GraphWriter(history, graph, name="graph")  # knows nothing: reads the graph's pointers
+    assert pointers(graph) == {AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-9"))}
+    history.append_state_vectors([(vector(11), "m1")])
+    fresh.flush()
+    assert pointers(graph) == {AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-11"))}
+
+
+def test_a_refused_pointer_move_is_decided_again_from_the_graph(history: History, graph: GraphStore) -> None:
+    started(history)
+    store = FlakyStore(graph)
+    w = GraphWriter(history, store)
+    history.append_state_vectors([(vector(1), "m1")])
+    w.flush()
+    history.append_state_vectors([(vector(2), "m1")])
+    store.down = True
+    with pytest.raises(StoreUnavailable):
+        w.flush()
+    store.down = False
+    history.append_state_vectors([(vector(4), "m1")])
+    w.flush()
+    assert pointers(graph) == {AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-4"))}
+    assert sv_count(graph) == (3, 3)

@@ -54,20 +54,20 @@ WHERE {
   %s
   OPTIONAL { GRAPH ?g { ?s ?p ?old } }
 }"""
-# Moves each vehicle's pointer to ?new unless the vector it points to now is newer (late reports).
-_MOVE_POINTER = (
+# The pointers of vehicles the writer does not know yet (its first batch with each, after a start):
+# what the graph holds, and the time of the vector each points to, compared in Python.
+_READ_POINTERS = (
     _PREFIX
-    + f"""DELETE {{ GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?old }} }}
-INSERT {{ GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?new }} }}
-WHERE {{
+    + f"""SELECT ?v ?old ?ot WHERE {{
   %s
-  OPTIONAL {{
-    GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?old }}
-    OPTIONAL {{ GRAPH ?og {{ ?old mtrr:time ?ot }} }}
-  }}
-  FILTER (!BOUND(?ot) || ?ot <= ?t)
+  GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?old }}
+  OPTIONAL {{ GRAPH ?og {{ ?old mtrr:time ?ot }} }}
 }}"""
 )
+_FLEET = f"<{vocab.FLEET_GRAPH}>"
+_CURRENT_STATE = rdfmap.iri(str(vocab.currentState))
+#: Vehicles whose pointer the writer remembers; beyond, it forgets them all and reads them again.
+MAX_POINTERS = 100_000
 
 # Mission and task states are individuals of the ontology (mtrr:MissionActive, mtrr:TaskRunning, …).
 _MISSION_STATE = rdfmap.iri(vocab.missionState)
@@ -176,6 +176,9 @@ class GraphWriter:
         self._vehicle_iris = vehicle_iris
         self._missions: dict[str, tuple[str, dict[str, str]]] = {}  # id → (IRI, codename → IRI)
         self._minted: dict[str, str] = {}  # codename → minted vehicle IRI
+        #: vehicle IRI → (utc_key of its time, serialized node) of the vector the graph's
+        #: pointer names, as this writer last set or read it (see :meth:`_move_pointers`).
+        self._pointers: dict[str, tuple[str, str]] = {}
         self._lock = threading.RLock()
         self._cv = threading.Condition()
         self._pending = 0
@@ -329,8 +332,72 @@ class GraphWriter:
             rows = [(g, s, p, o) for (g, s, p), o in values.items()]
             self.graph.update(_SET_VALUES % rdfmap.values_block(("g", "s", "p", "o"), rows))
         if pointer:
-            rows2 = [(rdfmap.iri(v), sv, lit) for v, (_, sv, lit) in pointer.items()]
-            self.graph.update(_MOVE_POINTER % rdfmap.values_block(("v", "new", "t"), rows2))
+            self._move_pointers(pointer)
+
+    def _move_pointers(self, pointer: dict[str, tuple[str, str, str]]) -> None:
+        """Move each vehicle's ``mtrr:currentState`` to the batch's latest vector of it, unless the
+        vector it names now is later (a late report), in one atomic ``DELETE DATA``/``INSERT DATA``.
+
+        The writer is the only one that moves pointers, so it remembers what it set (``_pointers``)
+        and reads the graph only for vehicles it has not met yet: a ``DELETE/INSERT … WHERE`` per
+        batch, which looked up every old pointer and its vector's time in the graph, cost 8 µs per
+        vector at 100 vehicles and 37 at 1,000. What it remembers is updated only once the graph took
+        the update, so a refused batch, retried, decides again from what the graph holds. A pointer
+        removed behind its back (a vehicle taken out of the registry) is simply set again by the
+        vehicle's next vector."""
+        known = self._pointers
+        unknown = [rdfmap.iri(v) for v in pointer if v not in known]
+        if unknown and len(known) + len(unknown) > MAX_POINTERS:
+            known.clear()  # vehicle IRIs come from the wire: what is remembered stays bounded
+            unknown = [rdfmap.iri(v) for v in pointer]
+        found: dict[str, tuple[str, str]] = {}
+        removed: list[str] = []
+        if unknown:
+            found, removed = self._read_pointers(unknown)
+        added: list[str] = []
+        moved: dict[str, tuple[str, str]] = {}
+        for v, (key, node, _) in pointer.items():
+            old = found.get(v) or known.get(v)
+            if old is not None and (old[1] == node or old[0] > key):
+                continue  # already there, or the graph names a later vector: a late report
+            vehicle = rdfmap.iri(v)
+            if old is not None:
+                removed.append(f"{vehicle} {_CURRENT_STATE} {old[1]} .")
+            added.append(f"{vehicle} {_CURRENT_STATE} {node} .")
+            moved[v] = (key, node)
+        if added or removed:
+            text = f"INSERT DATA {{ GRAPH {_FLEET} {{\n{chr(10).join(added)}\n}} }}"
+            if removed:
+                text = f"DELETE DATA {{ GRAPH {_FLEET} {{\n{chr(10).join(removed)}\n}} }} ;\n" + text
+            self.graph.update(text)
+        known.update(found)
+        known.update(moved)
+
+    def _read_pointers(self, vehicles: list[str]) -> tuple[dict[str, tuple[str, str]], list[str]]:
+        """The graph's pointers of ``vehicles`` (serialized IRIs): vehicle IRI → (utc_key, node) — a
+        vehicle with no pointer is absent, one whose vector has no readable time gets the key ``""``
+        (any vector moves it, as the query did) — and the quads of any further pointer a vehicle has
+        (one per vehicle is the rule; the next move removes the others, as the query did)."""
+        rows = self.graph.select(_READ_POINTERS % rdfmap.values_block(("v",), [[v] for v in vehicles]))
+        found: dict[str, tuple[str, str]] = {}
+        every: dict[str, set[str]] = {}
+        for row in rows:
+            v, old, ot = str(row["v"]), rdfmap.term(row["old"]), row.get("ot")
+            key = ""
+            if ot is not None:
+                try:
+                    key = rdfmap.utc_key(datetime.fromisoformat(str(ot)))
+                except (ValueError, TypeError):  # not a dateTime we wrote: compared as the oldest
+                    key = ""
+            every.setdefault(v, set()).add(old)
+            if v not in found or key > found[v][0]:
+                found[v] = (key, old)
+        extra = [
+            f"{rdfmap.iri(v)} {_CURRENT_STATE} {node} ."
+            for v, nodes in every.items()
+            for node in sorted(nodes - {found[v][1]})
+        ]
+        return found, extra
 
     def _entry(
         self,
