@@ -235,7 +235,9 @@ def _serve(url: str, data: Path, qos: int, tag: str) -> Iterator[subprocess.Pope
 
 def _profiler(pid: int, path: Path) -> subprocess.Popen[bytes] | None:
     """With ``MTRR_BENCH_PROFILE=<folder>``: py-spy (installed by hand, not a dependency) sampling
-    ``mtrr serve`` for the run, its collapsed stacks written there; None otherwise."""
+    ``mtrr serve`` for the run, its collapsed stacks written there; None otherwise. With
+    ``MTRR_BENCH_PROFILE_GIL=1`` too, only the thread holding the GIL is sampled (py-spy ``--gil``):
+    the samples, against the rate and the run's span, say how much of the time the GIL was held."""
     folder = os.environ.get("MTRR_BENCH_PROFILE")
     if not folder:
         return None
@@ -244,6 +246,8 @@ def _profiler(pid: int, path: Path) -> subprocess.Popen[bytes] | None:
     spy = Path(sys.executable).with_name("py-spy")
     cmd = [str(spy), "record", "--pid", str(pid), "--rate", "250", "--format", "raw", "--nonblocking",
            "--threads", "-o", str(target)]  # fmt: skip
+    if os.environ.get("MTRR_BENCH_PROFILE_GIL") == "1":
+        cmd.append("--gil")
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 

@@ -58,6 +58,28 @@ def test_a_lost_connection_forgets_the_held_slots() -> None:
     assert sent == [1] and acks.sent == 1 and acks.skipped == 1
 
 
+def test_a_group_released_together_goes_out_in_one_write_in_delivery_order() -> None:
+    one: list[int] = []
+    many: list[list[int]] = []
+    acks = OrderedAcks(lambda mid, qos: one.append(mid), lambda group: many.append([m for m, _ in group]))
+    a, b, c, d = (acks.enter(mid, 1) for mid in (1, 2, 3, 4))
+    acks.release_many([c, b])
+    assert one == [] and many == []  # 1 still held for its commit: nothing may go out
+    b.abandon()  # already released: ignored
+    a.abandon()  # its commit failed: passed over, the group behind it goes out at once
+    assert many == [[2, 3]] and one == []
+    acks.release_many([d])  # a group of one: the plain send
+    assert one == [4] and acks.sent == 3 and acks.skipped == 1 and acks.waiting == 0
+
+
+def test_without_a_group_send_a_group_goes_out_one_by_one() -> None:
+    sent: list[int] = []
+    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    slots = [acks.enter(mid, 1) for mid in (5, 6, 7)]
+    acks.release_many(reversed(slots))
+    assert sent == [5, 6, 7]
+
+
 def test_the_in_process_bus_has_nothing_to_defer() -> None:
     assert InProcessBus().defer_ack() is None
 
@@ -110,6 +132,42 @@ def test_a_deferred_message_is_acknowledged_only_by_its_token(
     time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
     sub.close()
     assert _redelivered(client_factory, "mtrr/held") == []
+
+
+@pytest.mark.real
+def test_a_group_of_deferred_messages_is_acknowledged_in_one_write(
+    client_factory: Callable[..., MqttTransport], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    tokens: list[AckToken] = []
+    sub = client_factory("manager", connect=False, ack_after_handler=True)
+
+    def held(topic: str, payload: bytes) -> None:
+        token = sub.defer_ack()
+        assert token is not None
+        tokens.append(token)
+
+    sub.subscribe("mtrr/group", held, qos=1)
+    sub.connect(timeout=5)
+    queued: list[bytes] = []
+    real = sub._client._packet_queue
+
+    def spy(command: int, packet: bytes | bytearray, mid: int, qos: int, info: Any = None) -> Any:
+        queued.append(bytes(packet))
+        return real(command, packet, mid, qos, info)
+
+    monkeypatch.setattr(sub._client, "_packet_queue", spy)
+    pub = client_factory("vehicle", clean_start=True)
+    for n in range(5):
+        pub.publish("mtrr/group", f"m{n}".encode(), qos=1)
+    deadline = time.monotonic() + 5
+    while len(tokens) < 5 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    sub.ack_all(tokens)
+    assert len(queued) == 1 and len(queued[0]) == 5 * 4  # five 4-byte PUBACKs side by side
+    assert [queued[0][i] for i in range(0, 20, 4)] == [0x40] * 5
+    time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
+    sub.close()
+    assert _redelivered(client_factory, "mtrr/group") == []  # the broker took every one
 
 
 @pytest.mark.real

@@ -387,9 +387,11 @@ def flush_intake(book: Book, ports: Ports) -> int:
         book.intake = [item for item in held if item[2] is not None] + book.intake
         raise
     watch.lap("history")
-    for _, _, ack in held:  # in arrival order; the transport keeps MQTT's order across topics
-        if ack is not None:
-            ack.ack()
+    # In arrival order, together (one socket write for the group where the transport can); the
+    # transport keeps MQTT's order across topics.
+    acks = [ack for _, _, ack in held if ack is not None]
+    if acks:
+        ports.transport.ack_all(acks)
     ports.writer.notify()
     watch.lap("graph")
     # Salinity is a property of the vector's node (no second write, unlike the seed, where it took

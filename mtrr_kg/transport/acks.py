@@ -10,14 +10,16 @@ ones behind it go out: that message stays unacknowledged and the broker delivers
 next reconnection — a message that failed must not hold every later acknowledgement back (the broker's
 in-flight window would fill and stop all delivery).
 
-Steppable without sockets: ``send`` is any callable taking ``(mid, qos)``.
+Steppable without sockets: ``send`` is any callable taking ``(mid, qos)``; ``send_many``, when given,
+takes a list of them and sends them in one write (:meth:`OrderedAcks.release_many`, a group commit's
+acknowledgements: one socket write per group instead of one per message).
 """
 
 from __future__ import annotations
 
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 #: Slot states.
 _PENDING, _ACK, _SKIP = 0, 1, 2
@@ -42,12 +44,21 @@ class AckSlot:
         """Never acknowledge this message (it is delivered again after a reconnection)."""
         self._owner.release(self, acknowledge=False)
 
+    def belongs_to(self, owner: OrderedAcks) -> bool:
+        """Whether this slot is one of ``owner``'s."""
+        return self._owner is owner
+
 
 class OrderedAcks:
     """Slots in delivery order; :meth:`release` sends every acknowledgement at the head that is ready."""
 
-    def __init__(self, send: Callable[[int, int], object]) -> None:
+    def __init__(
+        self,
+        send: Callable[[int, int], object],
+        send_many: Callable[[list[tuple[int, int]]], object] | None = None,
+    ) -> None:
         self._send = send
+        self._send_many = send_many
         self._slots: deque[AckSlot] = deque()
         self._lock = threading.Lock()
         #: Acknowledgements sent, and messages passed over unacknowledged.
@@ -73,14 +84,35 @@ class OrderedAcks:
             if slot.state != _PENDING:
                 return
             slot.state = _ACK if acknowledge else _SKIP
-            slots = self._slots
-            while slots and slots[0].state != _PENDING:
-                head = slots.popleft()
-                if head.state == _ACK:
-                    self._send(head.mid, head.qos)
-                    self.sent += 1
-                else:
-                    self.skipped += 1
+            self._drain()
+
+    def release_many(self, slots: Iterable[AckSlot]) -> None:
+        """Acknowledge every slot of ``slots`` (those still pending), then send what the order now
+        allows at once (through ``send_many`` when there is one and more than one is ready): the same
+        acknowledgements, in the same order, as :meth:`release` on each in turn, in fewer writes."""
+        with self._lock:
+            for slot in slots:
+                if slot.state == _PENDING:
+                    slot.state = _ACK
+            self._drain()
+
+    def _drain(self) -> None:
+        """Send (or pass over) the released slots at the head, in order, through ``send_many`` when
+        more than one is ready; the caller holds the lock."""
+        slots = self._slots
+        ready: list[tuple[int, int]] = []
+        while slots and slots[0].state != _PENDING:
+            head = slots.popleft()
+            if head.state == _ACK:
+                ready.append((head.mid, head.qos))
+            else:
+                self.skipped += 1
+        if self._send_many is not None and len(ready) > 1:
+            self._send_many(ready)
+        else:
+            for mid, qos in ready:
+                self._send(mid, qos)
+        self.sent += len(ready)
 
     def forget(self) -> None:
         """Drop every slot (the connection was lost: the broker redelivers what was not acknowledged,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from itertools import count
 from typing import Any, Protocol
@@ -100,6 +100,13 @@ class Transport(ABC):
         in progress on this thread): then the message is taken as it is today, on the handler's return.
         """
         return None
+
+    def ack_all(self, tokens: Iterable[AckToken]) -> None:
+        """Acknowledge ``tokens`` (from :meth:`defer_ack`, in arrival order) together: the same as
+        calling ``ack()`` on each in turn, which is what this default does; a transport may send them
+        in one write."""
+        for token in tokens:
+            token.ack()
 
     def more_waiting(self) -> bool:
         """Called from a handler: whether more incoming data is already waiting behind the message

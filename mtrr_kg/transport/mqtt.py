@@ -45,9 +45,10 @@ import queue
 import select
 import socket
 import ssl
+import struct
 import threading
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import urlsplit
@@ -71,6 +72,9 @@ DEFAULT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 MAX_EARLY_MESSAGES = 10_000
 #: Topics whose handlers are remembered (see ``MqttTransport._routes``); the table is emptied when full.
 MAX_ROUTES = 65_536
+#: A PUBACK without reason code or properties (success; MQTT 5.0 §3.4.2.1): type 4, length 2, packet id.
+_PUBACK = struct.Struct("!BBH")
+_PUBACK_TYPE = 0x40
 
 
 @dataclass(frozen=True)
@@ -157,7 +161,7 @@ class MqttTransport(Transport):
         self._on_sent: dict[int, Callable[[], None]] = {}
         self._acks: queue.SimpleQueue[int | None] = queue.SimpleQueue()
         #: PUBACKs of received QoS 1 messages, in delivery order (used under ack_after_handler).
-        self.pubacks = OrderedAcks(self._send_puback)
+        self.pubacks = OrderedAcks(self._send_puback, self._send_pubacks)
         self._callback_thread = threading.Thread(
             target=self._run_callbacks, name=f"mqtt-sent-{client_id}", daemon=True
         )
@@ -463,6 +467,29 @@ class MqttTransport(Transport):
 
     def _send_puback(self, mid: int, qos: int) -> None:
         self._client.ack(mid, qos)
+
+    def ack_all(self, tokens: Iterable[AckToken]) -> None:
+        """Acknowledge a group commit's tokens together: their PUBACKs, in order, go out in one
+        socket write (see :meth:`_send_pubacks`) instead of one write, and one wake-up of paho's
+        network thread, per message."""
+        slots = list(tokens)
+        if all(isinstance(t, AckSlot) and t.belongs_to(self.pubacks) for t in slots):
+            self.pubacks.release_many(slots)  # type: ignore[arg-type]
+        else:  # not all ours (cannot happen through defer_ack): one by one
+            super().ack_all(slots)
+
+    def _send_pubacks(self, acks: list[tuple[int, int]]) -> None:
+        """Several PUBACKs as one queued packet of paho's. paho has no public call for that: its
+        ``_packet_queue`` (what its own ``ack()`` uses, paho 2.0-2.2) takes the bytes of the PUBACKs
+        side by side, which the broker reads as the packets they are. Without it, or for a QoS other
+        than 1, one ``ack()`` per message."""
+        queue = getattr(self._client, "_packet_queue", None)
+        if queue is None or any(qos != 1 for _, qos in acks):
+            for mid, qos in acks:
+                self._client.ack(mid, qos)
+            return
+        data = b"".join(_PUBACK.pack(_PUBACK_TYPE, 2, mid) for mid, _ in acks)
+        queue(_PUBACK_TYPE, data, acks[0][0], 1)
 
     def _dispatch(self, message: paho.MQTTMessage, handlers: list[Handler] | None = None) -> None:
         """Run the matching handlers (the caller holds ``_deliver``), then acknowledge if asked to."""
