@@ -106,15 +106,22 @@ def _bare(url: str, qos: int, total: int, ready: Any, out: Any) -> None:
         seen["n"] += 1
         seen["last"] = now
 
+    import threading
+
+    subscribed = threading.Event()
     client = paho.Client(
-        CallbackAPIVersion.VERSION2, client_id="bench-bare", protocol=MQTTProtocolVersion.MQTTv5
+        CallbackAPIVersion.VERSION2, client_id=f"bench-bare-q{qos}", protocol=MQTTProtocolVersion.MQTTv5
     )
     client.on_message = on_message
+    client.on_subscribe = lambda *args: subscribed.set()
     host, port = url.removeprefix("mqtt://").split(":")
     client.connect(host, int(port))
     client.subscribe(STATE, qos=qos)
     client.loop_start()
-    time.sleep(0.5)  # the SUBACK
+    # The SUBACK, not a fixed sleep: on a loaded machine 0.5 s was sometimes too short, and a
+    # publisher that starts before the subscription is in place is counted as 0 received.
+    if not subscribed.wait(30):
+        raise RuntimeError("the bare subscriber's subscription was not acknowledged within 30 s")
     cpu0 = sum(os.times()[:2])  # from here: not the imports and the connection
     ready.set()
     _wait_count(lambda: int(seen["n"]), total)
@@ -171,17 +178,21 @@ def _seed(url: str, qos: int, total: int, server_http: str, folder: str, ready: 
     )
 
 
-def _wait_count(count: Any, total: int, idle: float = 5.0, limit: float = 600.0, pump: Any = None) -> None:
-    """Until ``count()`` reaches ``total`` or stops growing for ``idle`` seconds (``pump()`` in
-    place of a 50 ms sleep: a network loop run on the caller's thread)."""
-    last, since, start = -1, time.monotonic(), time.monotonic()
+def _wait_count(
+    count: Any, total: int, idle: float = 5.0, limit: float = 600.0, pump: Any = None, first: float = 120.0
+) -> None:
+    """Until ``count()`` reaches ``total`` or stops growing for ``idle`` seconds once it has started
+    (``first`` seconds for the first message: the publisher makes its vectors after this subscriber
+    is ready, which took over 5 s on a loaded machine and was then counted as 0 received; ``pump()``
+    in place of a 50 ms sleep: a network loop run on the caller's thread)."""
+    last, since, start = 0, time.monotonic(), time.monotonic()
     while time.monotonic() - start < limit:
         n = count()
         if n >= total:
             return
         if n != last:
             last, since = n, time.monotonic()
-        elif time.monotonic() - since > idle:
+        elif time.monotonic() - since > (idle if n else first):
             return
         if pump is None:
             time.sleep(0.05)

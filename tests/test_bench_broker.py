@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -28,3 +29,22 @@ def test_broker_benchmark_stores_every_vector_and_reports(tmp_path: Path) -> Non
     assert len(saved["results"]) == 6
     table = (tmp_path / "broker.md").read_text()
     assert "| 10 | 1 |" in table and "graph lag s" in table
+
+
+def test_a_subscriber_waits_longer_for_the_first_message_than_between_messages() -> None:
+    from benchmarks.bench_broker import _wait_count
+
+    # The publisher makes its vectors after the subscriber is ready: nothing for longer than the
+    # idle time between messages is not the end of the run (it was counted as 0 received).
+    start = time.monotonic()
+    seen: list[int] = []
+
+    def late() -> int:
+        seen.append(0 if time.monotonic() - start < 0.4 else 5)
+        return seen[-1]
+
+    _wait_count(late, 5, idle=0.1, first=30.0)
+    assert seen[-1] == 5, "gave up before the first message"
+    start = time.monotonic()
+    _wait_count(lambda: 1, 5, idle=0.1, first=30.0)  # started, then silent: over after ``idle``
+    assert time.monotonic() - start < 30.0, "waited for a first message that had come"
