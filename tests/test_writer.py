@@ -501,7 +501,7 @@ def test_a_new_writer_reads_the_pointers_the_graph_holds(history: History, graph
     started(history)
     history.append_state_vectors([(vector(n), "m1") for n in (7, 9)])
     GraphWriter(history, graph).flush()
-    # A second pointer, as an older graph could hold: the next move leaves exactly one.
+    # A second pointer, as an older graph could hold: the first batch with the vehicle leaves one.
     stale = vocab.data_iri("sv", "AUV1", "sv-7")
     graph.add([(URIRef(AUV.iri), vocab.currentState, stale, vocab.FLEET_GRAPH)])
     history.append_state_vectors([(vector(3), "m1")])  # earlier than what the graph points to
