@@ -4,8 +4,9 @@ The history is the journal of record (DESIGN.md, bottom-up flow): a report is ac
 history transaction commits, and that transaction also appended a ``graph_journal`` entry. The writer
 copies entries past its watermark into the graph in batches: one N-Quads load for every new node of
 the batch (state vectors, status and event reports, dispatches), one ``DELETE/INSERT`` for the mission
-and task states set in the batch, and one ``DELETE/INSERT`` moving every vehicle's current-state
-pointer (``?vehicle mtrr:currentState ?vector`` in the fleet graph) to its latest vector by time.
+and task states set in the batch, and one ``DELETE DATA``/``INSERT DATA`` moving every vehicle's
+current-state pointer (``?vehicle mtrr:currentState ?vector`` in the fleet graph) to its latest vector
+by time (the writer remembers the pointers it set; see :meth:`GraphWriter._move_pointers`).
 
 Replays are harmless: every node IRI is minted deterministically from msg ids (or, for dispatches, the
 journal sequence number), loading a quad twice adds nothing, and the state and pointer updates set
