@@ -325,11 +325,16 @@ def test_restart_sends_a_task_whose_dispatch_was_lost(rig: Rig) -> None:
         real_publish(topic, payload, qos, on_sent)  # type: ignore[arg-type]
 
     rig.bus.publish = crash_on_tasks  # type: ignore[method-assign]
-    rig.fleet.report("NTNU", "COMPLETED")
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
     rig.bus.publish = real_publish  # type: ignore[method-assign]
     assert len(rig.fleet["NTNU"].tasks) == 1
+    # The report is committed with the dispatch it causes (mtrr_kg/mission/handover.py): neither is
+    # in the history, so the report was never acknowledged, and the broker delivers it again.
+    assert msg_id not in {s.report.msg_id for s in rig.history.status_reports("relay")}
     rig.new_manager().restore()
     rig.bus.pump()
+    assert len(rig.fleet["NTNU"].tasks) == 1
+    rig.fleet.report("NTNU", "COMPLETED", msg_id=msg_id)  # the redelivery
     assert [t["task"].rsplit("/", 1)[-1] for t in rig.fleet["NTNU"].tasks] == ["auv-1", "auv-2"]
 
 

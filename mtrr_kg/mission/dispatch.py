@@ -18,6 +18,8 @@ from mtrr_kg import protocol, vocab
 from mtrr_kg.adaptation import sequence_key
 from mtrr_kg.errors import StoreError
 from mtrr_kg.fleet import VirtualVehicle
+from mtrr_kg.mission import handover
+from mtrr_kg.mission.handover import HeldReport
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import MissionRuntime
 from mtrr_kg.model import Task, TaskState
@@ -25,13 +27,16 @@ from mtrr_kg.model import Task, TaskState
 log = logging.getLogger("mtrr_kg.manager")
 
 
-def dispatch(ports: Ports, rt: MissionRuntime, vvs: list[VirtualVehicle]) -> dict[str, str | None]:
+def dispatch(
+    ports: Ports, rt: MissionRuntime, vvs: list[VirtualVehicle], carry: HeldReport | None = None
+) -> dict[str, str | None]:
     """Publish each vehicle's pending work, its current task (task mode) or its whole plan (full
     mode). Returns codename → first task sent.
 
     The dispatch is recorded in history only once the transport has handed the message over (for
     MQTT QoS 1: the broker's PUBACK), so a recorded dispatch is one the broker holds; a crash
-    before that leaves it unrecorded, and a restore sends it again.
+    before that leaves it unrecorded, and a restore sends it again. ``carry``, a held COMPLETED of
+    one of ``vvs`` (mtrr_kg/mission/handover.py), is committed in that same transaction.
     """
     first: dict[str, str | None] = {}
     states: dict[str, TaskState] | None = None
@@ -56,12 +61,13 @@ def dispatch(ports: Ports, rt: MissionRuntime, vvs: list[VirtualVehicle]) -> dic
             message = protocol.task_message(task)
             tasks = [task]
         first[vv.codename] = tasks[0].task
+        held = carry if carry is not None and carry.vv is vv else None
         ports.transport.publish(
             protocol.tasks_topic(vv.codename),
             message,
             qos=1,
             on_sent=ports.guarded(
-                functools.partial(record_dispatch, ports, rt.mission_id, vv.vehicle.iri, tasks)
+                functools.partial(record_dispatch, ports, rt.mission_id, vv.vehicle.iri, tasks, vv, held)
             ),
         )
     if any(first.values()):
@@ -105,17 +111,29 @@ def _held(
     return False
 
 
-def record_dispatch(ports: Ports, mission_id: str, vehicle_iri: str, tasks: list[Task]) -> None:
+def record_dispatch(
+    ports: Ports,
+    mission_id: str,
+    vehicle_iri: str,
+    tasks: list[Task],
+    vv: VirtualVehicle | None = None,
+    held: HeldReport | None = None,
+) -> None:
     """Record tasks the transport has handed over (runs on the transport's thread for MQTT, under
-    the manager's lock through :attr:`Ports.guarded`)."""
-    now = ports.clock()
+    the manager's lock through :attr:`Ports.guarded`), with the ``held`` report that waited for them
+    if it is still held. A task ``vv`` is already past in memory keeps its later state."""
     try:
+        if held is not None and not held.settled:
+            handover.commit(ports, held, (vehicle_iri, tasks))
+            return
+        now = ports.clock()
         with ports.history.batch() as b:
             for t in tasks:
                 b.record_dispatch(mission_id, vehicle_iri, t, now)
-                b.set_task_state(mission_id, t.task, TaskState.DISPATCHED, now)
+            handover.dispatched_states(b, mission_id, tasks, vv, now)
     except StoreError as exc:
-        # The message is with the broker; unrecorded, it is sent again after a restart.
+        # The message is with the broker; unrecorded, it is sent again after a restart (a held
+        # report keeps it, and the commit is retried with the report: mission/handover.py).
         log.error("dispatch of %s not recorded: %s", [t.task for t in tasks], exc)
 
 

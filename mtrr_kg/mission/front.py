@@ -27,7 +27,7 @@ from mtrr_kg.errors import ConfigError, StoreError
 from mtrr_kg.gate import ReportGate
 from mtrr_kg.inference import EventChange, InferenceConfig, InferenceEngine
 from mtrr_kg.limits import LimitExceeded, Limits
-from mtrr_kg.mission import changes, control, events, fleet, proposals, reports, restore, start
+from mtrr_kg.mission import changes, control, events, fleet, handover, proposals, reports, restore, start
 from mtrr_kg.mission.ports import NotificationSink, Observers, Ports, Settings, history_sink, transport_sink
 from mtrr_kg.mission.start import StartResult
 from mtrr_kg.mission.state import ADAPTATION_POLICIES, Adaptation, Book, MissionRuntime, Mode
@@ -267,6 +267,7 @@ class MissionManager:
     def close(self) -> None:
         """Persist timings and flush the graph writer (shutdown)."""
         with self._locked():
+            self._settle()
             reports.flush_intake(self.book, self.ports)
             control.persist_timings(self.ports)
             self.writer.flush()
@@ -332,6 +333,7 @@ class MissionManager:
         whose vehicles all answered or whose deadline passed — a pending start completes or is
         refused here. Returns the transitions."""
         with self._locked():
+            self._settle()
             now = now if now is not None else self.clock()
             return fleet.tick(self.book, self.ports, now)
 
@@ -439,16 +441,19 @@ class MissionManager:
         ABORT on each vehicle's control topic, states recorded; later reports for the aborted tasks
         dispatch nothing. Raises :class:`UnknownMission` / :class:`MissionError`."""
         with self._locked():
+            handover.settle(self.book, self.ports)
             return control.abort(self.book, self.ports, mission_id, vehicle, reason)
 
     def pause(self, mission_id: str) -> dict[str, Any]:
         """Stop dispatching: reports are still stored; completed tasks wait for ``resume``."""
         with self._locked():
+            handover.settle(self.book, self.ports)
             return control.pause(self.book, self.ports, mission_id)
 
     def resume(self, mission_id: str) -> dict[str, Any]:
         """Continue where the mission stopped: publish each vehicle's next task that waited."""
         with self._locked():
+            handover.settle(self.book, self.ports)
             return control.resume(self.book, self.ports, mission_id)
 
     def status(self, mission_id: str | None = None) -> list[dict[str, Any]]:
@@ -473,6 +478,7 @@ class MissionManager:
         from mtrr_kg.errors import MissionError
 
         with self._locked():
+            handover.settle(self.book, self.ports)
             rt = control.runtime(self.book, self.ports, mission_id)
             if not rt.state.is_active:
                 raise MissionError(f"mission {mission_id!r} is {rt.state.value}: nothing to reassign")
@@ -500,6 +506,7 @@ class MissionManager:
         from mtrr_kg.errors import MissionError
 
         with self._locked():
+            handover.settle(self.book, self.ports)
             rt = control.runtime(self.book, self.ports, mission_id)
             if not rt.state.is_active:
                 raise MissionError(
@@ -542,6 +549,14 @@ class MissionManager:
         return found
 
     # ------------------------------------------------------------------ helpers
+    def _settle(self) -> None:
+        """Commit the reports held for their hand-over (mtrr_kg/mission/handover.py); a history that
+        refuses is logged, and they stay held (and unacknowledged) for the next try."""
+        try:
+            handover.settle(self.book, self.ports)
+        except StoreError as exc:
+            log.error("held task reports not committed (tried again on the next tick): %s", exc)
+
     def notify(self, kind: str, mission: str | None, vehicle: str | None, detail: Any) -> Notification:
         """Make a notification and hand it to every sink (by default: recorded, sent to the operator)."""
         return self.ports.notify(kind, mission, vehicle, detail)

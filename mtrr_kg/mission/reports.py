@@ -23,7 +23,7 @@ from typing import Any, TypeVar
 from mtrr_kg import protocol, vocab
 from mtrr_kg.errors import HistoryRefused, MessageError, MtrrError, StoreError
 from mtrr_kg.fleet import PlanState, VirtualVehicle
-from mtrr_kg.mission import ending, proposals
+from mtrr_kg.mission import ending, handover, proposals
 from mtrr_kg.mission.dispatch import dispatch, release_waiting, touched
 from mtrr_kg.mission.fleet import heard
 from mtrr_kg.mission.ports import Ports
@@ -175,9 +175,17 @@ def task_status(book: Book, ports: Ports, r: TaskStatusReport) -> str:
     vv = rt.by_codename(r.vehicle) if rt else None
     task = vv.task(r.task) if vv else None
     watch.lap("vehicle_info")
+    if handover.repeat(book, ports, r):
+        return "duplicate"  # of a report held for the hand-over: acknowledged with it
+    if book.held:
+        # This vehicle's earlier report, if still held, is committed first: its history stays in
+        # the order its reports arrived.
+        handover.settle(book, ports, r.vehicle)
     if rt is None or vv is None or task is None:
         return _refuse_status(ports, r, rt, vv)
     decision = decide(rt, vv, task, r.status)
+    if _hands_over(rt, vv, r.status, decision):
+        return _hand_over(book, ports, r, rt, vv, task, decision, watch)
     if not _record_status(book, ports, r, rt, vv, task, decision):
         return "duplicate"
     watch.lap("store_status")
@@ -200,6 +208,48 @@ def task_status(book: Book, ports: Ports, r: TaskStatusReport) -> str:
         # The last report of a mission also decides its end: kept apart so it does not pass for
         # the report's own "other".
         watch.lap("mission_end")
+    ports.observers.tasks_changed(rt.mission_id)
+    ports.ledger.add(rt.mission_id, "task_report", watch.finish())
+    return "accepted"
+
+
+def _hands_over(rt: MissionRuntime, vv: VirtualVehicle, status: TaskStatus, decision: Decision) -> bool:
+    """Whether an accepted report is a hand-over: a COMPLETED in task mode after which the vehicle
+    has a next task (mtrr_kg/mission/handover.py)."""
+    return (
+        decision.task_state is TaskState.COMPLETED
+        and status is TaskStatus.COMPLETED
+        and rt.mode == "task"
+        and rt.state is MissionState.ACTIVE
+        and vv.cursor + 1 < len(vv.tasks)
+    )
+
+
+def _hand_over(
+    book: Book,
+    ports: Ports,
+    r: TaskStatusReport,
+    rt: MissionRuntime,
+    vv: VirtualVehicle,
+    task: Task,
+    decision: Decision,
+    watch: Stopwatch,
+) -> str:
+    """A COMPLETED followed by the vehicle's next task: the report is held, the plan controller moves,
+    the next task goes out, and the report is committed with its dispatch record once the transport
+    handed the task over; its acknowledgement waits for that commit (mtrr_kg/mission/handover.py)."""
+    held = handover.hold(book, ports, r, vv, task)
+    _apply(rt, vv, task, r.status, decision)  # the plan goes on: a next task follows (_hands_over)
+    watch.lap("other")
+    dispatch(ports, rt, [vv], carry=held)
+    watch.lap("next_action")
+    if not held.settled and not vv.dispatched:
+        # The next task is held back (mtrr:dependsOn): nothing carries the report, it is committed now.
+        # (Dispatched but not settled: the commit comes with the broker's PUBACK, on its thread.)
+        handover.commit(ports, held)
+        watch.lap("store_status")
+    if rt.waiting:
+        release_waiting(ports, rt, touched(rt, task))
     ports.observers.tasks_changed(rt.mission_id)
     ports.ledger.add(rt.mission_id, "task_report", watch.finish())
     return "accepted"

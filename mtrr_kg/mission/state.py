@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from rdflib import Graph, URIRef
 from rdflib.term import Node
@@ -21,6 +21,9 @@ from mtrr_kg.model import Mission, MissionState, StateVector, TaskState, Vehicle
 from mtrr_kg.outcome import MissionOutcome
 from mtrr_kg.registry import AvailabilityTracker
 from mtrr_kg.transport.base import AckToken
+
+if TYPE_CHECKING:
+    from mtrr_kg.mission.handover import HeldReport
 
 Mode = Literal["task", "full"]
 #: What the manager does with the remaining work of a vehicle that failed, lost contact or was
@@ -140,6 +143,9 @@ class Book:
     #: State vectors held for a group commit, with the mission each was routed to.
     #: Held state vectors: (vector, its mission, the acknowledgement owed once committed).
     intake: list[tuple[StateVector, str | None, AckToken | None]] = field(default_factory=list)
+    #: Accepted COMPLETED reports whose commit rides with the next task's dispatch, by (vehicle,
+    #: msg_id) (mtrr_kg/mission/handover.py).
+    held: dict[tuple[str, str], HeldReport] = field(default_factory=dict)
     #: Every vehicle's availability (docs/fleet.md).
     registry: AvailabilityTracker = field(default_factory=AvailabilityTracker)
     #: Missions that ended and whose end hook (final flush, rules) has not run yet: the front

@@ -1,0 +1,168 @@
+"""The hand-over: an accepted COMPLETED whose commit rides with the dispatch of the vehicle's next task.
+
+In task mode a COMPLETED report is followed by the vehicle's next task. Committing the report first
+put one fsync'd history commit before every hand-over. Instead, the report is *held*
+(:class:`HeldReport`): the manager decides it, moves the plan controller, publishes the next task at
+once, and commits the report, its task state and the dispatch record **in one transaction** when the
+transport has handed the task over (``on_sent``: the broker's PUBACK for MQTT QoS 1, at once in
+process). The report's own acknowledgement (MQTT PUBACK) is taken from the transport
+(:meth:`~mtrr_kg.transport.base.Transport.defer_ack`) and sent only after that commit, so
+"acknowledged ⇒ durable" still holds.
+
+What a kill -9 leaves, at each point (tests/test_crash_handover.py):
+
+- before the next task went out, or after it went out but before the commit: the report is neither
+  committed nor acknowledged. The broker delivers it again to the restarted manager, which restores
+  the vehicle at the completed task (its dispatch recorded), takes the report again and publishes the
+  next task again: the **same message** (same mission, task and seq), which a vehicle ignores
+  (docs/protocol.md, *Idempotency*; the simulator does). The next task is dispatched at least once.
+- after the commit, before the acknowledgement: the redelivered report is a duplicate ``msg_id``;
+  the restored vehicle is at the next task, recorded as dispatched: nothing is sent again.
+
+While a report is held the plan controller in memory is ahead of the history. Three rules keep them
+in agreement:
+
+- a repeat of a held report (a redelivery after a lost connection) is a duplicate; its
+  acknowledgement waits for the held commit too (:func:`repeat`);
+- the dispatch record writes DISPATCHED only when the task is still DISPATCHED in memory at the
+  commit (a RUNNING report or an abort that came first is not overwritten: :func:`dispatched_states`);
+- anything else that writes the vehicle's or the mission's history first commits what is held
+  (:func:`settle`: the operator's abort, pause, resume, reassign and plan edits, a later report of the
+  same vehicle, the serve loop's tick, the manager's close). A held report whose commit failed stays
+  held and is retried there; its acknowledgement is still owed.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from datetime import datetime
+
+from mtrr_kg.errors import StoreError
+from mtrr_kg.fleet import VirtualVehicle
+from mtrr_kg.mission.ports import Ports
+from mtrr_kg.mission.state import Book
+from mtrr_kg.model import Task, TaskState, TaskStatusReport
+from mtrr_kg.store.history import HistoryBatch
+from mtrr_kg.transport.base import AckToken
+
+log = logging.getLogger("mtrr_kg.manager")
+
+
+@dataclass(eq=False)
+class HeldReport:
+    """An accepted COMPLETED not yet committed, and what its commit owes.
+
+    ``dispatch`` is filled when the transport handed the next task over and the commit that should
+    have carried it failed: the retry writes it too."""
+
+    report: TaskStatusReport
+    mission_id: str
+    #: The vehicle IRI the report is journaled with (the graph names it so, live or replayed).
+    vehicle_iri: str
+    #: The completed task and the time of the decision (the task state's time).
+    task: str
+    decided: datetime
+    #: The virtual vehicle: the dispatch record reads its states at the commit.
+    vv: VirtualVehicle
+    #: Acknowledgements owed once committed: the report's, and those of its repeats.
+    acks: list[AckToken] = field(default_factory=list)
+    #: The book's held reports (:attr:`Book.held`), which the commit takes it out of.
+    holder: dict[tuple[str, str], HeldReport] = field(default_factory=dict)
+    dispatch: tuple[str, list[Task]] | None = None
+    settled: bool = False
+
+    @property
+    def key(self) -> tuple[str, str]:
+        return (self.report.vehicle, self.report.msg_id)
+
+    def write(self, b: HistoryBatch) -> None:
+        """The report row and the completed task's state, into ``b``."""
+        # False: the history has this msg_id already (committed before a restart); nothing to add.
+        if b.append_status(self.report, accepted=True, vehicle_iri=self.vehicle_iri):
+            b.set_task_state(self.mission_id, self.task, TaskState.COMPLETED, self.decided)
+
+
+def hold(book: Book, ports: Ports, report: TaskStatusReport, vv: VirtualVehicle, task: Task) -> HeldReport:
+    """Hold an accepted COMPLETED of ``task``: its acknowledgement taken from the transport (when it
+    has one), the report kept in :attr:`Book.held` until committed."""
+    token = ports.transport.defer_ack()
+    held = HeldReport(
+        report,
+        vv.mission_id,
+        book.codename_iris.get(report.vehicle, vv.vehicle.iri),
+        task.task,
+        ports.clock(),
+        vv,
+        [token] if token is not None else [],
+        book.held,
+    )
+    book.held[held.key] = held
+    return held
+
+
+def repeat(book: Book, ports: Ports, report: TaskStatusReport) -> bool:
+    """Whether ``report`` repeats a held one; if so its acknowledgement waits for that commit."""
+    held = book.held.get((report.vehicle, report.msg_id))
+    if held is None:
+        return False
+    token = ports.transport.defer_ack()
+    if token is not None:
+        held.acks.append(token)
+    return True
+
+
+def dispatched_states(
+    b: HistoryBatch, mission_id: str, tasks: Iterable[Task], vv: VirtualVehicle | None, now: datetime
+) -> None:
+    """The DISPATCHED state of each task handed over, unless the vehicle is already past it in memory
+    (a RUNNING report, an abort, committed before the transport's acknowledgement came back)."""
+    for t in tasks:
+        if vv is None or vv.states.get(t.task) is TaskState.DISPATCHED:
+            b.set_task_state(mission_id, t.task, TaskState.DISPATCHED, now)
+
+
+def commit(ports: Ports, held: HeldReport, dispatch: tuple[str, list[Task]] | None = None) -> None:
+    """Commit ``held`` (with ``dispatch``, the vehicle IRI and the tasks handed over, in the same
+    transaction), then acknowledge it and its repeats. Raises StoreError, keeping it held, and
+    remembering ``dispatch`` for the retry."""
+    if held.settled:
+        return
+    dispatch = dispatch or held.dispatch
+    now = ports.clock()
+    try:
+        with ports.history.batch() as b:
+            held.write(b)
+            if dispatch is not None:
+                vehicle_iri, tasks = dispatch
+                for t in tasks:
+                    b.record_dispatch(held.mission_id, vehicle_iri, t, now)
+                dispatched_states(b, held.mission_id, tasks, held.vv, now)
+    except StoreError:
+        held.dispatch = dispatch
+        raise
+    held.settled = True
+    held.holder.pop(held.key, None)
+    ports.writer.notify()
+    for token in held.acks:  # in arrival order; the transport keeps MQTT's order across topics
+        token.ack()
+
+
+def settle(book: Book, ports: Ports, vehicle: str | None = None) -> None:
+    """Commit every held report (of ``vehicle`` only, when given) now, with what it owes. A dispatch
+    not yet handed over is recorded by its own ``on_sent`` later, as any dispatch is. Raises the first
+    StoreError after trying each (those that failed stay held)."""
+    failed: StoreError | None = None
+    for held in list(book.held.values()):
+        if vehicle is not None and held.report.vehicle != vehicle:
+            continue
+        try:
+            commit(ports, held)
+        except StoreError as exc:
+            log.error(
+                "task report %r of %s not committed yet: %s", held.report.msg_id, held.report.vehicle, exc
+            )
+            failed = failed or exc
+    if failed is not None:
+        raise failed

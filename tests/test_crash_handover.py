@@ -1,0 +1,299 @@
+"""A crash at every point of the hand-over (issue 20, item 4; mtrr_kg/mission/handover.py).
+
+A COMPLETED is decided, the next task is published at once, and the report is committed with that
+task's dispatch record when the transport hands the task over (MQTT: the broker's PUBACK); the
+report's own acknowledgement waits for that commit. Here the transport is an in-process bus that
+behaves as MQTT does at the two places that matter: it holds each task's ``on_sent`` until the test
+lets the "broker" acknowledge it, and it gives each task status report an acknowledgement token.
+A crash is the manager dropped on the floor (nothing more of it runs: no callback, no close, no
+acknowledgement) and a new one restored on the same stores; the broker then delivers again every
+report that was not acknowledged.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mtrr_kg import protocol
+from mtrr_kg.errors import StoreError
+from mtrr_kg.manager import MissionManager
+from mtrr_kg.model import TaskState
+from mtrr_kg.plan import read_rdf
+from mtrr_kg.store.base import GraphStore
+from mtrr_kg.store.graph import open_graph_store
+from mtrr_kg.store.history import History
+from mtrr_kg.testing import FakeClock
+from mtrr_kg.testing.fleet import ScriptedFleet
+from mtrr_kg.transport.base import AckToken, Handler, Subscription
+from mtrr_kg.transport.inprocess import InProcessBus
+from tests.conftest import EXAMPLES
+
+FLEET = EXAMPLES / "fleet.ttl"
+RELAY = EXAMPLES / "plan-relay.ttl"
+
+
+class Token:
+    """The acknowledgement of one delivered report, logged as the broker would see it."""
+
+    def __init__(self, bus: BrokerLikeBus, msg_id: str) -> None:
+        self.bus, self.msg_id = bus, msg_id
+
+    def ack(self) -> None:
+        if self.bus.alive:  # a dead manager sends no PUBACK
+            self.bus.events.append(f"ack {self.msg_id}")
+            self.bus.acked.add(self.msg_id)
+
+    def abandon(self) -> None:
+        self.bus.events.append(f"abandon {self.msg_id}")
+
+
+class BrokerLikeBus(InProcessBus):
+    """The in-process bus with MQTT's acknowledgements: task messages' ``on_sent`` wait for
+    :meth:`puback`; a task status report's handler may defer its acknowledgement; one not deferred
+    is acknowledged when its handler returns. :attr:`status` keeps every report delivered, so that
+    :meth:`redeliver` can hand the unacknowledged ones to a restarted manager."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.alive = True
+        self.events: list[str] = []
+        self.acked: set[str] = set()
+        self.unsent: list[Callable[[], None]] = []
+        self.status: dict[str, bytes] = {}
+        self._current: str | None = None
+        self._deferred = False
+
+    def publish(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | bytes,
+        qos: int = 1,
+        on_sent: Callable[[], None] | None = None,
+    ) -> None:
+        if topic.endswith("/tasks") and on_sent is not None:
+            self.events.append(f"publish {json.loads(self._encoded(payload))['task'].rsplit('/', 1)[-1]}")
+            self.unsent.append(on_sent)
+            on_sent = None
+        super().publish(topic, payload, qos, on_sent)
+
+    @staticmethod
+    def _encoded(payload: Mapping[str, Any] | bytes) -> bytes:
+        return payload if isinstance(payload, bytes) else json.dumps(payload).encode()
+
+    def subscribe(self, pattern: str, handler: Handler, qos: int = 1) -> Subscription:
+        if pattern != protocol.ALL_TASK_STATUS:
+            return super().subscribe(pattern, handler, qos)
+
+        def delivering(topic: str, data: bytes) -> None:
+            msg_id = str(json.loads(data)["msg_id"])
+            self.status.setdefault(msg_id, data)
+            self._current, self._deferred = msg_id, False
+            try:
+                handler(topic, data)
+            finally:
+                self._current = None
+            if not self._deferred:
+                Token(self, msg_id).ack()
+
+        return super().subscribe(pattern, delivering, qos)
+
+    def defer_ack(self) -> AckToken | None:
+        if self._current is None:
+            return None
+        self._deferred = True
+        return Token(self, self._current)
+
+    def puback(self) -> None:
+        """The broker acknowledges every task published so far."""
+        callbacks, self.unsent = self.unsent, []
+        for callback in callbacks:
+            callback()
+
+    def crash(self) -> None:
+        """The manager dies: its pending callbacks and acknowledgements never happen."""
+        self.alive = False
+        self.unsent = []
+        self._queue.clear()
+
+    def redeliver(self) -> None:
+        """After the restart, the broker delivers every report not acknowledged again, in order."""
+        self.alive = True
+        for msg_id, data in self.status.items():
+            if msg_id not in self.acked:
+                vehicle = json.loads(data)["vehicle"]
+                self.publish(protocol.status_topic(vehicle), data)
+        self.pump()
+
+
+@dataclass
+class Rig:
+    folder: Path
+    graph: GraphStore = field(init=False)
+    history: History = field(init=False)
+    bus: BrokerLikeBus = field(default_factory=BrokerLikeBus)
+    manager: MissionManager = field(init=False)
+    fleet: ScriptedFleet = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.graph = open_graph_store("memory:")
+        self.history = History(f"sqlite:///{self.folder / 'history.sqlite'}")
+        self.fleet = ScriptedFleet(self.bus)
+        self.manager = self._manager()
+        self.manager.load_fleet(read_rdf(FLEET))
+
+    def _manager(self) -> MissionManager:
+        manager = MissionManager(self.graph, self.history, self.bus, clock=FakeClock())
+        manager.attach()
+        return manager
+
+    def restart(self) -> None:
+        """Kill -9, then a new manager on the same stores, restored; then the broker's redelivery."""
+        self.bus.crash()
+        self.manager.detach()
+        self.manager = self._manager()
+        self.manager.restore()
+        self.bus.pump()
+        self.bus.redeliver()
+
+    def sent(self, codename: str) -> list[str]:
+        return [t["task"].rsplit("/", 1)[-1] for t in self.fleet[codename].tasks]
+
+    def reports(self) -> list[str]:
+        return [r.report.msg_id for r in self.history.status_reports("relay")]
+
+    def dispatched(self) -> list[str]:
+        return [d.task.task.rsplit("/", 1)[-1] for d in self.history.dispatches("relay")]
+
+    def state(self, task: str) -> TaskState:
+        states = self.history.task_states("relay")
+        return next(s for iri, s in states.items() if iri.endswith("/" + task))
+
+    def close(self) -> None:
+        self.history.close()
+        self.graph.close()
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[Rig]:
+    r = Rig(tmp_path)
+    r.manager.start_mission(RELAY)
+    r.bus.puback()
+    r.bus.pump()
+    assert r.sent("NTNU") == ["auv-1"]
+    r.bus.events.clear()
+    yield r
+    r.close()
+
+
+def test_the_next_task_goes_out_before_the_commit_and_the_report_is_acknowledged_after_it(
+    rig: Rig,
+) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]  # published on the decision
+    assert msg_id not in rig.reports() and rig.dispatched().count("auv-2") == 0
+    assert rig.bus.events == ["publish auv-2"]  # not acknowledged: nothing durable yet
+    rig.bus.puback()
+    # One commit holds the report, the completed task's state and the dispatch; then the PUBACK.
+    assert msg_id in rig.reports() and rig.dispatched().count("auv-2") == 1
+    assert rig.state("auv-1") is TaskState.COMPLETED and rig.state("auv-2") is TaskState.DISPATCHED
+    assert rig.bus.events == ["publish auv-2", f"ack {msg_id}"]
+
+
+def test_a_crash_before_the_commit_sends_the_same_next_task_again_after_the_restart(rig: Rig) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    first = rig.fleet["NTNU"].tasks[-1]
+    rig.restart()  # the task went out; the broker's PUBACK, the commit and the report's ack did not
+    assert rig.sent("NTNU") == ["auv-1", "auv-2", "auv-2"]
+    assert rig.fleet["NTNU"].tasks[-1] == first  # the same mission, task and seq: the vehicle ignores it
+    rig.bus.puback()
+    assert rig.reports().count(msg_id) == 1 and rig.dispatched().count("auv-2") == 1
+    assert msg_id in rig.bus.acked
+    # The mission goes on from there, each task once more at most.
+    rig.fleet.report("NTNU", "COMPLETED")
+    rig.bus.puback()
+    assert rig.sent("NTNU")[-1] == "auv-3"
+
+
+def test_a_crash_before_the_task_went_out_sends_it_after_the_restart(rig: Rig) -> None:
+    real = rig.bus.publish
+
+    def dies(topic: str, payload: Any, qos: int = 1, on_sent: Any = None) -> None:
+        if topic.endswith("/tasks"):
+            raise KeyboardInterrupt  # kill -9 on the way to the broker (not caught by the manager)
+        real(topic, payload, qos, on_sent)
+
+    rig.bus.publish = dies  # type: ignore[method-assign]
+    with pytest.raises(KeyboardInterrupt):
+        rig.fleet.report("NTNU", "COMPLETED")
+    rig.bus.publish = real  # type: ignore[method-assign]
+    assert rig.sent("NTNU") == ["auv-1"] and rig.reports() == []
+    rig.restart()
+    rig.bus.puback()
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]
+    assert len(rig.reports()) == 1 and rig.dispatched().count("auv-2") == 1
+
+
+def test_a_crash_after_the_commit_sends_nothing_again(rig: Rig) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    rig.bus.alive = False  # committed, but the manager dies before its PUBACK leaves
+    rig.bus.puback()
+    assert msg_id in rig.reports() and msg_id not in rig.bus.acked
+    rig.restart()  # the report comes again: a duplicate, acknowledged; the task is not sent again
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]
+    assert rig.reports().count(msg_id) == 1 and rig.dispatched().count("auv-2") == 1
+    assert msg_id in rig.bus.acked
+
+
+def test_a_repeat_of_a_held_report_is_acknowledged_only_with_it(rig: Rig) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    rig.fleet.report("NTNU", "COMPLETED", task=rig.fleet["NTNU"].tasks[0]["task"], msg_id=msg_id)
+    assert rig.bus.events == ["publish auv-2"]  # the repeat is a duplicate, its ack waits too
+    rig.bus.puback()
+    assert rig.bus.events == ["publish auv-2", f"ack {msg_id}", f"ack {msg_id}"]
+    assert rig.reports().count(msg_id) == 1
+    assert [s.accepted for s in rig.history.status_reports("relay")] == [True]
+
+
+def test_a_running_report_before_the_puback_keeps_its_state(rig: Rig) -> None:
+    rig.fleet.report("NTNU", "COMPLETED")
+    rig.fleet.report("NTNU", "RUNNING")  # of auv-2, which the vehicle already has
+    rig.bus.puback()
+    assert rig.state("auv-2") is TaskState.RUNNING  # not overwritten by the later dispatch record
+    assert rig.dispatched().count("auv-2") == 1
+    order = [s.report.status.value for s in rig.history.status_reports("relay")]
+    assert order == ["COMPLETED", "RUNNING"]  # the held report was committed first
+
+
+def test_a_failed_commit_keeps_the_report_held_and_the_tick_retries_it(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    batch = rig.history.batch
+
+    def down() -> Any:
+        raise StoreError("history unreachable")
+
+    monkeypatch.setattr(rig.history, "batch", down)
+    rig.bus.puback()
+    assert msg_id not in rig.bus.acked and rig.manager.book.held
+    rig.manager.tick()  # still down: logged, still held
+    assert msg_id not in rig.bus.acked
+    monkeypatch.setattr(rig.history, "batch", batch)
+    rig.manager.tick()
+    assert not rig.manager.book.held and msg_id in rig.bus.acked
+    assert rig.reports() == [msg_id] and rig.dispatched().count("auv-2") == 1
+
+
+def test_an_operator_command_commits_what_is_held_first(rig: Rig) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    rig.manager.abort("relay", "NTNU")
+    assert msg_id in rig.reports() and msg_id in rig.bus.acked
+    rig.bus.puback()  # the dispatch record comes later; the abort's state stays
+    assert rig.dispatched().count("auv-2") == 1
+    assert rig.state("auv-2") is TaskState.ABORTED
