@@ -297,3 +297,36 @@ def test_an_operator_command_commits_what_is_held_first(rig: Rig) -> None:
     rig.bus.puback()  # the dispatch record comes later; the abort's state stays
     assert rig.dispatched().count("auv-2") == 1
     assert rig.state("auv-2") is TaskState.ABORTED
+
+
+# --- a start's first dispatches (issue 20 item 4: the 62-action start's commits) --------------------
+
+
+def test_a_start_records_its_first_dispatches_and_its_timings_in_one_commit(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mtrr_kg.store.history import HistoryBatch
+    from mtrr_kg.testing import ManagerRig
+
+    writes: list[tuple[int, str]] = []
+    record, timing = HistoryBatch.record_dispatch, HistoryBatch.record_timing
+
+    def spy_record(self: HistoryBatch, *args: Any) -> None:
+        writes.append((id(self), "dispatch"))
+        record(self, *args)
+
+    def spy_timing(self: HistoryBatch, *args: Any) -> None:
+        writes.append((id(self), "timing"))
+        timing(self, *args)
+
+    monkeypatch.setattr(HistoryBatch, "record_dispatch", spy_record)
+    monkeypatch.setattr(HistoryBatch, "record_timing", spy_timing)
+    with ManagerRig.open(tmp_path, fleet=FLEET) as rig:
+        result = rig.manager.start_mission(RELAY)
+        assert result.accepted
+        sent = [c for c, t in result.first_tasks.items() if t]
+        assert len(sent) >= 2
+        assert [k for _, k in writes].count("dispatch") == len(sent)
+        assert len({batch for batch, _ in writes}) == 1  # one transaction for all of them
+        assert {t.sub for t in rig.history.timings("relay")} >= {"publish_first", "store_plan", "validate"}
+        assert len(rig.history.dispatches("relay")) == len(sent)

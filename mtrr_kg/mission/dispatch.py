@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 from rdflib import URIRef
 
@@ -19,16 +20,32 @@ from mtrr_kg.adaptation import sequence_key
 from mtrr_kg.errors import StoreError
 from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.mission import handover
-from mtrr_kg.mission.handover import HeldReport
+from mtrr_kg.mission.handover import Handed, HeldReport
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import MissionRuntime
 from mtrr_kg.model import Task, TaskState
+from mtrr_kg.store.history import HistoryBatch
 
 log = logging.getLogger("mtrr_kg.manager")
 
 
+@dataclass
+class _Group:
+    """The dispatches of one :func:`dispatch` call handed over while it still runs (in process: at
+    once), recorded together when it returns: a start's first tasks in one history commit, not one
+    per vehicle. A hand-over that comes later (MQTT: the broker's PUBACK) is recorded on its own."""
+
+    open: bool = True
+    items: list[Handed] = field(default_factory=list)
+    held: HeldReport | None = None
+
+
 def dispatch(
-    ports: Ports, rt: MissionRuntime, vvs: list[VirtualVehicle], carry: HeldReport | None = None
+    ports: Ports,
+    rt: MissionRuntime,
+    vvs: list[VirtualVehicle],
+    carry: HeldReport | None = None,
+    also: Callable[[HistoryBatch], None] | None = None,
 ) -> dict[str, str | None]:
     """Publish each vehicle's pending work, its current task (task mode) or its whole plan (full
     mode). Returns codename → first task sent.
@@ -37,42 +54,70 @@ def dispatch(
     MQTT QoS 1: the broker's PUBACK), so a recorded dispatch is one the broker holds; a crash
     before that leaves it unrecorded, and a restore sends it again. ``carry``, a held COMPLETED of
     one of ``vvs`` (mtrr_kg/mission/handover.py), is committed in that same transaction.
+
+    What the transport hands over while this runs (in process: everything) is recorded in one
+    commit when it returns, with what ``also`` writes (a start's timings), if every publication went
+    out; ``also`` runs (in a commit of its own when nothing was handed over yet) either way.
     """
     first: dict[str, str | None] = {}
     states: dict[str, TaskState] | None = None
-    for vv in vvs:
-        if rt.mode == "full":
-            tasks = _full_plan(vv)
-            if not tasks:
-                first[vv.codename] = None
-                continue
-            message = protocol.full_plan_message(rt.mission_id, tasks)
-        else:
-            pending = vv.pending_dispatch()
-            if pending is None:
-                first[vv.codename] = None
-                continue
-            if states is None and dependencies(rt, pending):
+    group = _Group()
+    ok = False
+    try:
+        for vv in vvs:
+            if states is None and rt.mode == "task" and (p := vv.pending_dispatch()) and dependencies(rt, p):
                 states = mission_states(rt)  # once per call, only when some task has dependencies
-            if _held(ports, rt, vv, pending, states):
+            out = _message(ports, rt, vv, states)
+            if out is None:
                 first[vv.codename] = None
                 continue
-            task = vv.mark_dispatched()
-            message = protocol.task_message(task)
-            tasks = [task]
-        first[vv.codename] = tasks[0].task
-        held = carry if carry is not None and carry.vv is vv else None
-        ports.transport.publish(
-            protocol.tasks_topic(vv.codename),
-            message,
-            qos=1,
-            on_sent=ports.guarded(
-                functools.partial(record_dispatch, ports, rt.mission_id, vv.vehicle.iri, tasks, vv, held)
-            ),
-        )
+            tasks, message = out
+            first[vv.codename] = tasks[0].task
+            held = carry if carry is not None and carry.vv is vv else None
+            item: Handed = (vv.vehicle.iri, tasks, vv)
+            ports.transport.publish(
+                protocol.tasks_topic(vv.codename),
+                message,
+                qos=1,
+                on_sent=ports.guarded(
+                    functools.partial(_handed_over, ports, group, rt.mission_id, item, held)
+                ),
+            )
+        ok = True
+    finally:
+        # What was handed over is recorded even when a later publication failed.
+        group.open = False
+        extra = also if ok else None
+        if group.items or extra is not None:
+            record_dispatch(ports, rt.mission_id, group.items, group.held, extra)
     if any(first.values()):
         ports.observers.tasks_changed(rt.mission_id)
     return first
+
+
+def _message(
+    ports: Ports, rt: MissionRuntime, vv: VirtualVehicle, states: dict[str, TaskState] | None
+) -> tuple[list[Task], dict[str, object]] | None:
+    """What ``vv`` is sent now, marked DISPATCHED in memory: its current task (task mode) or its
+    whole plan (full mode); None when nothing is pending or its task is held back."""
+    if rt.mode == "full":
+        tasks = _full_plan(vv)
+        return (tasks, protocol.full_plan_message(rt.mission_id, tasks)) if tasks else None
+    pending = vv.pending_dispatch()
+    if pending is None or _held(ports, rt, vv, pending, states):
+        return None
+    task = vv.mark_dispatched()
+    return [task], protocol.task_message(task)
+
+
+def _handed_over(ports: Ports, group: _Group, mission_id: str, item: Handed, held: HeldReport | None) -> None:
+    """The transport's ``on_sent`` of one dispatch: collected while its :func:`dispatch` runs,
+    else recorded at once."""
+    if group.open:
+        group.items.append(item)
+        group.held = group.held or held
+        return
+    record_dispatch(ports, mission_id, [item], held)
 
 
 def _full_plan(vv: VirtualVehicle) -> list[Task]:
@@ -114,27 +159,29 @@ def _held(
 def record_dispatch(
     ports: Ports,
     mission_id: str,
-    vehicle_iri: str,
-    tasks: list[Task],
-    vv: VirtualVehicle | None = None,
+    items: list[Handed],
     held: HeldReport | None = None,
+    also: Callable[[HistoryBatch], None] | None = None,
 ) -> None:
-    """Record tasks the transport has handed over (runs on the transport's thread for MQTT, under
-    the manager's lock through :attr:`Ports.guarded`), with the ``held`` report that waited for them
-    if it is still held. A task ``vv`` is already past in memory keeps its later state."""
+    """Record dispatches the transport has handed over, in one transaction (runs on the transport's
+    thread for MQTT, under the manager's lock through :attr:`Ports.guarded`), with the ``held``
+    report that waited for them if it is still held. A task a vehicle is already past in memory
+    keeps its later state. ``also`` writes into the same transaction."""
     try:
         if held is not None and not held.settled:
-            handover.commit(ports, held, (vehicle_iri, tasks))
+            handover.commit(ports, held, items)
+            items = []
+        if not items and also is None:
             return
         now = ports.clock()
         with ports.history.batch() as b:
-            for t in tasks:
-                b.record_dispatch(mission_id, vehicle_iri, t, now)
-            handover.dispatched_states(b, mission_id, tasks, vv, now)
+            handover.write_dispatches(b, mission_id, items, now)
+            if also is not None:
+                also(b)
     except StoreError as exc:
         # The message is with the broker; unrecorded, it is sent again after a restart (a held
         # report keeps it, and the commit is retried with the report: mission/handover.py).
-        log.error("dispatch of %s not recorded: %s", [t.task for t in tasks], exc)
+        log.error("dispatch of %s not recorded: %s", [t.task for _, ts, _ in items for t in ts], exc)
 
 
 def mission_states(rt: MissionRuntime) -> dict[str, TaskState]:

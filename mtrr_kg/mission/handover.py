@@ -25,7 +25,7 @@ in agreement:
 - a repeat of a held report (a redelivery after a lost connection) is a duplicate; its
   acknowledgement waits for the held commit too (:func:`repeat`);
 - the dispatch record writes DISPATCHED only when the task is still DISPATCHED in memory at the
-  commit (a RUNNING report or an abort that came first is not overwritten: :func:`dispatched_states`);
+  commit (a RUNNING report or an abort that came first is not overwritten: :func:`write_dispatches`);
 - anything else that writes the vehicle's or the mission's history first commits what is held
   (:func:`settle`: the operator's abort, pause, resume, reassign and plan edits, a later report of the
   same vehicle, the serve loop's tick, the manager's close). A held report whose commit failed stays
@@ -46,6 +46,9 @@ from mtrr_kg.mission.state import Book
 from mtrr_kg.model import Task, TaskState, TaskStatusReport
 from mtrr_kg.store.history import HistoryBatch
 from mtrr_kg.transport.base import AckToken
+
+#: One vehicle's dispatch the transport handed over: its IRI, the tasks sent, its virtual vehicle.
+Handed = tuple[str, list[Task], VirtualVehicle | None]
 
 log = logging.getLogger("mtrr_kg.manager")
 
@@ -70,7 +73,7 @@ class HeldReport:
     acks: list[AckToken] = field(default_factory=list)
     #: The book's held reports (:attr:`Book.held`), which the commit takes it out of.
     holder: dict[tuple[str, str], HeldReport] = field(default_factory=dict)
-    dispatch: tuple[str, list[Task]] | None = None
+    dispatch: list[Handed] | None = None
     settled: bool = False
 
     @property
@@ -113,34 +116,33 @@ def repeat(book: Book, ports: Ports, report: TaskStatusReport) -> bool:
     return True
 
 
-def dispatched_states(
-    b: HistoryBatch, mission_id: str, tasks: Iterable[Task], vv: VirtualVehicle | None, now: datetime
-) -> None:
-    """The DISPATCHED state of each task handed over, unless the vehicle is already past it in memory
-    (a RUNNING report, an abort, committed before the transport's acknowledgement came back)."""
-    for t in tasks:
-        if vv is None or vv.states.get(t.task) is TaskState.DISPATCHED:
-            b.set_task_state(mission_id, t.task, TaskState.DISPATCHED, now)
+def write_dispatches(b: HistoryBatch, mission_id: str, items: Iterable[Handed], now: datetime) -> None:
+    """The dispatch records of ``items`` and each task's DISPATCHED state, unless its vehicle is
+    already past it in memory (a RUNNING report, an abort, committed before the transport's
+    acknowledgement came back)."""
+    for vehicle_iri, tasks, vv in items:
+        for t in tasks:
+            b.record_dispatch(mission_id, vehicle_iri, t, now)
+        for t in tasks:
+            if vv is None or vv.states.get(t.task) is TaskState.DISPATCHED:
+                b.set_task_state(mission_id, t.task, TaskState.DISPATCHED, now)
 
 
-def commit(ports: Ports, held: HeldReport, dispatch: tuple[str, list[Task]] | None = None) -> None:
-    """Commit ``held`` (with ``dispatch``, the vehicle IRI and the tasks handed over, in the same
-    transaction), then acknowledge it and its repeats. Raises StoreError, keeping it held, and
-    remembering ``dispatch`` for the retry."""
+def commit(ports: Ports, held: HeldReport, dispatches: list[Handed] | None = None) -> None:
+    """Commit ``held`` (with ``dispatches`` handed over, in the same transaction), then acknowledge
+    it and its repeats. Raises StoreError, keeping it held and remembering ``dispatches`` for the
+    retry."""
     if held.settled:
         return
-    dispatch = dispatch or held.dispatch
+    dispatches = dispatches or held.dispatch
     now = ports.clock()
     try:
         with ports.history.batch() as b:
             held.write(b)
-            if dispatch is not None:
-                vehicle_iri, tasks = dispatch
-                for t in tasks:
-                    b.record_dispatch(held.mission_id, vehicle_iri, t, now)
-                dispatched_states(b, held.mission_id, tasks, held.vv, now)
+            if dispatches:
+                write_dispatches(b, held.mission_id, dispatches, now)
     except StoreError:
-        held.dispatch = dispatch
+        held.dispatch = dispatches
         raise
     held.settled = True
     held.holder.pop(held.key, None)

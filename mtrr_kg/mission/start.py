@@ -30,6 +30,7 @@ from mtrr_kg.model import Mission, MissionState, TaskState, Vehicle
 from mtrr_kg.plan import parse_fleet, parse_mission
 from mtrr_kg.registry import Availability
 from mtrr_kg.start_check import Precheck, read_plan_input
+from mtrr_kg.store.history import HistoryBatch
 from mtrr_kg.timing import Stopwatch
 from mtrr_kg.validation import PreconditionState, ValidationReport, cross_vehicle_dependencies, validate_plan
 from mtrr_kg.validation.data import gc_paused
@@ -131,17 +132,29 @@ def _start(
     if isinstance(stored_plan, StartResult):
         return stored_plan
 
+    laps: dict[str, float] = {}
+
+    def record_laps(b: HistoryBatch) -> None:
+        # The start's timings go into the commit of its first dispatch records (one commit, not
+        # one per vehicle and one more for the timings); the laps end before it.
+        watch.lap("publish_first")
+        laps.update(watch.finish())
+        write_start_timings(b, mission.mission_id, laps, ports.clock())
+
     # From here the history holds the mission ACTIVE: whatever fails now (a first task that
     # cannot be encoded, a bug) must not leave it so, or every restart would meet it again.
     try:
-        rt, first = launch(book, ports, mission, checked.vehicles, stored_plan, mode, dropped, avail, watch)
+        rt, first = launch(
+            book, ports, mission, checked.vehicles, stored_plan, mode, dropped, avail, watch, record_laps
+        )
     except Exception as exc:
         reason = recovery.fail_recorded_start((book, ports), mission.mission_id, exc)
         return refused(ports, mission.mission_id, [reason], report)
     # Started: what follows is bookkeeping, whose failure does not undo the start.
-    watch.lap("publish_first")
-    laps = watch.finish()
-    persist_start_timings(ports, mission.mission_id, laps)
+    if not laps:  # not written with the first dispatches
+        watch.lap("publish_first")
+        laps = watch.finish()
+        persist_start_timings(ports, mission.mission_id, laps)
     ports.notify(
         "mission_started",
         mission.mission_id,
@@ -362,9 +375,11 @@ def launch(
     dropped: tuple[str, ...],
     avail: Mapping[str, str],
     watch: Stopwatch,
+    also: Callable[[HistoryBatch], None] | None = None,
 ) -> tuple[MissionRuntime, dict[str, str | None]]:
     """Build a virtual vehicle per vehicle (the dispatch query), route their reports to the
-    mission and publish the first actions. Returns the runtime and codename → first task."""
+    mission and publish the first actions (their records committed with what ``also`` writes).
+    Returns the runtime and codename → first task."""
     # --- parse vehicles: one virtual vehicle each, by the dispatch query
     if dropped:
         drop_vehicles(ports, mission, vehicles, dropped, avail)
@@ -383,7 +398,7 @@ def launch(
     watch.lap("subscribe")
 
     # --- publish the first actions
-    return rt, dispatch(ports, rt, list(vvs.values()))
+    return rt, dispatch(ports, rt, list(vvs.values()), also=also)
 
 
 def planners(book: Book, vehicles: Mapping[str, Vehicle]) -> set[str]:
@@ -430,10 +445,13 @@ def refused(
 
 
 def persist_start_timings(ports: Ports, mission_id: str, laps: Mapping[str, float]) -> None:
-    now = ports.clock()
     with ports.history.batch() as b:
-        for sub, ms in laps.items():
-            b.record_timing(mission_id, "start", sub, ms, now)
+        write_start_timings(b, mission_id, laps, ports.clock())
+
+
+def write_start_timings(b: HistoryBatch, mission_id: str, laps: Mapping[str, float], now: datetime) -> None:
+    for sub, ms in laps.items():
+        b.record_timing(mission_id, "start", sub, ms, now)
 
 
 def as_graph(source: Graph | str | Path, what: str, limits: Limits) -> Graph:
