@@ -268,7 +268,8 @@ def write(
         p99 = pct(ms, 0.99)
         say(
             f"| {label} | p99 ≤ {TARGET_P99_MS:g} ms | {statistics.median(ms):.3f} ms | {p99:.3f} ms | "
-            f"{min(ms):.3f} / {max(ms):.3f} | {len(ms)} | {cpu:.2f} ms | {'yes' if p99 <= TARGET_P99_MS else 'no'} |"
+            f"{min(ms):.3f} / {max(ms):.3f} | {len(ms)} | {cpu:.2f} ms | "
+            f"{'yes' if p99 <= TARGET_P99_MS else 'no'} |"
         )
     say("")
     text = "\n".join(lines) + "\n"
