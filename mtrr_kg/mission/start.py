@@ -15,6 +15,7 @@ from datetime import datetime
 from pathlib import Path
 
 from rdflib import BNode, Graph, URIRef
+from rdflib.plugins.serializers.nt import _nt_row  # rdflib's own N-Triples line (escapes literals)
 from rdflib.term import Node
 
 from mtrr_kg import protocol, recovery, vocab
@@ -325,17 +326,14 @@ def store(
     coords, rest = split_coordinates(plan, URIRef(mission.iri))
     # The plan as stored (blank nodes named): a restart then rebuilds the very same node names,
     # which the graph and later plan changes use. Also the runtime's plan (MissionRuntime.plan).
-    stored_plan = Graph()
-    for s, p, o in coords:
-        stored_plan.add((skolem(s), p, skolem(o)))
+    stored_plan, lines = runtime_plan(coords, skolem)
     watch.lap("store_coordinates")
-    for s, p, o in rest:
-        stored_plan.add((skolem(s), p, skolem(o)))
-    # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
-    # rdflib's pretty Turtle writer; the same text goes to the graph store, which parses it in one
-    # transaction with no per-term Python work (converting 100,000 rdflib quads one by one took
-    # seconds), and to the history.
-    plan_nt = stored_plan.serialize(format="nt")
+    lines += runtime_plan(rest, skolem, stored_plan)[1]
+    # N-Triples (a subset of Turtle, so it reads back as Turtle), written line by line as the plan is
+    # copied (one pass, no second walk of the graph); the same text goes to the graph store, which
+    # parses it in one transaction with no per-term Python work (converting 100,000 rdflib quads one
+    # by one took seconds), and to the history.
+    plan_nt = "".join(lines)
     watch.lap("store_plan")
     # The assigned vehicles, and every other vehicle of a fleet given with the plan (it joins the
     # registry, so later plans may name it without a fleet).
@@ -456,6 +454,25 @@ def write_start_timings(b: HistoryBatch, mission_id: str, laps: Mapping[str, flo
 
 def as_graph(source: Graph | str | Path, what: str, limits: Limits) -> Graph:
     return read_plan_input(source, what, limits)
+
+
+def runtime_plan(
+    triples: list[Triple], skolem: Callable[[Node], Node], into: Graph | None = None
+) -> tuple[Graph, list[str]]:
+    """``triples`` skolemized, added to ``into`` (a new graph when None), and their N-Triples lines.
+
+    A new graph is backed by rdflib's ``SimpleMemory`` store: the runtime plan is one graph, never a
+    dataset, and the default store's per-context bookkeeping was a third of the cost of this copy
+    (about 1 µs of 3 per triple, 106,000 triples at 10,000 actions)."""
+    graph = into if into is not None else Graph(store="SimpleMemory")
+    add = graph.add
+    lines: list[str] = []
+    line = lines.append
+    for s, p, o in triples:
+        t = (skolem(s), p, skolem(o))
+        add(t)
+        line(_nt_row(t))
+    return graph, lines
 
 
 def split_coordinates(plan: Graph, mission: URIRef) -> tuple[list[Triple], list[Triple]]:
