@@ -330,3 +330,38 @@ def test_a_start_records_its_first_dispatches_and_its_timings_in_one_commit(
         assert len({batch for batch, _ in writes}) == 1  # one transaction for all of them
         assert {t.sub for t in rig.history.timings("relay")} >= {"publish_first", "store_plan", "validate"}
         assert len(rig.history.dispatches("relay")) == len(sent)
+
+
+def test_the_commit_after_the_puback_runs_outside_the_lock_and_a_later_report_waits_for_it(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+    from contextlib import contextmanager
+
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    batch = rig.history.batch
+    entered, release = threading.Event(), threading.Event()
+
+    @contextmanager
+    def slow() -> Iterator[Any]:
+        with batch() as b:
+            if threading.current_thread().name == "puback":
+                entered.set()
+                assert release.wait(10)  # an fsync that takes its time
+            yield b
+
+    monkeypatch.setattr(rig.history, "batch", slow)
+    broker = threading.Thread(target=rig.bus.puback, name="puback")
+    broker.start()
+    assert entered.wait(10)
+    # The manager's lock is free meanwhile: another activity goes on.
+    assert rig.manager.inspect(lambda m: len(m.book.held)) == 1
+    waiter = threading.Thread(target=lambda: rig.fleet.report("NTNU", "RUNNING"), name="vehicle")
+    waiter.start()
+    waiter.join(0.3)
+    assert waiter.is_alive()  # the vehicle's next report waits for the commit under way
+    release.set()
+    broker.join(10)
+    waiter.join(10)
+    assert [s.report.msg_id for s in rig.history.status_reports("relay")][0] == msg_id
+    assert rig.state("auv-2") is TaskState.RUNNING and msg_id in rig.bus.acked

@@ -79,9 +79,7 @@ def dispatch(
                 protocol.tasks_topic(vv.codename),
                 message,
                 qos=1,
-                on_sent=ports.guarded(
-                    functools.partial(_handed_over, ports, group, rt.mission_id, item, held)
-                ),
+                on_sent=functools.partial(_handed_over, ports, group, rt.mission_id, item, held),
             )
         ok = True
     finally:
@@ -111,13 +109,20 @@ def _message(
 
 
 def _handed_over(ports: Ports, group: _Group, mission_id: str, item: Handed, held: HeldReport | None) -> None:
-    """The transport's ``on_sent`` of one dispatch: collected while its :func:`dispatch` runs,
-    else recorded at once."""
-    if group.open:
-        group.items.append(item)
-        group.held = group.held or held
-        return
-    record_dispatch(ports, mission_id, [item], held)
+    """The transport's ``on_sent`` of one dispatch (on its thread for MQTT): collected while its
+    :func:`dispatch` runs, else recorded at once, under the manager's lock — but a hand-over's
+    commit, which runs outside it (mtrr_kg/mission/handover.py)."""
+    with ports.locked():
+        if group.open:
+            group.items.append(item)
+            group.held = group.held or held
+            return
+        if held is None or held.settled:
+            record_dispatch(ports, mission_id, [item])
+            return
+    if not handover.commit_unlocked(ports, held, [item]):
+        with ports.locked():
+            record_dispatch(ports, mission_id, [item])
 
 
 def _full_plan(vv: VirtualVehicle) -> list[Task]:

@@ -28,13 +28,18 @@ in agreement:
   commit (a RUNNING report or an abort that came first is not overwritten: :func:`write_dispatches`);
 - anything else that writes the vehicle's or the mission's history first commits what is held
   (:func:`settle`: the operator's abort, pause, resume, reassign and plan edits, a later report of the
-  same vehicle, the serve loop's tick, the manager's close). A held report whose commit failed stays
-  held and is retried there; its acknowledgement is still owed.
+  same vehicle, the serve loop's tick, the manager's close), or waits for its commit under way. A held
+  report whose commit failed stays held and is retried there; its acknowledgement is still owed.
+
+The commit that comes with the transport's acknowledgement (:func:`commit_unlocked`, on the MQTT
+callback thread) runs outside the manager's lock: under the lock it fsync'd while the next report
+waited for the lock, which put one fsync back into the next hand-over.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -75,6 +80,11 @@ class HeldReport:
     holder: dict[tuple[str, str], HeldReport] = field(default_factory=dict)
     dispatch: list[Handed] | None = None
     settled: bool = False
+    #: Set while no commit of it is under way (:func:`commit_unlocked` commits outside the lock).
+    idle: threading.Event = field(default_factory=threading.Event)
+
+    def __post_init__(self) -> None:
+        self.idle.set()
 
     @property
     def key(self) -> tuple[str, str]:
@@ -110,6 +120,9 @@ def repeat(book: Book, ports: Ports, report: TaskStatusReport) -> bool:
     held = book.held.get((report.vehicle, report.msg_id))
     if held is None:
         return False
+    held.idle.wait()  # a commit under way on another thread: then it is no longer held
+    if held.settled:
+        return False  # committed: the history tells the duplicate, acknowledged as any
     token = ports.transport.defer_ack()
     if token is not None:
         held.acks.append(token)
@@ -128,27 +141,78 @@ def write_dispatches(b: HistoryBatch, mission_id: str, items: Iterable[Handed], 
                 b.set_task_state(mission_id, t.task, TaskState.DISPATCHED, now)
 
 
-def commit(ports: Ports, held: HeldReport, dispatches: list[Handed] | None = None) -> None:
-    """Commit ``held`` (with ``dispatches`` handed over, in the same transaction), then acknowledge
-    it and its repeats. Raises StoreError, keeping it held and remembering ``dispatches`` for the
-    retry."""
-    if held.settled:
-        return
-    dispatches = dispatches or held.dispatch
+@dataclass(frozen=True)
+class _Write:
+    """What one commit of a held report writes: the dispatches, and the tasks still DISPATCHED in
+    memory when it was claimed (under the lock)."""
+
+    dispatches: list[Handed]
+    dispatched: list[tuple[str, Task]]  # (vehicle IRI, task) whose DISPATCHED state is written
+
+
+def _claim(held: HeldReport, dispatches: list[Handed] | None) -> _Write | None:
+    """Under the lock: take ``held`` for one commit (None when committed or under way), reading the
+    vehicles' states in memory now."""
+    if held.settled or not held.idle.is_set():
+        return None
+    items = dispatches or held.dispatch or []
+    still = [
+        (iri, t)
+        for iri, tasks, vv in items
+        for t in tasks
+        if vv is None or vv.states.get(t.task) is TaskState.DISPATCHED
+    ]
+    held.idle.clear()
+    return _Write(items, still)
+
+
+def _write(ports: Ports, held: HeldReport, w: _Write) -> None:
+    """The commit of a claimed ``held`` (needs no lock: the history is thread-safe and nothing else
+    writes this vehicle's history meanwhile, see :func:`settle`), then its acknowledgements."""
     now = ports.clock()
     try:
         with ports.history.batch() as b:
             held.write(b)
-            if dispatches:
-                write_dispatches(b, held.mission_id, dispatches, now)
+            for vehicle_iri, tasks, _ in w.dispatches:
+                for t in tasks:
+                    b.record_dispatch(held.mission_id, vehicle_iri, t, now)
+            for _, t in w.dispatched:
+                b.set_task_state(held.mission_id, t.task, TaskState.DISPATCHED, now)
     except StoreError:
-        held.dispatch = dispatches
+        held.dispatch = w.dispatches
+        held.idle.set()
         raise
     held.settled = True
     held.holder.pop(held.key, None)
+    held.idle.set()
     ports.writer.notify()
     for token in held.acks:  # in arrival order; the transport keeps MQTT's order across topics
         token.ack()
+
+
+def commit(ports: Ports, held: HeldReport, dispatches: list[Handed] | None = None) -> None:
+    """Commit ``held`` (with ``dispatches`` handed over, in the same transaction), then acknowledge
+    it and its repeats (under the lock; a commit under way on another thread is waited for). Raises
+    StoreError, keeping it held and remembering ``dispatches`` for the retry."""
+    held.idle.wait()
+    w = _claim(held, dispatches)
+    if w is not None:
+        _write(ports, held, w)
+
+
+def commit_unlocked(ports: Ports, held: HeldReport, dispatches: list[Handed]) -> bool:
+    """The transport's ``on_sent`` of a hand-over (on its thread): claim ``held`` under the lock,
+    then commit it *outside* the lock, so that the fsync does not hold up the next report. False
+    when it was committed already (the dispatch is then recorded on its own)."""
+    with ports.locked():
+        w = _claim(held, dispatches)
+    if w is None:
+        return False
+    try:
+        _write(ports, held, w)
+    except StoreError as exc:
+        log.error("task report %r of %s not committed yet: %s", held.report.msg_id, held.report.vehicle, exc)
+    return True
 
 
 def settle(book: Book, ports: Ports, vehicle: str | None = None) -> None:

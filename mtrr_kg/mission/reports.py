@@ -3,10 +3,13 @@
 Every report arrives through :func:`on_report`: the gate (registration, size, rate:
 mtrr_kg/gate.py) before any parse, the wire check (mtrr_kg/protocol.py), then the handler under
 :func:`guard`, which never lets a transport thread die. A report is committed to history (the
-journal of record) before anything reacts to it:
+journal of record) before it is acknowledged and, but for the hand-over, before anything reacts to it:
 
 - a task status is decided first (:func:`decide`, pure), then the report row and the task states
-  are committed in one transaction, then the plan controller moves and the next task goes out;
+  are committed in one transaction, then the plan controller moves and the next task goes out —
+  except a COMPLETED followed by the vehicle's next task (the hand-over): that task goes out on the
+  decision, and the report is committed with its dispatch record once the transport handed it over,
+  the report's acknowledgement held until then (mtrr_kg/mission/handover.py);
 - a state vector is committed (at once, or group-committed by :func:`flush_intake`) and the graph
   writer told;
 - an event is stored, then notified.
@@ -241,7 +244,7 @@ def _hand_over(
     held = handover.hold(book, ports, r, vv, task)
     _apply(rt, vv, task, r.status, decision)  # the plan goes on: a next task follows (_hands_over)
     watch.lap("other")
-    dispatch(ports, rt, [vv], carry=held)
+    sent = dispatch(ports, rt, [vv], carry=held).get(vv.codename)
     watch.lap("next_action")
     if not held.settled and not vv.dispatched:
         # The next task is held back (mtrr:dependsOn): nothing carries the report, it is committed now.
@@ -250,7 +253,8 @@ def _hand_over(
         watch.lap("store_status")
     if rt.waiting:
         release_waiting(ports, rt, touched(rt, task))
-    ports.observers.tasks_changed(rt.mission_id)
+    if sent is None:  # else dispatch() told the observers (the console rebuilds its view each time)
+        ports.observers.tasks_changed(rt.mission_id)
     ports.ledger.add(rt.mission_id, "task_report", watch.finish())
     return "accepted"
 

@@ -9,6 +9,7 @@ and :func:`launch` (the dispatch query, the routing of reports, the first tasks)
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from datetime import datetime
@@ -35,6 +36,8 @@ from mtrr_kg.store.history import HistoryBatch
 from mtrr_kg.timing import Stopwatch
 from mtrr_kg.validation import PreconditionState, ValidationReport, cross_vehicle_dependencies, validate_plan
 from mtrr_kg.validation.data import gc_paused
+
+log = logging.getLogger("mtrr_kg.manager")
 
 
 @dataclass(frozen=True)
@@ -341,8 +344,10 @@ def store(
     vehicle_desc = describe(stored, known)
     watch.lap("store_vehicles")
     try:
-        ports.graph.load(plan_nt, "ntriples", graph=mgraph)
+        load_plan(ports, plan_nt, lines, mgraph)
     except (StoreError, InputError) as exc:
+        if len(lines) > BULK_PLAN_TRIPLES:
+            _clear_quietly(ports, mgraph)  # the bulk loader may have stored part of it
         return refused(ports, mission.mission_id, [f"the graph store refused the plan: {exc}"], report)
     watch.lap("store_plan")
     replace_descriptions(ports, stored, vehicle_desc)
@@ -361,6 +366,36 @@ def store(
         return refused(ports, mission.mission_id, [f"the history refused the mission: {exc}"], report)
     watch.lap("store_plan")
     return stored_plan
+
+
+#: A plan of more triples than this goes into the graph store by its bulk loader (see :func:`load_plan`):
+#: the transactional load of a 10,000-action plan (106,000 triples) took 2.5 s of CPU in RocksDB, the
+#: bulk loader 0.6 s; a 62-action plan (about 700 triples) is loaded in a transaction.
+BULK_PLAN_TRIPLES = 20_000
+
+
+def load_plan(ports: Ports, plan_nt: str, lines: list[str], mgraph: URIRef) -> None:
+    """The plan (``plan_nt``, its N-Triples ``lines``) into its mission graph.
+
+    Up to :data:`BULK_PLAN_TRIPLES` triples in one transaction. A larger plan goes through the store's
+    bulk loader, which is not atomic: a reader may see part of the plan while it loads (the mission is
+    not in the history yet: not started), and a crash in the middle leaves part of it in the graph of
+    a mission that never started. That graph is emptied first, so a later start of the same mission
+    id (never recorded, so still free) does not inherit it; a load that fails is emptied again."""
+    if len(lines) <= BULK_PLAN_TRIPLES:
+        ports.graph.load(plan_nt, "ntriples", graph=mgraph)
+        return
+    ports.graph.clear(mgraph)
+    tail = f" <{mgraph}> .\n"
+    # Each N-Triples line ends " .\n": the graph goes before that end (an N-Quads line).
+    ports.graph.bulk_load("".join(line[:-3] + tail for line in lines))
+
+
+def _clear_quietly(ports: Ports, mgraph: URIRef) -> None:
+    try:
+        ports.graph.clear(mgraph)
+    except StoreError as exc:  # the refusal that follows says what failed first
+        log.error("mission graph %s not emptied after a failed load: %s", mgraph, exc)
 
 
 def launch(
