@@ -363,5 +363,5 @@ def test_the_commit_after_the_puback_runs_outside_the_lock_and_a_later_report_wa
     release.set()
     broker.join(10)
     waiter.join(10)
-    assert [s.report.msg_id for s in rig.history.status_reports("relay")][0] == msg_id
+    assert [s.report.msg_id for s in rig.history.status_reports("relay")] == [msg_id, rig.reports()[1]]
     assert rig.state("auv-2") is TaskState.RUNNING and msg_id in rig.bus.acked
