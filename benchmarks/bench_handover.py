@@ -140,7 +140,7 @@ class Vehicles:
 
 
 def one_mission(
-    broker: str, vehicles: Vehicles, mission: str, cpu: Callable[[], float]
+    broker: str, vehicles: Vehicles, mission: str, cpu: Callable[[], float], gap: float = 0.02
 ) -> tuple[list[float], float]:
     """Start a 62-action mission and complete every task, one vehicle at a time: the hand-overs in
     ms, and the CPU seconds ``cpu`` (the server's) counted over them (the start is not)."""
@@ -171,7 +171,7 @@ def one_mission(
         for code in VEHICLES:
             if done[code] >= counts[code]:
                 continue
-            time.sleep(0.002)  # apart: the figure is one hand-over's latency, not a burst's
+            time.sleep(gap)  # apart: the figure is one hand-over's latency, not a burst's
             t0 = vehicles.complete(mission, code, current[code])
             got = vehicles.next_task(code, current[code], 10.0)
             if got is None:
@@ -186,12 +186,36 @@ def one_mission(
     return out, spent
 
 
+def echo_round_trips(broker: str, n: int, gap: float) -> list[float]:
+    """The floor under the machine's load now: a QoS 1 message through the broker to a second client
+    that publishes it back at once (both in this process), in ms, ``gap`` apart."""
+    settings = BrokerSettings(url=broker)
+    a = MqttTransport(settings, client_id=f"bench-echo-a-{os.getpid()}", clean_start=True)
+    b = MqttTransport(settings, client_id=f"bench-echo-b-{os.getpid()}", clean_start=True)
+    back: queue.SimpleQueue[float] = queue.SimpleQueue()
+    try:
+        a.connect(timeout=10)
+        b.connect(timeout=10)
+        b.subscribe("bench/echo/in", lambda t, p: b.publish("bench/echo/out", p, qos=1), qos=1)
+        a.subscribe("bench/echo/out", lambda t, p: back.put(time.perf_counter()), qos=1)
+        out = []
+        for _ in range(n):
+            time.sleep(gap)
+            t0 = time.perf_counter()
+            a.publish("bench/echo/in", b"{}", qos=1)
+            out.append((back.get(timeout=10) - t0) * 1000.0)
+        return out
+    finally:
+        a.close()
+        b.close()
+
+
 def pct(xs: list[float], q: float) -> float:
     s = sorted(xs)
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-def run(source: Path, label: str, missions: int, broker: str, tmp: Path) -> dict[str, object]:
+def run(source: Path, label: str, missions: int, broker: str, tmp: Path, gap: float) -> dict[str, object]:
     folder = Path(tempfile.mkdtemp(prefix="serve-", dir=tmp))
     tag = folder.name[-6:].replace("_", "x")
     serve = Serve(source, broker, folder)
@@ -202,7 +226,7 @@ def run(source: Path, label: str, missions: int, broker: str, tmp: Path) -> dict
         ms: list[float] = []
         cpu = 0.0
         for n in range(missions):
-            got, spent = one_mission(broker, vehicles, f"bench-{tag}-{n}", serve.cpu_seconds)
+            got, spent = one_mission(broker, vehicles, f"bench-{tag}-{n}", serve.cpu_seconds, gap)
             ms.extend(got)
             cpu += spent
     finally:
@@ -227,6 +251,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--base", help="also run mtrr serve of this revision, in alternating rounds")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--missions", type=int, default=2, help="missions per round and side")
+    parser.add_argument("--gap-ms", type=float, default=20.0, help="pause before each COMPLETED")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args(argv)
     if args.quick:
@@ -241,8 +266,14 @@ def main(argv: list[str] | None = None) -> None:
         if args.base:
             sides.insert(0, (args.base, archive(args.base, tmp / "base")))
         for _ in range(args.rounds):
+            ms = echo_round_trips(broker.url, 200, args.gap_ms / 1000.0)
+            results.setdefault("broker round trip (echo client, no manager)", []).append(
+                {"label": "echo", "ms": ms, "serve_cpu_ms_per_handover": 0.0}
+            )
             for label, source in sides:
-                results.setdefault(label, []).append(run(source, label, args.missions, broker.url, tmp))
+                results.setdefault(label, []).append(
+                    run(source, label, args.missions, broker.url, tmp, args.gap_ms / 1000.0)
+                )
     write(out, results, args, os.getloadavg())
 
 
@@ -256,8 +287,8 @@ def write(
     say("`mtrr serve` (defaults: QoS 1 acknowledged after the commit; embedded graph and SQLite history on")
     say("disk, WAL + synchronous=FULL) on a private Mosquitto; a vehicle client publishes COMPLETED at QoS 1")
     say("and times its next task's arrival. 62-action missions over 4 vehicles, one hand-over at a time")
-    say("(2 ms apart). Serve CPU: the server process's CPU time over the hand-overs (its serve loop, graph")
-    say("writer and MQTT threads included) divided by their number.")
+    say(f"({args.gap_ms:g} ms apart). Serve CPU: the server process's CPU time over the hand-overs")
+    say("(its serve loop, graph writer and MQTT threads included) divided by their number.")
     say(f"Load average at the end: {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f}.")
     say("")
     say("| serve | target | p50 | p99 | min / max | n | serve CPU per hand-over | holds |")
