@@ -91,10 +91,14 @@ class HeldReport:
         return (self.report.vehicle, self.report.msg_id)
 
     def write(self, b: HistoryBatch) -> None:
-        """The report row and the completed task's state, into ``b``."""
-        # False: the history has this msg_id already (committed before a restart); nothing to add.
-        if b.append_status(self.report, accepted=True, vehicle_iri=self.vehicle_iri):
-            b.set_task_state(self.mission_id, self.task, TaskState.COMPLETED, self.decided)
+        """The report row and the completed task's state, into ``b``.
+
+        The row is not written again when the history holds its msg_id already; the state always is,
+        so that the history agrees with the dispatch that went out. (A hand-over is decided before
+        the history is read: a COMPLETED reusing the msg_id of another report of the vehicle, which
+        the protocol forbids, is taken rather than dropped as a repeat.)"""
+        b.append_status(self.report, accepted=True, vehicle_iri=self.vehicle_iri)
+        b.set_task_state(self.mission_id, self.task, TaskState.COMPLETED, self.decided)
 
 
 def hold(book: Book, ports: Ports, report: TaskStatusReport, vv: VirtualVehicle, task: Task) -> HeldReport:
