@@ -160,3 +160,20 @@ def test_soak_runs_through_a_real_serve_and_broker(tmp_path: Path) -> None:
     assert summary["probes"] >= 5
     assert (tmp_path / "soak.png").stat().st_size > 10_000
     assert "| report latency p99 | ≤ 100 ms |" in (tmp_path / "soak.md").read_text()
+
+
+@pytest.mark.real
+@pytest.mark.slow
+def test_bench_handover_times_every_hand_over_of_a_mission_through_mosquitto(tmp_path: Path) -> None:
+    from benchmarks import bench_handover
+    from tests.mosquitto import mosquitto_binary
+
+    if mosquitto_binary() is None:
+        pytest.skip("mosquitto is not installed")
+    out = tmp_path / "handover.md"
+    bench_handover.main(["--quick", "--gap-ms", "1", "--out", str(out)])
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| head |")]
+    # The 62-action plan sends 56 tasks (a vehicle planning onboard gets its high-level actions, not
+    # their steps): 52 hand-overs, each vehicle's first task being the start's (as bench_manager: 208
+    # for 4 missions).
+    assert len(rows) == 1 and "| 52 |" in rows[0]
