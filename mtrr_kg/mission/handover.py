@@ -182,7 +182,7 @@ def _write(ports: Ports, held: HeldReport, w: _Write) -> None:
                     b.record_dispatch(held.mission_id, vehicle_iri, t, now)
             for _, t in w.dispatched:
                 b.set_task_state(held.mission_id, t.task, TaskState.DISPATCHED, now)
-    except StoreError:
+    except BaseException:  # a failed commit (or a bug): still held, and no one waits for it forever
         held.dispatch = w.dispatches
         held.idle.set()
         raise
