@@ -9,12 +9,14 @@ and :func:`launch` (the dispatch query, the routing of reports, the first tasks)
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
 
 from rdflib import BNode, Graph, URIRef
+from rdflib.plugins.serializers.nt import _nt_row  # rdflib's own N-Triples line (escapes literals)
 from rdflib.term import Node
 
 from mtrr_kg import protocol, recovery, vocab
@@ -30,9 +32,12 @@ from mtrr_kg.model import Mission, MissionState, TaskState, Vehicle
 from mtrr_kg.plan import parse_fleet, parse_mission
 from mtrr_kg.registry import Availability
 from mtrr_kg.start_check import Precheck, read_plan_input
+from mtrr_kg.store.history import HistoryBatch
 from mtrr_kg.timing import Stopwatch
 from mtrr_kg.validation import PreconditionState, ValidationReport, cross_vehicle_dependencies, validate_plan
 from mtrr_kg.validation.data import gc_paused
+
+log = logging.getLogger("mtrr_kg.manager")
 
 
 @dataclass(frozen=True)
@@ -131,17 +136,29 @@ def _start(
     if isinstance(stored_plan, StartResult):
         return stored_plan
 
+    laps: dict[str, float] = {}
+
+    def record_laps(b: HistoryBatch) -> None:
+        # The start's timings go into the commit of its first dispatch records (one commit, not
+        # one per vehicle and one more for the timings); the laps end before it.
+        watch.lap("publish_first")
+        laps.update(watch.finish())
+        write_start_timings(b, mission.mission_id, laps, ports.clock())
+
     # From here the history holds the mission ACTIVE: whatever fails now (a first task that
     # cannot be encoded, a bug) must not leave it so, or every restart would meet it again.
     try:
-        rt, first = launch(book, ports, mission, checked.vehicles, stored_plan, mode, dropped, avail, watch)
+        rt, first = launch(
+            book, ports, mission, checked.vehicles, stored_plan, mode, dropped, avail, watch, record_laps
+        )
     except Exception as exc:
         reason = recovery.fail_recorded_start((book, ports), mission.mission_id, exc)
         return refused(ports, mission.mission_id, [reason], report)
     # Started: what follows is bookkeeping, whose failure does not undo the start.
-    watch.lap("publish_first")
-    laps = watch.finish()
-    persist_start_timings(ports, mission.mission_id, laps)
+    if not laps:  # not written with the first dispatches
+        watch.lap("publish_first")
+        laps = watch.finish()
+        persist_start_timings(ports, mission.mission_id, laps)
     ports.notify(
         "mission_started",
         mission.mission_id,
@@ -312,17 +329,14 @@ def store(
     coords, rest = split_coordinates(plan, URIRef(mission.iri))
     # The plan as stored (blank nodes named): a restart then rebuilds the very same node names,
     # which the graph and later plan changes use. Also the runtime's plan (MissionRuntime.plan).
-    stored_plan = Graph()
-    for s, p, o in coords:
-        stored_plan.add((skolem(s), p, skolem(o)))
+    stored_plan, lines = runtime_plan(coords, skolem)
     watch.lap("store_coordinates")
-    for s, p, o in rest:
-        stored_plan.add((skolem(s), p, skolem(o)))
-    # N-Triples (a subset of Turtle, so it reads back as Turtle) serializes ~10x faster than
-    # rdflib's pretty Turtle writer; the same text goes to the graph store, which parses it in one
-    # transaction with no per-term Python work (converting 100,000 rdflib quads one by one took
-    # seconds), and to the history.
-    plan_nt = stored_plan.serialize(format="nt")
+    lines += runtime_plan(rest, skolem, stored_plan)[1]
+    # N-Triples (a subset of Turtle, so it reads back as Turtle), written line by line as the plan is
+    # copied (one pass, no second walk of the graph); the same text goes to the graph store, which
+    # parses it in one transaction with no per-term Python work (converting 100,000 rdflib quads one
+    # by one took seconds), and to the history.
+    plan_nt = "".join(lines)
     watch.lap("store_plan")
     # The assigned vehicles, and every other vehicle of a fleet given with the plan (it joins the
     # registry, so later plans may name it without a fleet).
@@ -330,8 +344,10 @@ def store(
     vehicle_desc = describe(stored, known)
     watch.lap("store_vehicles")
     try:
-        ports.graph.load(plan_nt, "ntriples", graph=mgraph)
+        load_plan(ports, plan_nt, lines, mgraph)
     except (StoreError, InputError) as exc:
+        if len(lines) > BULK_PLAN_TRIPLES:
+            _clear_quietly(ports, mgraph)  # the bulk loader may have stored part of it
         return refused(ports, mission.mission_id, [f"the graph store refused the plan: {exc}"], report)
     watch.lap("store_plan")
     replace_descriptions(ports, stored, vehicle_desc)
@@ -352,6 +368,36 @@ def store(
     return stored_plan
 
 
+#: A plan of more triples than this goes into the graph store by its bulk loader (see :func:`load_plan`):
+#: the transactional load of a 10,000-action plan (106,000 triples) took 2.5 s of CPU in RocksDB, the
+#: bulk loader 0.6 s; a 62-action plan (about 700 triples) is loaded in a transaction.
+BULK_PLAN_TRIPLES = 20_000
+
+
+def load_plan(ports: Ports, plan_nt: str, lines: list[str], mgraph: URIRef) -> None:
+    """The plan (``plan_nt``, its N-Triples ``lines``) into its mission graph.
+
+    Up to :data:`BULK_PLAN_TRIPLES` triples in one transaction. A larger plan goes through the store's
+    bulk loader, which is not atomic: a reader may see part of the plan while it loads (the mission is
+    not in the history yet: not started), and a crash in the middle leaves part of it in the graph of
+    a mission that never started. That graph is emptied first, so a later start of the same mission
+    id (never recorded, so still free) does not inherit it; a load that fails is emptied again."""
+    if len(lines) <= BULK_PLAN_TRIPLES:
+        ports.graph.load(plan_nt, "ntriples", graph=mgraph)
+        return
+    ports.graph.clear(mgraph)
+    tail = f" <{mgraph}> .\n"
+    # Each N-Triples line ends " .\n": the graph goes before that end (an N-Quads line).
+    ports.graph.bulk_load("".join(line[:-3] + tail for line in lines))
+
+
+def _clear_quietly(ports: Ports, mgraph: URIRef) -> None:
+    try:
+        ports.graph.clear(mgraph)
+    except StoreError as exc:  # the refusal that follows says what failed first
+        log.error("mission graph %s not emptied after a failed load: %s", mgraph, exc)
+
+
 def launch(
     book: Book,
     ports: Ports,
@@ -362,9 +408,11 @@ def launch(
     dropped: tuple[str, ...],
     avail: Mapping[str, str],
     watch: Stopwatch,
+    also: Callable[[HistoryBatch], None] | None = None,
 ) -> tuple[MissionRuntime, dict[str, str | None]]:
     """Build a virtual vehicle per vehicle (the dispatch query), route their reports to the
-    mission and publish the first actions. Returns the runtime and codename → first task."""
+    mission and publish the first actions (their records committed with what ``also`` writes).
+    Returns the runtime and codename → first task."""
     # --- parse vehicles: one virtual vehicle each, by the dispatch query
     if dropped:
         drop_vehicles(ports, mission, vehicles, dropped, avail)
@@ -383,7 +431,7 @@ def launch(
     watch.lap("subscribe")
 
     # --- publish the first actions
-    return rt, dispatch(ports, rt, list(vvs.values()))
+    return rt, dispatch(ports, rt, list(vvs.values()), also=also)
 
 
 def planners(book: Book, vehicles: Mapping[str, Vehicle]) -> set[str]:
@@ -430,14 +478,36 @@ def refused(
 
 
 def persist_start_timings(ports: Ports, mission_id: str, laps: Mapping[str, float]) -> None:
-    now = ports.clock()
     with ports.history.batch() as b:
-        for sub, ms in laps.items():
-            b.record_timing(mission_id, "start", sub, ms, now)
+        write_start_timings(b, mission_id, laps, ports.clock())
+
+
+def write_start_timings(b: HistoryBatch, mission_id: str, laps: Mapping[str, float], now: datetime) -> None:
+    for sub, ms in laps.items():
+        b.record_timing(mission_id, "start", sub, ms, now)
 
 
 def as_graph(source: Graph | str | Path, what: str, limits: Limits) -> Graph:
     return read_plan_input(source, what, limits)
+
+
+def runtime_plan(
+    triples: list[Triple], skolem: Callable[[Node], Node], into: Graph | None = None
+) -> tuple[Graph, list[str]]:
+    """``triples`` skolemized, added to ``into`` (a new graph when None), and their N-Triples lines.
+
+    A new graph is backed by rdflib's ``SimpleMemory`` store: the runtime plan is one graph, never a
+    dataset, and the default store's per-context bookkeeping was a third of the cost of this copy
+    (about 1 µs of 3 per triple, 106,000 triples at 10,000 actions)."""
+    graph = into if into is not None else Graph(store="SimpleMemory")
+    add = graph.add
+    lines: list[str] = []
+    line = lines.append
+    for s, p, o in triples:
+        t = (skolem(s), p, skolem(o))
+        add(t)
+        line(_nt_row(t))
+    return graph, lines
 
 
 def split_coordinates(plan: Graph, mission: URIRef) -> tuple[list[Triple], list[Triple]]:
