@@ -18,6 +18,7 @@ Targets (issue 16): where-is-everyone ≤ 10 ms, 10-minute track ≤ 50 ms, inge
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import os
 import random
@@ -26,12 +27,14 @@ import statistics
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import httpx
+import psutil
 
 from benchmarks.bench_store import CHUNK, MISSION, T0, VEHICLES, build_large_store, synth, vehicle_iri
 from mtrr_kg.store import rdfmap
@@ -52,9 +55,11 @@ def percentile(samples: list[float], p: float) -> float:
 class Ingest:
     """The writer thread fed through the history: paced (``rate`` vectors/s) or as fast as it goes."""
 
-    def __init__(self, history: History, graph: Any, first: int) -> None:
+    def __init__(self, history: History, graph: Any, first: int, station: Any = None) -> None:
         self.history = history
         self.writer = GraphWriter(history, graph, vehicle_iris=vehicle_iri, replay=False)
+        if station is not None:  # the endpoint's admission control reads the station's writer
+            station.writer = self.writer
         self.next = first
         self.stop = threading.Event()
         self.sent = 0
@@ -91,6 +96,65 @@ class Ingest:
             self._batch(CHUNK)
         self.writer.stop()
         return time.perf_counter() - started
+
+
+def _role(name: str) -> str:
+    if name.startswith("graph-writer"):
+        return "graph writer"
+    if name == "MainThread":
+        return "feeder (main)"
+    if name == "mtrr-http":
+        return "HTTP event loop"
+    if name.startswith("mtrr-sparql"):
+        return "query workers"
+    return "other (RocksDB, engine)"
+
+
+class ThreadCpu:
+    """CPU seconds (user + system) of this process's threads during a ``with`` block, by role: the
+    graph writer, the feeder (the main thread: synthesizing vectors and committing them to the
+    history), the HTTP event loops, the endpoint's query workers, and the rest (the engine's and
+    RocksDB's own threads). Sampled every 0.2 s, so threads that end inside the block (the writer's)
+    are counted up to their last sample."""
+
+    def __init__(self) -> None:
+        self.first: dict[int, float] = {}
+        self.last: dict[int, tuple[str, float]] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
+
+    def _sample(self) -> None:
+        names = {t.native_id: t.name for t in threading.enumerate()}
+        for t in psutil.Process().threads():
+            cpu = t.user_time + t.system_time
+            self.first.setdefault(t.id, 0.0 if self._started else cpu)
+            name = names.get(t.id) or self.last.get(t.id, ("", 0.0))[0]
+            self.last[t.id] = (name, cpu)
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.2):
+            self._sample()
+
+    def __enter__(self) -> ThreadCpu:
+        self._started = False
+        self._sample()
+        self._started = True
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+    def by_role(self) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for tid, (name, cpu) in self.last.items():
+            if name == "cpu-sampler":
+                continue
+            role = _role(name)
+            out[role] = out.get(role, 0.0) + cpu - self.first.get(tid, 0.0)
+        return out
 
 
 def analyst_requests(base: str, span_s: int, rng: random.Random) -> list[tuple[str, dict[str, str]]]:
@@ -132,49 +196,288 @@ def round_trips(base: str, span_s: int, runs: int) -> dict[str, list[float]]:
     return out
 
 
-def _analyst_loop(base: str, span_s: int, n: int, stop: Any, answers: Any, nice: int = 0) -> None:
-    """In its own process (analysts are other programs): ``n`` threads querying in a loop, at CPU
-    priority ``nice`` (analysts run on their own machines; on this one their client's own CPU would
-    otherwise be counted as the server's cost)."""
+def _analyst_loop(base: str, span_s: int, n: int, shared: dict[str, Any], out: str, nice: int) -> None:
+    """In its own process (analysts are other programs): ``n`` threads querying in a loop while
+    ``shared["active"]`` is set, at CPU priority ``nice`` (analysts run on their own machines; on this
+    one their client's own CPU would otherwise be counted as the server's cost). Each answer's (phase
+    when it was asked, status, latency ms) is written to ``out`` as JSON at the end; a 503 (held back
+    past the timeout) is counted, not raised."""
     if nice:
         os.nice(nice)
+    records: list[tuple[int, int, float]] = []
+    lock = threading.Lock()
+    stop, active, phase, inflight = shared["stop"], shared["active"], shared["phase"], shared["inflight"]
+
+    def ask(client: httpx.Client, url: str, params: dict[str, str]) -> None:
+        with inflight.get_lock():
+            inflight.value += 1
+        asked = phase.value
+        started = time.perf_counter()
+        try:
+            response = client.get(url, params=params)
+        finally:
+            with inflight.get_lock():
+                inflight.value -= 1
+        elapsed = (time.perf_counter() - started) * 1000.0
+        if response.status_code not in (200, 503):  # say why, not only that it failed
+            raise RuntimeError(f"{url}: {response.status_code} {response.text[:500]}")
+        with lock:
+            records.append((asked, response.status_code, elapsed))
 
     def loop(k: int) -> None:
         rng = random.Random(k)
-        with httpx.Client(timeout=60) as client:
+        with httpx.Client(timeout=120) as client:
             while not stop.is_set():
+                if not active.value:
+                    time.sleep(0.01)
+                    continue
                 for url, params in analyst_requests(base, span_s, rng):
-                    response = client.get(url, params=params)
-                    if response.status_code != 200:  # say why, not only that it failed
-                        raise RuntimeError(f"{url}: {response.status_code} {response.text[:500]}")
-                    with answers.get_lock():
-                        answers.value += 1
+                    ask(client, url, params)
 
     threads = [threading.Thread(target=loop, args=(k,), daemon=True) for k in range(n)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
+    Path(out).write_text(json.dumps(records), encoding="utf-8")
 
 
-def analysts(base: str, span_s: int, n: int, nice: int = 0) -> tuple[Any, Any, Any]:
-    """Start ``n`` analysts in another process (at CPU priority ``nice``); returns (process, stop
-    event, answer counter)."""
-    context = multiprocessing.get_context("spawn")
-    stop = context.Event()
-    answers = context.Value("q", 0)
-    process = context.Process(target=_analyst_loop, args=(base, span_s, n, stop, answers, nice), daemon=True)
-    process.start()
-    return process, stop, answers
+class Analysts:
+    """``n`` analysts in another process (at CPU priority ``nice``) querying ``base`` while active;
+    each answer is tagged with the phase number set when it was asked."""
+
+    def __init__(self, base: str, span_s: int, n: int, nice: int = 0) -> None:
+        context = multiprocessing.get_context("spawn")
+        self.shared: dict[str, Any] = {
+            "stop": context.Event(),
+            "active": context.Value("b", 0),
+            "phase": context.Value("i", 0),
+            "inflight": context.Value("i", 0),
+        }
+        self.folder = Path(tempfile.mkdtemp(prefix="mtrr-analysts-"))
+        self.process = context.Process(
+            target=_analyst_loop,
+            args=(base, span_s, n, self.shared, str(self.folder / "answers.json"), nice),
+            daemon=True,
+        )
+        self.process.start()
+
+    def activate(self, phase: int) -> None:
+        self.shared["phase"].value = phase
+        self.shared["active"].value = 1
+
+    def pause(self) -> None:
+        """Stop asking, and wait for the answers still in flight."""
+        self.shared["active"].value = 0
+        deadline = time.monotonic() + 180
+        while self.shared["inflight"].value > 0:
+            if not self.process.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("the analysts' process stopped, or an answer never came")
+            time.sleep(0.01)
+
+    def cpu(self) -> float:
+        times = psutil.Process(self.process.pid).cpu_times()
+        return float(times.user + times.system)
+
+    def finish(self) -> list[tuple[int, int, float]]:
+        self.shared["stop"].set()
+        self.process.join(timeout=120)
+        text = (self.folder / "answers.json").read_text(encoding="utf-8")
+        shutil.rmtree(self.folder, ignore_errors=True)
+        return [(int(a), int(b), float(c)) for a, b, c in json.loads(text)]
 
 
-def main(argv: list[str] | None = None) -> None:
+@dataclass
+class Run:
+    """One flat-out burst: its rate, the CPU of each thread role (s), the analysts' process CPU (s),
+    and the phase its analysts' answers are tagged with."""
+
+    rate: float
+    seconds: float
+    cpu: dict[str, float]
+    analysts_cpu: float = 0.0
+    phase: int = 0
+
+
+@dataclass
+class Bench:
+    """The store, the history, the station-like holder of the writer, and where the ingest is."""
+
+    history: History
+    graph: Any
+    station: Any
+    first: int
+
+    def burst(self, n: int, group: Analysts | None = None, phase: int = 0) -> Run:
+        """``n`` vectors flat out, while ``group`` (if any) queries in a loop, answers tagged ``phase``."""
+        ingest = Ingest(self.history, self.graph, self.first, self.station)
+        c0 = 0.0
+        if group is not None:
+            group.activate(phase)
+            c0 = group.cpu()
+        with ThreadCpu() as cpu:
+            seconds = ingest.burst(n)
+        run = Run(n / seconds, seconds, cpu.by_role(), phase=phase)
+        if group is not None:
+            run.analysts_cpu = group.cpu() - c0
+            group.pause()
+        self.first = ingest.next
+        return run
+
+    def paced(self, seconds: float, group: Analysts, phase: int) -> None:
+        """``seconds`` of the writer paced at RATE (the intake idle) while ``group`` queries."""
+        ingest = Ingest(self.history, self.graph, self.first, self.station)
+        feeder = ingest.paced(RATE)
+        group.activate(phase)
+        time.sleep(seconds)
+        group.pause()
+        ingest.stop.set()
+        feeder.join()
+        ingest.writer.stop()
+        self.first = ingest.next
+
+
+KINDS = ("alone", "without", "with")
+IDLE_PHASE = 1
+
+
+def ingest_rounds(bench: Bench, urls: dict[str, str], span_s: int, args: Any) -> dict[str, Any]:
+    """The ingest rate alone and with analysts (on the server without, and with, admission
+    control), in rounds alternating the three (each round in another order); the analysts of both
+    servers are started once and query only during their runs. Then ``args.idle`` seconds of each
+    group with the writer paced at RATE."""
+    groups = {name: Analysts(urls[name], span_s, args.analysts, args.analyst_nice) for name in KINDS[1:]}
+    for group in groups.values():  # warm up: connections made, every analyst answered
+        group.activate(0)
+    time.sleep(5)
+    for group in groups.values():
+        group.pause()
+    runs: dict[str, list[Run]] = {kind: [] for kind in KINDS}
+    for k in range(args.rounds):
+        for kind in KINDS[k % 3 :] + KINDS[: k % 3]:
+            run = bench.burst(args.burst, groups.get(kind), 10 * (k + 1) + KINDS.index(kind))
+            runs[kind].append(run)
+            print(f"(round {k + 1}: {kind} {run.rate:,.0f} vectors/s)", flush=True)
+    for group in groups.values():
+        bench.paced(args.idle, group, IDLE_PHASE)
+    gate = httpx.get(urls["with"] + "/sparql/stats", timeout=10).json()
+    return {"runs": runs, "records": {name: g.finish() for name, g in groups.items()}, "gate": gate}
+
+
+def _answers_row(name: str, records: list[tuple[int, int, float]], phases: set[int], seconds: float) -> str:
+    mine = [r for r in records if r[0] in phases]
+    ok = [r[2] for r in mine if r[1] == 200]
+    refused = sum(1 for r in mine if r[1] == 503)
+    if not ok:
+        return f"| {name} | 0 | – | – | – | {refused} |"
+    return (
+        f"| {name} | {len(ok):,} | {len(ok) / seconds:.1f} | {percentile(ok, 50):.0f} | "
+        f"{percentile(ok, 95):.0f} | {refused} |"
+    )
+
+
+def ingest_report(result: dict[str, Any], args: Any) -> list[str]:
+    runs: dict[str, list[Run]] = result["runs"]
+    lines = [
+        f"## Ingest rate, {args.burst:,} vectors flat out (history commits of {CHUNK}, writer thread), "
+        f"{args.rounds} rounds alternating",
+        "",
+        "| run | vectors/s by round | median | vs alone |",
+        "|---|---:|---:|---:|",
+    ]
+    median_alone = statistics.median(r.rate for r in runs["alone"])
+    for kind in KINDS:
+        median = statistics.median(r.rate for r in runs[kind])
+        label = "alone" if kind == "alone" else f"{args.analysts} analysts, {kind} admission control"
+        versus = "" if kind == "alone" else f"{100.0 * (median / median_alone - 1):+.1f} %"
+        by_round = " / ".join(f"{r.rate:,.0f}" for r in runs[kind])
+        lines.append(f"| {label} | {by_round} | {median:,.0f} | {versus} |")
+    lines += ["", "Target: ingest slowed by ≤ 10 %.", ""]
+    lines += ["### CPU per 1,000 vectors ingested, by thread (ms, median of the rounds)", ""]
+    roles = sorted({role for kind in KINDS for r in runs[kind] for role in r.cpu})
+    lines.append("| thread | " + " | ".join(KINDS) + " |")
+    lines.append("|---|" + "---:|" * len(KINDS))
+    for role in [*roles, "analysts' process"]:
+        cells = []
+        for kind in KINDS:
+            values = [
+                r.analysts_cpu if role == "analysts' process" else r.cpu.get(role, 0.0) for r in runs[kind]
+            ]
+            cells.append(f"{statistics.median(values) * 1e6 / args.burst:.0f}")
+        lines.append(f"| {role} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f'### The analysts\' answers (phase "idle": {args.idle:g} s with the writer at {RATE:,}/s)',
+        "",
+        "| endpoint, phase | answers | per s | p50 ms | p95 ms | 503 |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for name in KINDS[1:]:
+        records = result["records"][name]
+        busy_s = sum(r.seconds for r in runs[name])
+        lines.append(_answers_row(f"{name} admission, burst", records, {r.phase for r in runs[name]}, busy_s))
+        lines.append(_answers_row(f"{name} admission, idle", records, {IDLE_PHASE}, args.idle))
+    gate = result["gate"]
+    lines += ["", "Admission control's counts at the end (`GET /sparql/stats`): "]
+    lines[-1] += ", ".join(f"{k} {v}" for k, v in gate.items()) + "."
+    return lines
+
+
+def round_trip_report(
+    trips: dict[str, list[float]], achieved: float, gate: dict[str, Any], runs: int
+) -> list[str]:
+    where, track = trips["where"], trips["track"]
+    w50, w99 = percentile(where, 50), percentile(where, 99)
+    t50, t99 = percentile(track, 50), percentile(track, 99)
+    track_name = f"analyst/vehicle-track-10min ({trips['track_rows'][0]:.0f} rows)"
+    return [
+        f"## Round trips over HTTP while the writer ingests {RATE:,} vectors/s (admission control on)",
+        "",
+        f"{runs} requests each, one at a time, keep-alive; {achieved:,.0f} vectors/s ingested meanwhile; "
+        f"{gate['admitted_while_busy']} of {gate['admitted']} admitted while the intake counted as busy.",
+        "",
+        "| query | p50 ms | p99 ms | target |",
+        "|---|---:|---:|---|",
+        f"| analyst/where-is-everyone | {w50:.1f} | {w99:.1f} | ≤ 10 ms |",
+        f"| {track_name} | {t50:.1f} | {t99:.1f} | ≤ 50 ms |",
+        "",
+    ]
+
+
+def _servers(station: Any, gated: dict[str, Any]) -> dict[str, WebServer]:
+    """The endpoint alone (the console needs a whole station, this benchmark a store), twice over the
+    same store: with the admission control as configured, and without it."""
+    servers: dict[str, WebServer] = {}
+    for name, options in (("with", gated), ("without", {"sparql_admission": False})):
+        settings = WebSettings()
+        settings.options.update(options)
+        ctx = WebContext(station, settings)
+        servers[name] = WebServer(create_app(ctx, modules=("mtrr_kg.web.sparql",)), "127.0.0.1", 0)
+        servers[name].start()
+        for _ in range(100):
+            try:
+                httpx.get(servers[name].url + "/queries", timeout=1)
+                break
+            except httpx.TransportError:
+                time.sleep(0.05)
+    return servers
+
+
+def _arguments(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--quick", action="store_true", help="small sizes (a minute or so)")
     parser.add_argument("--vectors", type=int, help="vectors in the store (1,000,000)")
     parser.add_argument("--runs", type=int, help="round trips per query (300)")
     parser.add_argument("--burst", type=int, help="vectors per ingest-rate run (30,000)")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="rounds of alone / without / with admission (3)"
+    )
+    parser.add_argument(
+        "--idle", type=float, default=10.0, help="seconds of analysts at 1,000 vectors/s (10)"
+    )
     parser.add_argument("--analysts", type=int, default=10, help="analysts querying in a loop (10)")
+    parser.add_argument("--busy-queries", type=int, help="the endpoint's --sparql-busy-queries")
+    parser.add_argument("--busy-cpu", type=float, help="the endpoint's --sparql-busy-cpu")
     parser.add_argument(
         "--analyst-nice",
         type=int,
@@ -184,16 +487,23 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--out", type=Path, default=RESULTS, help="where to write the Markdown results")
     args = parser.parse_args(argv)
-    n = args.vectors or (50_000 if args.quick else 1_000_000)
-    runs = args.runs or (50 if args.quick else 300)
-    burst = args.burst or (5_000 if args.quick else 30_000)
+    args.vectors = args.vectors or (50_000 if args.quick else 1_000_000)
+    args.runs = args.runs or (50 if args.quick else 300)
+    args.burst = args.burst or (5_000 if args.quick else 30_000)
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = _arguments(argv)
+    n = args.vectors
     root = Path(tempfile.mkdtemp(prefix="mtrr-bench-endpoint-"))
-    lines: list[str] = []
-
-    def say(text: str = "") -> None:
-        print(text, flush=True)
-        lines.append(text)
-
+    load_before = os.getloadavg()[0]
+    started_at = datetime.now(UTC)
+    gated: dict[str, Any] = {}
+    if args.busy_queries is not None:
+        gated["sparql_busy_queries"] = args.busy_queries
+    if args.busy_cpu is not None:
+        gated["sparql_busy_cpu"] = args.busy_cpu
     try:
         t0 = time.perf_counter()
         build_large_store(root / "graph", n)
@@ -201,84 +511,46 @@ def main(argv: list[str] | None = None) -> None:
         print(f"(store of {n:,} vectors built in {t_build:.0f} s)", flush=True)
         graph = open_graph_store(f"oxigraph:{root / 'graph'}")
         history = History(f"sqlite:///{root / 'history.sqlite'}")
-        ctx = WebContext(SimpleNamespace(graph=graph), WebSettings())  # type: ignore[arg-type]
-        # The endpoint alone: the console needs a whole station, this benchmark a store.
-        server = WebServer(create_app(ctx, modules=("mtrr_kg.web.sparql",)), "127.0.0.1", 0)
-        server.start()
-        base = server.url
+        station = SimpleNamespace(graph=graph, writer=None)
+        servers = _servers(station, gated)
+        base = servers["with"].url
         span_s = n // len(VEHICLES)
         try:
-            for _ in range(100):
-                try:
-                    httpx.get(base + "/queries", timeout=1)
-                    break
-                except httpx.TransportError:
-                    time.sleep(0.05)
-            # 1. round trips while the writer ingests RATE vectors/s
-            ingest = Ingest(history, graph, n)
+            # 1. round trips while the writer ingests RATE vectors/s (admission control on)
+            ingest = Ingest(history, graph, n, station)
             feeder = ingest.paced(RATE)
             t_rt = time.perf_counter()
-            trips = round_trips(base, span_s, runs)
+            trips = round_trips(base, span_s, args.runs)
             t_rt = time.perf_counter() - t_rt
             ingest.stop.set()
             feeder.join()
             ingest.writer.stop()
             achieved = ingest.sent / t_rt
+            gate_rt = httpx.get(base + "/sparql/stats", timeout=10).json()
             print(f"(round trips done in {t_rt:.0f} s)", flush=True)
-            # 2. ingest rate alone, then with analysts
-            alone = Ingest(history, graph, ingest.next)
-            t_alone = alone.burst(burst)
-            print(f"(ingest alone: {burst / t_alone:,.0f} vectors/s)", flush=True)
-            process, stop, answers = analysts(base, span_s, args.analysts, args.analyst_nice)
-            deadline = time.monotonic() + 120
-            while answers.value < args.analysts:  # every analyst is querying
-                if not process.is_alive() or time.monotonic() > deadline:
-                    raise RuntimeError("the analysts' process stopped before querying")
-                time.sleep(0.1)
-            loaded = Ingest(history, graph, alone.next)
-            q0 = answers.value
-            t_loaded = loaded.burst(burst)
-            answered = answers.value - q0
-            stop.set()
-            process.join(timeout=60)
+            # 2. ingest rates
+            bench = Bench(history, graph, station, ingest.next)
+            result = ingest_rounds(bench, {name: s.url for name, s in servers.items()}, span_s, args)
         finally:
-            server.stop()
+            for server in servers.values():
+                server.stop()
             history.close()
             graph.close()
-        where, track = trips["where"], trips["track"]
-        rate_alone, rate_loaded = burst / t_alone, burst / t_loaded
-        slowdown = 100.0 * (1 - rate_loaded / rate_alone)
         kind = "quick" if args.quick else "full"
-        say(f"# Endpoint benchmark ({kind} run, {datetime.now(UTC):%Y-%m-%d %H:%M} UTC)")
-        say()
-        say(
+        lines = [
+            f"# Endpoint benchmark ({kind} run, {started_at:%Y-%m-%d %H:%M}–{datetime.now(UTC):%H:%M} UTC)",
+            "",
             f"Embedded store with {n:,} state vectors of {len(VEHICLES)} vehicles (bulk-loaded in "
-            f"{t_build:.0f} s); endpoint on uvicorn in the same process as the history + graph writer."
-        )
-        say()
-        say(f"## Round trips over HTTP while the writer ingests {RATE:,} vectors/s")
-        say()
-        say(f"{runs} requests each, one at a time, keep-alive; {achieved:,.0f} vectors/s ingested meanwhile.")
-        say()
-        say("| query | p50 ms | p99 ms | target |")
-        say("|---|---:|---:|---|")
-        w50, w99 = percentile(where, 50), percentile(where, 99)
-        say(f"| analyst/where-is-everyone | {w50:.1f} | {w99:.1f} | ≤ 10 ms |")
-        t50, t99 = percentile(track, 50), percentile(track, 99)
-        track_name = f"analyst/vehicle-track-10min ({trips['track_rows'][0]:.0f} rows)"
-        say(f"| {track_name} | {t50:.1f} | {t99:.1f} | ≤ 50 ms |")
-        say()
-        say(f"## Ingest rate, {burst:,} vectors flat out (history commits of {CHUNK}, writer thread)")
-        say()
-        say("| run | vectors/s |")
-        say("|---|---:|")
-        say(f"| alone | {rate_alone:,.0f} |")
-        who = f"with {args.analysts} analysts querying in a loop ({answered:,} answers meanwhile)"
-        say(f"| {who} | {rate_loaded:,.0f} |")
-        say()
-        say(f"Ingest slowed by {slowdown:.1f} % (target ≤ 10 %).")
-        say()
-        say(f"Machine load average during the run: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs).")
+            f"{t_build:.0f} s); endpoint on uvicorn in the same process as the history + graph writer. "
+            f"Admission control: {gated or 'defaults'}; analysts' process at nice {args.analyst_nice}.",
+            "",
+            *round_trip_report(trips, achieved, gate_rt, args.runs),
+            *ingest_report(result, args),
+            "",
+            f"Machine load average: {load_before:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
+            f"({os.cpu_count()} CPUs).",
+        ]
+        print("\n".join(lines), flush=True)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text("\n".join(lines) + "\n", encoding="utf-8")
     finally:

@@ -19,6 +19,7 @@ from mtrr_kg.clock import DEFAULT_FUTURE_TOLERANCE, FutureStamps
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
 from mtrr_kg.notifications import mission_logger
+from mtrr_kg.web.admission import DEFAULT_BUSY_CPU, DEFAULT_BUSY_RUNNING
 
 
 class JsonFormatter(logging.Formatter):
@@ -262,6 +263,33 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     "cut short [MTRR_SPARQL_MAX_ROWS].",
 )
 @click.option(
+    "--sparql-admission/--no-sparql-admission",
+    default=True,
+    show_default=True,
+    envvar="MTRR_SPARQL_ADMISSION",
+    help="Hold the endpoint's queries back while the intake is busy (the graph writer has a full batch "
+    "pending), so that analysts cannot slow the vehicles' reports down; a query that waits longer than "
+    "--sparql-timeout is refused (503, Retry-After) [MTRR_SPARQL_ADMISSION].",
+)
+@click.option(
+    "--sparql-busy-queries",
+    type=click.IntRange(min=1),
+    default=DEFAULT_BUSY_RUNNING,
+    show_default=True,
+    envvar="MTRR_SPARQL_BUSY_QUERIES",
+    help="Endpoint queries evaluating at once while the intake is busy (4 when it is idle) "
+    "[MTRR_SPARQL_BUSY_QUERIES].",
+)
+@click.option(
+    "--sparql-busy-cpu",
+    type=click.FloatRange(min=0.001),
+    default=DEFAULT_BUSY_CPU,
+    show_default=True,
+    envvar="MTRR_SPARQL_BUSY_CPU",
+    help="CPU seconds per second the endpoint's queries may use while the intake is busy (no limit when "
+    "it is idle) [MTRR_SPARQL_BUSY_CPU].",
+)
+@click.option(
     "--sparql-update",
     is_flag=True,
     help="Accept SPARQL Update on the endpoint, from requests carrying an operator token.",
@@ -322,6 +350,9 @@ def command(
     sparql_timeout: float,
     sparql_max_rows: int,
     sparql_update: bool,
+    sparql_admission: bool,
+    sparql_busy_queries: int,
+    sparql_busy_cpu: float,
     log_level: str,
     library_log_level: str,
 ) -> None:
@@ -351,7 +382,12 @@ def command(
 
             web_settings.options[OPT_TILES] = check_tiles(tiles)
         web_settings.options.update(
-            sparql_timeout=sparql_timeout, sparql_max_rows=sparql_max_rows, sparql_update=sparql_update
+            sparql_timeout=sparql_timeout,
+            sparql_max_rows=sparql_max_rows,
+            sparql_update=sparql_update,
+            sparql_admission=sparql_admission,
+            sparql_busy_queries=sparql_busy_queries,
+            sparql_busy_cpu=sparql_busy_cpu,
         )
         if sparql_update and not web_settings.tokens:
             raise InputError(

@@ -200,6 +200,13 @@ class GraphWriter:
         return self.history.journal_backlog(self.watermark)
 
     @property
+    def pending(self) -> int:
+        """Entries journaled and not yet written, as counted from the history's notifications: no
+        query, so cheap enough to read on every request (the SPARQL endpoint's admission control);
+        it may count more than were journaled until the writer next finds the journal drained."""
+        return self._pending
+
+    @property
     def retry_delay(self) -> float:
         """How long the background thread waits before retrying after the current run of failures."""
         if self._failures == 0:

@@ -19,7 +19,11 @@ Every answer carries ``Access-Control-Allow-Origin: *`` (browser tools such as Y
 ``Cache-Control: no-store`` (the graph changes while a mission runs). Queries run in worker threads,
 never on the event loop; see :mod:`mtrr_kg.web.sparql_protocol` for the limits.
 
-Feature options (``WebSettings.options``): ``sparql_timeout`` (s), ``sparql_max_rows``, ``sparql_update``.
+- ``GET /sparql/stats`` — the admission control's counts and policy (JSON; :mod:`mtrr_kg.web.admission`).
+
+Feature options (``WebSettings.options``): ``sparql_timeout`` (s), ``sparql_max_rows``, ``sparql_update``,
+and the admission control's ``sparql_busy_queries``, ``sparql_busy_cpu`` (CPU s per s) and
+``sparql_admission`` (False: analysts are never held back).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import anyio
 import pyoxigraph as ox
 
 from mtrr_kg.errors import MtrrError, QueryError
+from mtrr_kg.web.admission import Admission, AdmissionGate, HeldBack, writer_busy
 from mtrr_kg.web.sparql_protocol import (
     GRAPH_TYPES,
     Answer,
@@ -94,6 +99,16 @@ def limits_of(options: dict[str, Any]) -> EndpointLimits:
     )
 
 
+def admission_of(options: dict[str, Any]) -> Admission:
+    """The admission policy from ``WebSettings.options`` (defaults where an option is absent)."""
+    policy = Admission()
+    return Admission(
+        busy_running=int(options.get("sparql_busy_queries", policy.busy_running)),
+        busy_cpu=float(options.get("sparql_busy_cpu", policy.busy_cpu)),
+        enabled=bool(options.get("sparql_admission", policy.enabled)),
+    )
+
+
 def _error(
     status: int, message: str, hint: str | None = None, headers: dict[str, str] | None = None
 ) -> Response:
@@ -116,6 +131,8 @@ def _guarded(handler: Callable[[Request], Any]) -> Callable[[Request], Any]:
             extra = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
             if exc.status == 405:
                 extra = {"Allow": "POST"}
+            if exc.retry_after is not None:
+                extra = {"Retry-After": str(exc.retry_after)}
             return _error(exc.status, exc.message, exc.hint, extra)
         except MtrrError as exc:
             return _error(400, exc.message, exc.hint)
@@ -149,12 +166,35 @@ def _lower_priority() -> None:
         log.debug("cannot lower the priority of the SPARQL worker threads", exc_info=True)
 
 
-async def _in_worker(executor: QueryWorkers, limits: EndpointLimits, work: Callable[[], T]) -> T:
+async def _in_worker(
+    executor: QueryWorkers, limits: EndpointLimits, work: Callable[[], T], gate: AdmissionGate | None = None
+) -> T:
     """``work()`` in one of the endpoint's worker threads, given up after the timeout (plus a grace
     second): a query not yet started is dropped; a running one stops on its own at its next check
-    of the deadline."""
-    future = executor.submit(work)
-    with anyio.move_on_after(limits.timeout + 1.0) as scope:
+    of the deadline. With ``gate``, the work waits there for its turn first (up to the timeout, which
+    then does not count against the evaluation's), and a query held back that long is refused with
+    503 and ``Retry-After``."""
+    if gate is not None:
+
+        def admitted() -> T:
+            try:
+                return gate.run(limits.timeout, work)
+            except HeldBack as exc:
+                raise ProtocolError(
+                    503,
+                    f"the station's intake is busy: the query waited {exc.waited:.0f} s for a turn "
+                    "(analysts' queries are held back while the vehicles' reports are being written)",
+                    hint=f"try again in {exc.retry_after} s, or ask the operator about "
+                    "mtrr serve --sparql-busy-queries/--sparql-busy-cpu",
+                    retry_after=exc.retry_after,
+                ) from None
+
+        job: Callable[[], T] = admitted
+        allowed = 2 * limits.timeout + 1.0
+    else:
+        job, allowed = work, limits.timeout + 1.0
+    future = executor.submit(job)
+    with anyio.move_on_after(allowed) as scope:
         return await asyncio.wrap_future(future)
     future.cancel()
     assert scope.cancelled_caught
@@ -163,6 +203,20 @@ async def _in_worker(executor: QueryWorkers, limits: EndpointLimits, work: Calla
         f"the query ran longer than the endpoint's limit of {limits.timeout:g} s",
         hint="narrow it (a time window, a LIMIT), or raise mtrr serve --sparql-timeout",
     )
+
+
+def _serialized(answer: Answer, accept: str | None, fmt: str | None) -> tuple[str, bytes]:
+    """(media type, document) of ``answer`` for the Accept header or ``format=`` (in the worker: the
+    conversion from the engine's TSV is CPU the admission control charges to the query)."""
+    media = negotiate(accept, offered_types(answer.form), fmt)
+    return media, serialize(answer, media)
+
+
+def _response(media: str, body: bytes) -> Response:
+    from starlette.responses import Response
+
+    charset = "; charset=utf-8" if media.startswith("text/") else ""
+    return Response(body, headers={**_HEADERS, "Content-Type": media + charset})
 
 
 class Endpoint:
@@ -174,6 +228,10 @@ class Endpoint:
         self.limits = limits_of(ctx.settings.options)
         self.allow_update = bool(ctx.settings.options.get("sparql_update", False))
         self.executor = QueryWorkers(MAX_WORKERS, "mtrr-sparql", initializer=_lower_priority)
+        #: Analysts' queries wait here while the station's intake is busy (mtrr_kg/web/admission.py).
+        self.gate = AdmissionGate(
+            self.limits.max_running, admission_of(ctx.settings.options), writer_busy(ctx.station)
+        )
         ctx.on_shutdown.append(lambda: self.executor.shutdown(wait=False, cancel_futures=True))
 
     # --- reading the request
@@ -252,21 +310,15 @@ class Endpoint:
             return await self._update(request, text, params)
         default_graphs = params.get("default-graph-uri", [])
         named_graphs = params.get("named-graph-uri", [])
-        answer = await _in_worker(
-            self.executor,
-            self.limits,
-            lambda: evaluate(
+        accept = request.headers.get("accept")
+
+        def run() -> tuple[str, bytes]:
+            answer = evaluate(
                 self.graph, text, self.limits, default_graphs=default_graphs, named_graphs=named_graphs
-            ),
-        )
-        return self._answer(request, answer, fmt)
+            )
+            return _serialized(answer, accept, fmt)
 
-    def _answer(self, request: Request, answer: Answer, fmt: str | None) -> Response:
-        from starlette.responses import Response
-
-        media = negotiate(request.headers.get("accept"), offered_types(answer.form), fmt)
-        charset = "; charset=utf-8" if media.startswith("text/") else ""
-        return Response(serialize(answer, media), headers={**_HEADERS, "Content-Type": media + charset})
+        return _response(*await _in_worker(self.executor, self.limits, run, self.gate))
 
     async def _update(self, request: Request, text: str, params: dict[str, list[str]]) -> Response:
         from starlette.responses import Response
@@ -347,10 +399,12 @@ class Endpoint:
         )
         name = names[0] if names else None
         body = await _in_worker(
-            self.executor, self.limits, lambda: graph_document(self.graph, name, media, self.limits)
+            self.executor,
+            self.limits,
+            lambda: graph_document(self.graph, name, media, self.limits),
+            self.gate,
         )
-        charset = "; charset=utf-8" if media.startswith("text/") else ""
-        return Response(body, headers={**_HEADERS, "Content-Type": media + charset})
+        return _response(media, body)
 
     async def query_list(self, request: Request) -> Response:
         from starlette.responses import Response
@@ -399,13 +453,20 @@ class Endpoint:
             else:
                 values[key] = given[0]
 
-        def run() -> Answer:
+        accept = request.headers.get("accept")
+
+        def run() -> tuple[str, bytes]:
             bindings = resolve_params(self.graph, query, values)
             text = bind_into_where(query.text, bindings) if bindings else query.text
-            return evaluate(self.graph, text, self.limits)
+            return _serialized(evaluate(self.graph, text, self.limits), accept, fmt)
 
-        answer = await _in_worker(self.executor, self.limits, run)
-        return self._answer(request, answer, fmt)
+        return _response(*await _in_worker(self.executor, self.limits, run, self.gate))
+
+    async def stats(self, request: Request) -> Response:
+        from starlette.responses import Response
+
+        body = json.dumps(self.gate.stats(), indent=2)
+        return Response(body, media_type="application/json", headers=_HEADERS)
 
 
 def routes(ctx: WebContext) -> list[BaseRoute]:
@@ -417,6 +478,7 @@ def routes(ctx: WebContext) -> list[BaseRoute]:
     return [
         Route("/sparql", _guarded(endpoint.sparql), methods=both),
         Route("/sparql/graph", _guarded(endpoint.graph_read), methods=["GET", "OPTIONS"]),
+        Route("/sparql/stats", _guarded(endpoint.stats), methods=["GET"]),
         Route("/queries", _guarded(endpoint.query_list), methods=["GET"]),
         Route("/queries/{name:path}", _guarded(endpoint.named_query), methods=["GET", "OPTIONS"]),
     ]

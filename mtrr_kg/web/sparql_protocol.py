@@ -93,11 +93,15 @@ FORMAT_NAMES: dict[str, tuple[str, ...]] = {
 
 
 class ProtocolError(MtrrError):
-    """A request the endpoint refuses: ``status`` is the HTTP status to answer with."""
+    """A request the endpoint refuses: ``status`` is the HTTP status to answer with, ``retry_after``
+    (seconds) a ``Retry-After`` header to send with it."""
 
-    def __init__(self, status: int, message: str, *, hint: str | None = None) -> None:
+    def __init__(
+        self, status: int, message: str, *, hint: str | None = None, retry_after: int | None = None
+    ) -> None:
         super().__init__(message, hint=hint)
         self.status = status
+        self.retry_after = retry_after
 
 
 @dataclass(frozen=True)
