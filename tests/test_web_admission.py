@@ -120,9 +120,9 @@ def test_enter_admits_at_once_when_allowed_and_run_releases_the_slot() -> None:
 
 @pytest.mark.parametrize(
     ("pending", "busy"),
-    [(0, False), (499, False), (500, True), (5_000, True)],
+    [(0, False), (500, False), (999, False), (1_000, True), (5_000, True)],
 )
-def test_the_default_signal_is_a_full_batch_pending_in_the_graph_writer(pending: int, busy: bool) -> None:
+def test_the_default_signal_is_two_full_batches_pending_in_the_graph_writer(pending: int, busy: bool) -> None:
     station = SimpleNamespace(writer=SimpleNamespace(pending=pending, batch_size=500))
     assert writer_busy(station)() is busy
 

@@ -1,5 +1,5 @@
-"""Admission control through the real endpoint: while the station's graph writer has a full batch
-pending (the intake is busy), analysts' queries wait, and past the timeout are refused with 503 and
+"""Admission control through the real endpoint: while the station's graph writer has two full
+batches pending (the intake is busy), analysts' queries wait, and past the timeout are refused with 503 and
 Retry-After; once the writer has caught up they are answered again, and the counts show it."""
 
 from __future__ import annotations
@@ -41,11 +41,11 @@ class Rig:
         raise AssertionError(f"{server.url} does not answer")
 
     def intake_busy(self) -> None:
-        """A full batch of state vectors journaled and not yet written (the writer is not threaded)."""
-        for i in range(self.station.writer.batch_size):
+        """Two full batches of state vectors journaled and not yet written (the writer is not threaded)."""
+        for i in range(2 * self.station.writer.batch_size):
             self.fleet.state("NTNU", lat=63.44 + i * 1e-6)
         self.station.manager.flush_intake()
-        assert self.station.writer.pending >= self.station.writer.batch_size
+        assert self.station.writer.pending >= 2 * self.station.writer.batch_size
 
     def intake_idle(self) -> None:
         self.station.writer.flush()
@@ -56,7 +56,7 @@ class Rig:
 def rig(tmp_path: Path) -> Iterator[Rig]:
     bus = InProcessBus()
     fleet = ScriptedFleet(bus)
-    station = Station.open(bus, data=tmp_path, threaded_writer=False)
+    station = Station.open(bus, data=tmp_path, threaded_writer=False, batch_size=50)
     assert station.manager.start_mission(EXAMPLES / "plan-fig4.ttl", EXAMPLES / "fleet.ttl").accepted
     bus.pump()
     holder = Rig(station, fleet)

@@ -8,10 +8,14 @@ fewer evaluations, and spends at most a budget of CPU time per second on them; w
 they run at full speed (``max_running`` at once, no budget).
 
 Busy is read from a signal the station already has — by default the graph writer's pending entries
-(journaled, not yet in the graph): at least a full batch pending means the writer is working back to
-back (:func:`writer_busy`). The signal dips between two of the writer's batches, so the intake stays
-busy for ``hold`` seconds after it was last seen busy (otherwise one dip would let every waiting query
-in at once).
+(journaled, not yet in the graph): ``BUSY_BATCHES`` full batches or more pending means the writer is
+behind and writing back to back (:func:`writer_busy`). Measured on the shared 2-core machine
+(20,000-vector store, pending sampled every 5 ms, 2026-12-24 11:13 UTC, load 7): with the writer
+paced at 1,000 vectors/s, pending was 300 at p50, 700 at p90 and ≥ 1,000 in 2 % of the samples
+(≥ 500, one batch, in 24 %: one batch would call a steady fleet busy); flat out, ≥ 1,000 in
+96–98 %. The signal dips between two of the
+writer's batches, so the intake stays busy for ``hold`` seconds after it was last seen busy
+(otherwise one dip would let every waiting query in at once).
 
 While busy, a query is admitted when fewer than ``busy_running`` evaluate and the CPU budget is not
 overdrawn: the budget refills at ``busy_cpu`` seconds per second (up to one second's worth) and each
@@ -34,6 +38,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
 __all__ = [
+    "BUSY_BATCHES",
     "DEFAULT_BUSY_CPU",
     "DEFAULT_BUSY_RUNNING",
     "DEFAULT_HOLD",
@@ -51,7 +56,9 @@ DEFAULT_BUSY_RUNNING = 1
 #: (``mtrr serve --sparql-busy-cpu``).
 DEFAULT_BUSY_CPU = 0.05
 #: Seconds the intake stays busy after the signal was last seen busy.
-DEFAULT_HOLD = 1.0
+DEFAULT_HOLD = 0.5
+#: The intake is busy when the graph writer has this many full batches pending (see the module docstring).
+BUSY_BATCHES = 2
 #: Longest a waiting query sleeps before it reads the signal again (s): the intake turns idle
 #: without anyone telling the gate.
 POLL = 0.05
@@ -94,12 +101,13 @@ class _Writer(Protocol):
 
 
 def writer_busy(station: Any) -> Callable[[], bool]:
-    """The default busy signal: ``station.writer`` has at least a full batch pending. The writer is
-    looked up on every call (a benchmark replaces it); a station without one is never busy."""
+    """The default busy signal: ``station.writer`` has at least ``BUSY_BATCHES`` full batches pending.
+    The writer is looked up on every call (a benchmark replaces it); a station without one is never
+    busy."""
 
     def busy() -> bool:
         writer: _Writer | None = getattr(station, "writer", None)
-        return writer is not None and writer.pending >= writer.batch_size
+        return writer is not None and writer.pending >= BUSY_BATCHES * writer.batch_size
 
     return busy
 
