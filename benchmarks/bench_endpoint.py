@@ -405,6 +405,17 @@ def ingest_report(result: dict[str, Any], args: Any) -> list[str]:
             ]
             cells.append(f"{statistics.median(values) * 1e6 / args.burst:.0f}")
         lines.append(f"| {role} | " + " | ".join(cells) + " |")
+    shares = []
+    for kind in KINDS:
+        share = [
+            (r.cpu.get("query workers", 0.0) + r.cpu.get("HTTP event loop", 0.0) + r.analysts_cpu)
+            / (sum(r.cpu.values()) + r.analysts_cpu)
+            for r in runs[kind]
+        ]
+        shares.append(f"{100.0 * statistics.median(share):.1f} %")
+    lines.append(
+        "| **analysts' share** (workers + event loop + client, of all) | " + " | ".join(shares) + " |"
+    )
     lines += [
         "",
         f'### The analysts\' answers (phase "idle": {args.idle:g} s with the writer at {RATE:,}/s)',

@@ -147,3 +147,29 @@ def test_the_policy_comes_from_the_serve_options() -> None:
     assert admission_of({}) == Admission()
     given = admission_of({"sparql_busy_queries": 2, "sparql_busy_cpu": 0.5, "sparql_admission": False})
     assert (given.busy_running, given.busy_cpu, given.enabled) == (2, 0.5, False)
+
+
+def test_waiting_on_the_event_loop_admits_when_a_turn_frees_and_refuses_past_the_timeout() -> None:
+    import asyncio
+
+    g, clock, signal = gate()
+    signal.busy = True
+    assert g.try_enter(clock.now) is True  # the one busy slot, taken
+
+    async def scenario() -> tuple[bool, HeldBack | None]:
+        waiting = asyncio.ensure_future(g.enter_async(timeout=60.0))
+        await asyncio.sleep(0)  # it looked once, and waits
+        assert not waiting.done() and g.stats()["held_back"] == 1
+        g.leave(True, 0.001, clock.now)  # the slot frees, credit remains
+        admitted = await waiting
+        clock.now += 0.01
+        refused: HeldBack | None = None
+        try:
+            await g.enter_async(timeout=0.0)  # the slot is taken again: no wait allowed
+        except HeldBack as exc:
+            refused = exc
+        return admitted, refused
+
+    admitted, refused = asyncio.run(scenario())
+    assert admitted is True and refused is not None
+    assert g.stats()["refused"] == 1 and g.stats()["running"] == 1

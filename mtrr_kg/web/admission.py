@@ -30,6 +30,7 @@ take the time (``now``) as an argument, the busy signal is any callable.
 
 from __future__ import annotations
 
+import asyncio
 import math
 import threading
 import time
@@ -197,33 +198,67 @@ class AdmissionGate:
             owed = max(0.0, -self._credit) / self.policy.busy_cpu
             return max(1, math.ceil(max(owed, self.policy.hold)))
 
-    # --- blocking use (in a worker thread)
-    def enter(self, timeout: float) -> bool:
-        """Wait for a turn, up to ``timeout`` seconds; returns whether the evaluation is charged.
+    def now(self) -> float:
+        """The gate's clock."""
+        return self._clock()
 
-        Raises HeldBack when no turn came within ``timeout``."""
+    # --- waiting for a turn
+    def _turn(self, now: float, started: float, end: float, waited: bool) -> bool | None:
+        """One look at the gate while waiting: as :meth:`try_enter`; counts the first wait of a
+        query, and raises HeldBack once ``end`` has passed."""
+        charged = self.try_enter(now)
+        if charged is not None:
+            return charged
+        with self._cv:
+            if not waited:
+                self.held += 1
+            if now >= end:
+                self.refused += 1
+                refuse = True
+            else:
+                refuse = False
+        if refuse:
+            raise HeldBack(now - started, self.retry_after(now))
+        return None
+
+    async def enter_async(self, timeout: float) -> bool:
+        """Wait for a turn on the event loop, up to ``timeout`` seconds; returns whether the
+        evaluation is charged (then :meth:`leave` it). Raises HeldBack when no turn came in time.
+
+        Why on the event loop, not in a worker thread: the workers run niced, and a niced thread
+        that wakes to look at the gate must take the GIL; on busy cores the scheduler lets it wait
+        for its slice while the threads it took the GIL from (the intake's) wait for it — a
+        priority inversion, many times a second per waiting query."""
         started = self._clock()
-        end = started + timeout
-        waited = False
+        end, waited = started + timeout, False
         while True:
             now = self._clock()
-            charged = self.try_enter(now)
+            charged = self._turn(now, started, end, waited)
             if charged is not None:
                 return charged
-            if not waited:
-                waited = True
-                with self._cv:
-                    self.held += 1
-            if now >= end:
-                with self._cv:
-                    self.refused += 1
-                raise HeldBack(now - started, self.retry_after(now))
+            waited = True
+            await asyncio.sleep(min(POLL, max(0.0, end - now)))
+
+    def enter(self, timeout: float) -> bool:
+        """:meth:`enter_async` blocking the calling thread (library callers, tests)."""
+        started = self._clock()
+        end, waited = started + timeout, False
+        while True:
+            now = self._clock()
+            charged = self._turn(now, started, end, waited)
+            if charged is not None:
+                return charged
+            waited = True
             with self._cv:
-                self._cv.wait(min(POLL, end - now))
+                self._cv.wait(min(POLL, max(0.0, end - now)))
 
     def run(self, timeout: float, work: Callable[[], T]) -> T:
         """``work()`` once admitted (see :meth:`enter`), charged its thread's CPU time."""
-        charged = self.enter(timeout)
+        return self.charged(self.enter(timeout), work)
+
+    def charged(self, charged: bool, work: Callable[[], T]) -> T:
+        """``work()`` of an admitted evaluation in the calling thread, then :meth:`leave` with its
+        thread CPU time."""
         cpu = time.thread_time()
         try:
             return work()

@@ -171,30 +171,28 @@ async def _in_worker(
 ) -> T:
     """``work()`` in one of the endpoint's worker threads, given up after the timeout (plus a grace
     second): a query not yet started is dropped; a running one stops on its own at its next check
-    of the deadline. With ``gate``, the work waits there for its turn first (up to the timeout, which
-    then does not count against the evaluation's), and a query held back that long is refused with
-    503 and ``Retry-After``."""
+    of the deadline. With ``gate``, the request first waits for its turn on the event loop (up to
+    the timeout, which then does not count against the evaluation's); a query held back that long is
+    refused with 503 and ``Retry-After``."""
+    job: Callable[[], T] = work
     if gate is not None:
-
-        def admitted() -> T:
-            try:
-                return gate.run(limits.timeout, work)
-            except HeldBack as exc:
-                raise ProtocolError(
-                    503,
-                    f"the station's intake is busy: the query waited {exc.waited:.0f} s for a turn "
-                    "(analysts' queries are held back while the vehicles' reports are being written)",
-                    hint=f"try again in {exc.retry_after} s, or ask the operator about "
-                    "mtrr serve --sparql-busy-queries/--sparql-busy-cpu",
-                    retry_after=exc.retry_after,
-                ) from None
-
-        job: Callable[[], T] = admitted
-        allowed = 2 * limits.timeout + 1.0
-    else:
-        job, allowed = work, limits.timeout + 1.0
+        try:
+            charged = await gate.enter_async(limits.timeout)
+        except HeldBack as exc:
+            raise ProtocolError(
+                503,
+                f"the station's intake is busy: the query waited {exc.waited:.0f} s for a turn "
+                "(analysts' queries are held back while the vehicles' reports are being written)",
+                hint=f"try again in {exc.retry_after} s, or ask the operator about "
+                "mtrr serve --sparql-busy-queries/--sparql-busy-cpu",
+                retry_after=exc.retry_after,
+            ) from None
+        job = functools.partial(gate.charged, charged, work)
     future = executor.submit(job)
-    with anyio.move_on_after(allowed) as scope:
+    if gate is not None:
+        # A job cancelled before it ran (timeout, client gone) never reaches gate.charged: free its turn.
+        future.add_done_callback(lambda f: gate.leave(charged, 0.0, gate.now()) if f.cancelled() else None)
+    with anyio.move_on_after(limits.timeout + 1.0) as scope:
         return await asyncio.wrap_future(future)
     future.cancel()
     assert scope.cancelled_caught
