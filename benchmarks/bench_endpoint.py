@@ -489,6 +489,7 @@ def _arguments(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--analysts", type=int, default=10, help="analysts querying in a loop (10)")
     parser.add_argument("--busy-queries", type=int, help="the endpoint's --sparql-busy-queries")
     parser.add_argument("--busy-cpu", type=float, help="the endpoint's --sparql-busy-cpu")
+    parser.add_argument("--busy-rate", type=float, help="the endpoint's --sparql-busy-rate")
     parser.add_argument(
         "--analyst-nice",
         type=int,
@@ -515,6 +516,8 @@ def main(argv: list[str] | None = None) -> None:
         gated["sparql_busy_queries"] = args.busy_queries
     if args.busy_cpu is not None:
         gated["sparql_busy_cpu"] = args.busy_cpu
+    if args.busy_rate is not None:
+        gated["sparql_busy_rate"] = args.busy_rate
     try:
         t0 = time.perf_counter()
         build_large_store(root / "graph", n)
@@ -522,7 +525,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"(store of {n:,} vectors built in {t_build:.0f} s)", flush=True)
         graph = open_graph_store(f"oxigraph:{root / 'graph'}")
         history = History(f"sqlite:///{root / 'history.sqlite'}")
-        station = SimpleNamespace(graph=graph, writer=None)
+        station = SimpleNamespace(graph=graph, writer=None, history=history)
         servers = _servers(station, gated)
         base = servers["with"].url
         span_s = n // len(VEHICLES)

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from mtrr_kg.web.admission import Admission, AdmissionGate, HeldBack, writer_busy
+from mtrr_kg.web.admission import Admission, AdmissionGate, HeldBack, IntakeSignal, writer_busy
 
 
 class Clock:
@@ -173,3 +173,36 @@ def test_waiting_on_the_event_loop_admits_when_a_turn_frees_and_refuses_past_the
     admitted, refused = asyncio.run(scenario())
     assert admitted is True and refused is not None
     assert g.stats()["refused"] == 1 and g.stats()["running"] == 1
+
+
+class FakeHistory:
+    def __init__(self) -> None:
+        self.listeners: list[object] = []
+
+    def add_journal_listener(self, fn: object) -> None:
+        self.listeners.append(fn)
+
+    def remove_journal_listener(self, fn: object) -> None:
+        self.listeners.remove(fn)
+
+
+def test_the_intake_signal_is_the_journal_rate_or_the_writers_backlog() -> None:
+    clock = Clock()
+    history = FakeHistory()
+    writer = SimpleNamespace(pending=0, batch_size=500)
+    signal = IntakeSignal(SimpleNamespace(writer=writer, history=history), busy_rate=1_500, clock=clock)
+    assert history.listeners == [signal.journaled]
+    for _ in range(10):  # a steady fleet: 1,000 entries in the last second
+        signal.journaled(100)
+        clock.now += 0.1
+    assert signal.rate() == pytest.approx(1_000) and signal() is False
+    for _ in range(10):  # a flood: 2,000 per second
+        signal.journaled(200)
+        clock.now += 0.1
+    assert signal() is True
+    clock.now += 1.5  # nothing journaled for longer than the window
+    assert signal.rate() == 0 and signal() is False
+    writer.pending = 1_000  # the writer two batches behind
+    assert signal() is True
+    signal.close()
+    assert history.listeners == []

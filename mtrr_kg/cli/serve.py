@@ -19,7 +19,7 @@ from mtrr_kg.clock import DEFAULT_FUTURE_TOLERANCE, FutureStamps
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
 from mtrr_kg.notifications import mission_logger
-from mtrr_kg.web.admission import DEFAULT_BUSY_CPU, DEFAULT_BUSY_RUNNING
+from mtrr_kg.web.admission import DEFAULT_BUSY_CPU, DEFAULT_BUSY_RATE, DEFAULT_BUSY_RUNNING
 
 
 class JsonFormatter(logging.Formatter):
@@ -290,6 +290,16 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     "it is idle) [MTRR_SPARQL_BUSY_CPU].",
 )
 @click.option(
+    "--sparql-busy-rate",
+    type=click.FloatRange(min=1.0),
+    default=DEFAULT_BUSY_RATE,
+    show_default=True,
+    envvar="MTRR_SPARQL_BUSY_RATE",
+    help="Reports per second (history journal entries) from which the intake counts as busy, as it does "
+    "while the graph writer is two batches behind; set it above the fleet's steady rate "
+    "[MTRR_SPARQL_BUSY_RATE].",
+)
+@click.option(
     "--sparql-update",
     is_flag=True,
     help="Accept SPARQL Update on the endpoint, from requests carrying an operator token.",
@@ -353,6 +363,7 @@ def command(
     sparql_admission: bool,
     sparql_busy_queries: int,
     sparql_busy_cpu: float,
+    sparql_busy_rate: float,
     log_level: str,
     library_log_level: str,
 ) -> None:
@@ -388,6 +399,7 @@ def command(
             sparql_admission=sparql_admission,
             sparql_busy_queries=sparql_busy_queries,
             sparql_busy_cpu=sparql_busy_cpu,
+            sparql_busy_rate=sparql_busy_rate,
         )
         if sparql_update and not web_settings.tokens:
             raise InputError(

@@ -7,7 +7,8 @@ and the engine evaluates with the GIL released. So while the intake is **busy** 
 fewer evaluations, and spends at most a budget of CPU time per second on them; while it is **idle**
 they run at full speed (``max_running`` at once, no budget).
 
-Busy is read from a signal the station already has — by default the graph writer's pending entries
+Busy is read from signals the station already has (:class:`IntakeSignal`): the history's journal
+rate (``busy_rate`` entries per second or more: a flood), and the graph writer's pending entries
 (journaled, not yet in the graph): ``BUSY_BATCHES`` full batches or more pending means the writer is
 behind and writing back to back (:func:`writer_busy`). Measured on the shared 2-core machine
 (20,000-vector store, pending sampled every 5 ms, 2026-12-24 11:13 UTC, load 7): with the writer
@@ -34,6 +35,7 @@ import asyncio
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
@@ -41,11 +43,13 @@ from typing import Any, Protocol, TypeVar
 __all__ = [
     "BUSY_BATCHES",
     "DEFAULT_BUSY_CPU",
+    "DEFAULT_BUSY_RATE",
     "DEFAULT_BUSY_RUNNING",
     "DEFAULT_HOLD",
     "Admission",
     "AdmissionGate",
     "HeldBack",
+    "IntakeSignal",
     "writer_busy",
 ]
 
@@ -60,6 +64,12 @@ DEFAULT_BUSY_CPU = 0.05
 DEFAULT_HOLD = 0.5
 #: The intake is busy when the graph writer has this many full batches pending (see the module docstring).
 BUSY_BATCHES = 2
+#: The intake is busy when the history journals this many entries per second (``--sparql-busy-rate``):
+#: half as much again as the 1,000 vectors/s of the benchmark's steady fleet, under the 2,500/s at
+#: which the graph writer (500 a batch, 0.2 s) starts writing full batches back to back.
+DEFAULT_BUSY_RATE = 1_500.0
+#: Seconds over which the journal's rate is measured.
+RATE_WINDOW = 1.0
 #: Longest a waiting query sleeps before it reads the signal again (s): the intake turns idle
 #: without anyone telling the gate.
 POLL = 0.05
@@ -102,15 +112,64 @@ class _Writer(Protocol):
 
 
 def writer_busy(station: Any) -> Callable[[], bool]:
-    """The default busy signal: ``station.writer`` has at least ``BUSY_BATCHES`` full batches pending.
-    The writer is looked up on every call (a benchmark replaces it); a station without one is never
-    busy."""
+    """The graph writer's half of the busy signal: ``station.writer`` has at least ``BUSY_BATCHES``
+    full batches pending. The writer is looked up on every call (a benchmark replaces it); a station
+    without one is never busy."""
 
     def busy() -> bool:
         writer: _Writer | None = getattr(station, "writer", None)
         return writer is not None and writer.pending >= BUSY_BATCHES * writer.batch_size
 
     return busy
+
+
+class IntakeSignal:
+    """The station's busy signal (the default of the endpoint): the graph writer is behind
+    (:func:`writer_busy`), **or** the history journaled at least ``busy_rate`` entries per second
+    over the last ``RATE_WINDOW`` seconds (told by the history after each commit:
+    ``History.add_journal_listener``).
+
+    Why both: when the cores are shared with other work, the writer keeps up with an intake that is
+    itself slowed (measured: flat out at 1,500–2,700 vectors/s on the loaded machine, the writer's
+    backlog stayed under two batches and the analysts ran at full speed, taking a third of the
+    rate); the journal's rate sees such a flood, the backlog sees a writer falling behind a fleet."""
+
+    def __init__(self, station: Any, busy_rate: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.busy_rate = busy_rate
+        self._writer = writer_busy(station)
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._commits: deque[tuple[float, int]] = deque()
+        self._in_window = 0
+        self._history = getattr(station, "history", None)
+        if self._history is not None:
+            self._history.add_journal_listener(self.journaled)
+
+    def journaled(self, count: int) -> None:
+        """``count`` entries were journaled (the history's listener call: cheap, any thread)."""
+        now = self._clock()
+        with self._lock:
+            self._commits.append((now, count))
+            self._in_window += count
+            self._trim(now)
+
+    def _trim(self, now: float) -> None:
+        while self._commits and self._commits[0][0] < now - RATE_WINDOW:
+            self._in_window -= self._commits.popleft()[1]
+
+    def rate(self) -> float:
+        """Entries journaled per second over the last ``RATE_WINDOW`` seconds."""
+        with self._lock:
+            self._trim(self._clock())
+            return self._in_window / RATE_WINDOW
+
+    def __call__(self) -> bool:
+        return self._writer() or self.rate() >= self.busy_rate
+
+    def close(self) -> None:
+        """Stop listening to the history."""
+        if self._history is not None:
+            self._history.remove_journal_listener(self.journaled)
 
 
 class AdmissionGate:

@@ -22,8 +22,8 @@ never on the event loop; see :mod:`mtrr_kg.web.sparql_protocol` for the limits.
 - ``GET /sparql/stats`` — the admission control's counts and policy (JSON; :mod:`mtrr_kg.web.admission`).
 
 Feature options (``WebSettings.options``): ``sparql_timeout`` (s), ``sparql_max_rows``, ``sparql_update``,
-and the admission control's ``sparql_busy_queries``, ``sparql_busy_cpu`` (CPU s per s) and
-``sparql_admission`` (False: analysts are never held back).
+and the admission control's ``sparql_busy_queries``, ``sparql_busy_cpu`` (CPU s per s),
+``sparql_busy_rate`` (journal entries per s) and ``sparql_admission`` (False: never held back).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ import anyio
 import pyoxigraph as ox
 
 from mtrr_kg.errors import MtrrError, QueryError
-from mtrr_kg.web.admission import Admission, AdmissionGate, HeldBack, writer_busy
+from mtrr_kg.web.admission import DEFAULT_BUSY_RATE, Admission, AdmissionGate, HeldBack, IntakeSignal
 from mtrr_kg.web.sparql_protocol import (
     GRAPH_TYPES,
     Answer,
@@ -227,9 +227,11 @@ class Endpoint:
         self.allow_update = bool(ctx.settings.options.get("sparql_update", False))
         self.executor = QueryWorkers(MAX_WORKERS, "mtrr-sparql", initializer=_lower_priority)
         #: Analysts' queries wait here while the station's intake is busy (mtrr_kg/web/admission.py).
-        self.gate = AdmissionGate(
-            self.limits.max_running, admission_of(ctx.settings.options), writer_busy(ctx.station)
+        self.intake = IntakeSignal(
+            ctx.station, float(ctx.settings.options.get("sparql_busy_rate", DEFAULT_BUSY_RATE))
         )
+        ctx.on_shutdown.append(self.intake.close)
+        self.gate = AdmissionGate(self.limits.max_running, admission_of(ctx.settings.options), self.intake)
         ctx.on_shutdown.append(lambda: self.executor.shutdown(wait=False, cancel_futures=True))
 
     # --- reading the request
@@ -463,7 +465,9 @@ class Endpoint:
     async def stats(self, request: Request) -> Response:
         from starlette.responses import Response
 
-        body = json.dumps(self.gate.stats(), indent=2)
+        stats = {**self.gate.stats(), "journal_rate": round(self.intake.rate(), 1)}
+        stats["busy_rate"] = self.intake.busy_rate
+        body = json.dumps(stats, indent=2)
         return Response(body, media_type="application/json", headers=_HEADERS)
 
 
