@@ -195,7 +195,7 @@ def test_the_intake_signal_is_the_journal_rate_or_the_writers_backlog() -> None:
     for _ in range(10):  # a steady fleet: 1,000 entries in the last second
         signal.journaled(100)
         clock.now += 0.1
-    assert signal.rate() == pytest.approx(1_000) and signal() is False
+    assert signal.rate() == pytest.approx(1_000, rel=0.25) and signal() is False
     for _ in range(10):  # a flood: 2,000 per second
         signal.journaled(200)
         clock.now += 0.1

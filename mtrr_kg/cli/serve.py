@@ -267,9 +267,10 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     default=True,
     show_default=True,
     envvar="MTRR_SPARQL_ADMISSION",
-    help="Hold the endpoint's queries back while the intake is busy (the graph writer has two full "
-    "batches pending), so that analysts cannot slow the vehicles' reports down; a query that waits "
-    "longer than --sparql-timeout is refused (503, Retry-After) [MTRR_SPARQL_ADMISSION].",
+    help="Hold the endpoint's queries back while the intake is busy (reports above --sparql-busy-rate, "
+    "or the graph writer two batches behind), so that analysts cannot slow the vehicles' reports down; "
+    "a query that waits longer than --sparql-timeout is refused (503, Retry-After) "
+    "[MTRR_SPARQL_ADMISSION].",
 )
 @click.option(
     "--sparql-busy-queries",

@@ -59,7 +59,7 @@ T = TypeVar("T")
 DEFAULT_BUSY_RUNNING = 1
 #: CPU seconds per second the analysts' evaluations may use while the intake is busy
 #: (``mtrr serve --sparql-busy-cpu``).
-DEFAULT_BUSY_CPU = 0.05
+DEFAULT_BUSY_CPU = 0.02
 #: Seconds the intake stays busy after the signal was last seen busy.
 DEFAULT_HOLD = 0.5
 #: The intake is busy when the graph writer has this many full batches pending (see the module docstring).
@@ -69,10 +69,10 @@ BUSY_BATCHES = 2
 #: which the graph writer (500 a batch, 0.2 s) starts writing full batches back to back.
 DEFAULT_BUSY_RATE = 1_500.0
 #: Seconds over which the journal's rate is measured.
-RATE_WINDOW = 1.0
+RATE_WINDOW = 0.5
 #: Longest a waiting query sleeps before it reads the signal again (s): the intake turns idle
 #: without anyone telling the gate.
-POLL = 0.05
+POLL = 0.1
 
 
 @dataclass(frozen=True)
