@@ -58,6 +58,22 @@ def _vector(codename: str, tick: int, k: int) -> dict[str, Any]:
     }
 
 
+def _publish(bus: Any, topic: str, payload: dict[str, Any]) -> None:
+    """Publish, waiting while the client's window is full: at QoS 1 paho numbers messages with 16
+    bits, so once 65,535 wait for the broker's acknowledgement a publish is refused ("Message queue
+    full"). A real vehicle would wait too: the offered rate is then what the broker takes."""
+    from mtrr_kg.errors import TransportError
+
+    while True:
+        try:
+            bus.publish(topic, payload)
+            return
+        except TransportError as exc:
+            if "queue full" not in str(exc):
+                raise
+            time.sleep(0.005)
+
+
 def _fleet(url: str, n: int, seconds: float, probe_every: int, qos: int, sent: Any, probes: Any) -> None:
     """Sender process: ``n`` vehicles at 1 Hz for ``seconds``, in 20 slices a second, at ``qos``;
     every ``probe_every``-th vector's ordinal and send time go to ``probes``."""
@@ -80,7 +96,7 @@ def _fleet(url: str, n: int, seconds: float, probe_every: int, qos: int, sent: A
         while time.monotonic() - start < seconds:
             for s in range(slices):
                 for k in range(s * per_slice, min(n, (s + 1) * per_slice)):
-                    bus.publish(topics[k], _vector(names[k], tick, k))
+                    _publish(bus, topics[k], _vector(names[k], tick, k))
                     count += 1
                     if count % probe_every == 0:
                         probes.put((count, time.monotonic()))
@@ -229,6 +245,8 @@ def run(n: int, seconds: float, sample: float, probe_every: int, qos: int = 1) -
             sender.start()
             polls, samples = _watch(serve.data / "history.sqlite", serve.proc.pid, sender, sent, sample)
             sender.join()
+            if sender.exitcode != 0:  # figures of a run whose sender died would look like a result
+                raise SystemExit(f"bench_soak: the sender process failed (exit code {sender.exitcode})")
             got = []
             while not probes.empty():
                 got.append(probes.get())
