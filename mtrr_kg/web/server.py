@@ -82,11 +82,14 @@ class WebSettings:
 class WebContext:
     """What a feature's routes may use: the station (manager, stores) and the settings.
 
-    ``on_shutdown`` callbacks run when the server stops (a feature closes its streams there)."""
+    ``on_shutdown`` callbacks run when the server stops (a feature closes its streams there);
+    ``on_stopping`` callbacks run as soon as :meth:`WebServer.stop` is called, in its thread, before
+    the server waits for open requests (a feature releases waiting requests there: thread-safe)."""
 
     station: Station
     settings: WebSettings
     on_shutdown: list[Callable[[], None]] = field(default_factory=list)
+    on_stopping: list[Callable[[], None]] = field(default_factory=list)
 
 
 def create_app(ctx: WebContext, modules: tuple[str, ...] = ROUTE_MODULES) -> Starlette:
@@ -104,7 +107,9 @@ def create_app(ctx: WebContext, modules: tuple[str, ...] = ROUTE_MODULES) -> Sta
         for callback in ctx.on_shutdown:
             callback()
 
-    return Starlette(routes=routes, lifespan=lifespan)
+    app = Starlette(routes=routes, lifespan=lifespan)
+    app.state.on_stopping = ctx.on_stopping  # WebServer.stop calls them first
+    return app
 
 
 class WebServer:
@@ -136,6 +141,8 @@ class WebServer:
         )
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._run, name="mtrr-http", daemon=True)
+        #: Called first by :meth:`stop`: the ``WebContext.on_stopping`` of an app from :func:`create_app`.
+        self.on_stopping: list[Callable[[], None]] = getattr(getattr(app, "state", None), "on_stopping", [])
 
     @property
     def url(self) -> str:
@@ -159,6 +166,11 @@ class WebServer:
             url_file.write_text(self.url + "\n", encoding="utf-8")
 
     def stop(self, timeout: float = 5.0) -> None:
+        for callback in self.on_stopping:
+            try:
+                callback()
+            except Exception:  # stopping goes on regardless
+                log.exception("a stop callback of the HTTP server failed")
         self._server.should_exit = True
         self._thread.join(timeout)
         self._sock.close()

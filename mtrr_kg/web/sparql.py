@@ -42,7 +42,17 @@ import anyio
 import pyoxigraph as ox
 
 from mtrr_kg.errors import MtrrError, QueryError
-from mtrr_kg.web.admission import DEFAULT_BUSY_RATE, Admission, AdmissionGate, HeldBack, IntakeSignal
+from mtrr_kg.web.admission import (
+    DEFAULT_BUSY_RATE,
+    INTAKE_BUSY,
+    QUEUE_FULL,
+    SHUTDOWN_RETRY,
+    SHUTTING_DOWN,
+    Admission,
+    AdmissionGate,
+    HeldBack,
+    IntakeSignal,
+)
 from mtrr_kg.web.sparql_protocol import (
     GRAPH_TYPES,
     Answer,
@@ -172,23 +182,22 @@ async def _in_worker(
     """``work()`` in one of the endpoint's worker threads, given up after the timeout (plus a grace
     second): a query not yet started is dropped; a running one stops on its own at its next check
     of the deadline. With ``gate``, the request first waits for its turn on the event loop (up to
-    the timeout, which then does not count against the evaluation's); a query held back that long is
-    refused with 503 and ``Retry-After``."""
+    the timeout, which then does not count against the evaluation's); a query given no turn is
+    refused with 503 and ``Retry-After`` (:func:`held_back_error`). After the workers shut down, the
+    request is refused with 503 and its turn freed."""
     job: Callable[[], T] = work
     if gate is not None:
         try:
             charged = await gate.enter_async(limits.timeout)
         except HeldBack as exc:
-            raise ProtocolError(
-                503,
-                f"the station's intake is busy: the query waited {exc.waited:.0f} s for a turn "
-                "(analysts' queries are held back while the vehicles' reports are being written)",
-                hint=f"try again in {exc.retry_after} s, or ask the operator about "
-                "mtrr serve --sparql-busy-queries/--sparql-busy-cpu",
-                retry_after=exc.retry_after,
-            ) from None
+            raise held_back_error(exc) from None
         job = functools.partial(gate.charged, charged, work)
-    future = executor.submit(job)
+    try:
+        future = executor.submit(job)
+    except RuntimeError:  # the workers are shut down: the server is stopping
+        if gate is not None:
+            gate.leave(charged, 0.0, gate.now())
+        raise ProtocolError(503, "the SPARQL endpoint is stopping", retry_after=SHUTDOWN_RETRY) from None
     if gate is not None:
         # A job cancelled before it ran (timeout, client gone) never reaches gate.charged: free its turn.
         future.add_done_callback(lambda f: gate.leave(charged, 0.0, gate.now()) if f.cancelled() else None)
@@ -200,6 +209,30 @@ async def _in_worker(
         503,
         f"the query ran longer than the endpoint's limit of {limits.timeout:g} s",
         hint="narrow it (a time window, a LIMIT), or raise mtrr serve --sparql-timeout",
+    )
+
+
+def held_back_error(exc: HeldBack) -> ProtocolError:
+    """The 503 answering a query the admission control gave no turn, saying why (``exc.reason``),
+    with the ``Retry-After`` the gate computed for that reason."""
+    waited = f"the query waited {exc.waited:.0f} s for a turn"
+    if exc.reason == SHUTTING_DOWN:
+        return ProtocolError(503, "the SPARQL endpoint is stopping", retry_after=exc.retry_after)
+    if exc.blocker == INTAKE_BUSY:
+        why = (
+            "the station's intake is busy (analysts' queries are held back while the vehicles' "
+            "reports are being written)"
+        )
+        hint = "or ask the operator about mtrr serve --sparql-busy-queries/--sparql-busy-cpu"
+    else:
+        why = "every evaluation slot is taken by running queries"
+        hint = "or narrow long queries (a time window, a LIMIT)"
+    if exc.reason == QUEUE_FULL:
+        message = f"too many queries are waiting for a turn: {why}"
+    else:
+        message = f"{why}: {waited}"
+    return ProtocolError(
+        503, message, hint=f"try again in {exc.retry_after} s, {hint}", retry_after=exc.retry_after
     )
 
 
@@ -232,6 +265,10 @@ class Endpoint:
         )
         ctx.on_shutdown.append(self.intake.close)
         self.gate = AdmissionGate(self.limits.max_running, admission_of(ctx.settings.options), self.intake)
+        # Waiting queries are released (503) as soon as the server is told to stop, before it waits
+        # for open requests; on_shutdown again for servers that do not say (a test's client).
+        ctx.on_stopping.append(self.gate.close)
+        ctx.on_shutdown.append(self.gate.close)
         ctx.on_shutdown.append(lambda: self.executor.shutdown(wait=False, cancel_futures=True))
 
     # --- reading the request
