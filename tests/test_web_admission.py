@@ -3,11 +3,25 @@ and a busy signal the test sets, no threads, no sockets."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from types import SimpleNamespace
 
 import pytest
 
-from mtrr_kg.web.admission import Admission, AdmissionGate, HeldBack, IntakeSignal, writer_busy
+from mtrr_kg.web.admission import (
+    INTAKE_BUSY,
+    MAX_OWED,
+    QUERIES_RUNNING,
+    QUEUE_FULL,
+    SHUTTING_DOWN,
+    Admission,
+    AdmissionGate,
+    HeldBack,
+    IntakeSignal,
+    _Waiter,
+    writer_busy,
+)
 
 
 class Clock:
@@ -206,3 +220,209 @@ def test_the_intake_signal_is_the_journal_rate_or_the_writers_backlog() -> None:
     assert signal() is True
     signal.close()
     assert history.listeners == []
+
+
+# --- one expensive query, the queue, the reasons, the stop (review M1, M2, M3 and the unverified items)
+
+
+class Wakes:
+    """Records which waiter was woken, in order."""
+
+    def __init__(self) -> None:
+        self.order: list[str] = []
+
+    def of(self, name: str) -> Callable[[], None]:
+        return lambda: self.order.append(name)
+
+
+def test_one_expensive_query_overdraws_the_budget_by_at_most_max_owed() -> None:
+    g, clock, signal = gate()  # busy_cpu 0.1 s per second
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+    g.leave(True, 3.0, clock.now)  # 30 s of refill owed, uncapped
+    assert g.retry_after(clock.now) == math.ceil(MAX_OWED)
+    clock.now += MAX_OWED - 0.5
+    assert g.try_enter(clock.now) is None  # still overdrawn
+    clock.now += 0.5
+    assert g.try_enter(clock.now) is True  # busy admission resumes after MAX_OWED s, not 30 s
+    assert g.stats()["cpu_seconds_while_busy"] == 3.0  # the whole CPU time is still counted
+
+
+def test_waiting_queries_are_admitted_first_come_first_served() -> None:
+    g, clock, signal = gate(max_running=1)
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+    wakes = Wakes()
+    waiters = [g.join(clock.now, wakes.of(name)) for name in "abc"]
+    assert all(isinstance(w, _Waiter) for w in waiters)
+    a, b, c = (w for w in waiters if isinstance(w, _Waiter))
+    g.leave(True, 0.001, clock.now)
+    assert (a.charged, b.charged, c.charged) == (True, None, None)
+    assert wakes.order == ["a", "b"]  # the admitted one, and the new head (it sets its timer)
+    g.leave(True, 0.001, clock.now)
+    assert (b.charged, c.charged) == (True, None)
+    assert g.stats()["waiting"] == 1 and g.stats()["held_back"] == 3
+
+
+def test_a_newcomer_never_overtakes_a_waiting_query() -> None:
+    g, clock, signal = gate()
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+    waiter = g.join(clock.now, lambda: None)
+    assert isinstance(waiter, _Waiter)
+    signal.busy = False
+    clock.now += 2.0  # idle, past the hold: a turn is free, but the head has not looked yet
+    assert g.try_enter(clock.now) is None
+    assert isinstance(g.join(clock.now, lambda: None), _Waiter)  # joins behind it
+    charged, _ = g.look(waiter, clock.now, clock.now - 2.0, clock.now + 60.0)
+    assert charged is False  # the head's look admits it (idle: uncharged)
+
+
+def test_only_the_head_looks_again_on_its_own_and_only_when_the_intake_may_let_it_in() -> None:
+    g, clock, signal = gate(max_running=2)  # hold 1.0 s
+    signal.busy = True
+    assert g.try_enter(clock.now) is True  # the one busy slot
+    head, second = (g.join(clock.now, lambda: None) for _ in range(2))
+    assert isinstance(head, _Waiter) and isinstance(second, _Waiter)
+    end = clock.now + 30.0
+    assert g.look(second, clock.now, clock.now, end) == (None, 30.0)  # sleeps until woken or its timeout
+    assert g.look(head, clock.now, clock.now, end) == (None, 1.0)  # the hold may run out
+    g.running = 2  # every slot taken: only a leave() can let it in
+    assert g.look(head, clock.now, clock.now, end) == (None, 30.0)
+
+
+def test_the_async_waiters_are_woken_in_order_from_a_worker_thread() -> None:
+    import asyncio
+    import threading
+
+    g, clock, signal = gate(max_running=1)
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+
+    async def scenario() -> tuple[bool, bool, bool]:
+        first = asyncio.ensure_future(g.enter_async(timeout=60.0))
+        await asyncio.sleep(0)
+        second = asyncio.ensure_future(g.enter_async(timeout=60.0))
+        await asyncio.sleep(0)
+        assert g.stats()["waiting"] == 2
+        worker = threading.Thread(target=g.leave, args=(True, 0.001, clock.now))
+        worker.start()
+        worker.join()
+        admitted = await asyncio.wait_for(first, 10)  # a guard against a hang, not a timing
+        await asyncio.sleep(0)
+        return admitted, second.done(), g.stats()["waiting"] == 1
+
+    assert asyncio.run(scenario()) == (True, False, True)
+
+
+def test_beyond_max_waiting_a_query_is_refused_at_once() -> None:
+    g, clock, signal = gate(Admission(busy_running=1, busy_cpu=0.1, hold=1.0, max_waiting=2))
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+    for _ in range(2):
+        assert isinstance(g.join(clock.now, lambda: None), _Waiter)
+    with pytest.raises(HeldBack) as caught:
+        g.join(clock.now, lambda: None)
+    assert caught.value.reason == QUEUE_FULL and caught.value.blocker == INTAKE_BUSY
+    assert caught.value.waited == 0.0
+    stats = g.stats()
+    assert stats["refused_queue_full"] == 1 and stats["refused"] == 1 and stats["waiting"] == 2
+
+
+def test_a_query_held_by_running_queries_is_not_blamed_on_the_intake() -> None:
+    g, clock, _signal = gate(max_running=2)  # the intake stays idle
+    assert g.try_enter(clock.now) is False
+    g.leave(False, 0.0, clock.now, took=3.0)  # evaluations take about 3 s
+    assert [g.try_enter(clock.now) for _ in range(2)] == [False, False]
+    waiter = g.join(clock.now, lambda: None)
+    assert isinstance(waiter, _Waiter)
+    with pytest.raises(HeldBack) as caught:
+        g.look(waiter, clock.now + 30.0, clock.now, clock.now + 30.0)
+    assert caught.value.reason == QUERIES_RUNNING
+    assert caught.value.retry_after == 2  # nobody else waits: one round of 2 slots, 3 s each, ceil(3 / 2)
+    stats = g.stats()
+    assert stats["refused_queries_running"] == 1 and stats["refused_intake_busy"] == 0
+    assert stats["waiting"] == 0
+
+
+def test_the_503_says_why_the_query_got_no_turn() -> None:
+    from mtrr_kg.web.sparql import held_back_error
+
+    busy = held_back_error(HeldBack(30.0, 3, INTAKE_BUSY))
+    assert busy.status == 503 and busy.retry_after == 3
+    assert "intake is busy" in busy.message and "waited 30 s" in busy.message
+    assert busy.hint is not None and "--sparql-busy-cpu" in busy.hint
+    running = held_back_error(HeldBack(30.0, 7, QUERIES_RUNNING))
+    assert "intake" not in running.message and "taken by running queries" in running.message
+    assert running.retry_after == 7
+    full = held_back_error(HeldBack(0.0, 1, QUEUE_FULL, QUERIES_RUNNING))
+    assert "too many queries are waiting" in full.message and "intake" not in full.message
+    stopping = held_back_error(HeldBack(1.0, 5, SHUTTING_DOWN))
+    assert "stopping" in stopping.message and stopping.retry_after == 5
+
+
+def test_closing_the_gate_releases_the_waiting_queries_at_once() -> None:
+    import asyncio
+    import threading
+
+    g, clock, signal = gate()
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+
+    async def scenario() -> list[object]:
+        waiting = [asyncio.ensure_future(g.enter_async(timeout=600.0)) for _ in range(3)]
+        await asyncio.sleep(0)
+        assert g.stats()["waiting"] == 3
+        closer = threading.Thread(target=g.close)  # WebServer.stop's thread
+        closer.start()
+        closer.join()
+        done = await asyncio.wait_for(asyncio.gather(*waiting, return_exceptions=True), 10)
+        return list(done)
+
+    released = asyncio.run(scenario())
+    assert all(isinstance(r, HeldBack) and r.reason == SHUTTING_DOWN for r in released)
+    with pytest.raises(HeldBack) as caught:
+        g.join(clock.now, lambda: None)  # and nobody joins after
+    assert caught.value.reason == SHUTTING_DOWN
+    assert g.stats()["refused_shutting_down"] == 4 and g.stats()["waiting"] == 0
+
+
+def test_a_cancelled_waiter_leaves_the_queue_and_an_admitted_one_frees_its_turn() -> None:
+    g, clock, signal = gate(max_running=1)
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+    first, second = (g.join(clock.now, lambda: None) for _ in range(2))
+    assert isinstance(first, _Waiter) and isinstance(second, _Waiter)
+    g.abandon(second, clock.now)
+    assert g.stats()["waiting"] == 1
+    g.leave(True, 0.001, clock.now)
+    assert first.charged is True and g.stats()["running"] == 1
+    g.abandon(first, clock.now)  # admitted, then its client went away before it ran
+    assert g.stats()["running"] == 0
+
+
+def test_a_submit_after_the_workers_shut_down_frees_the_turn() -> None:
+    import asyncio
+
+    from mtrr_kg.web.sparql import _in_worker
+    from mtrr_kg.web.sparql_protocol import EndpointLimits, ProtocolError
+    from mtrr_kg.web.workers import QueryWorkers
+
+    g, _clock, _signal = gate()
+    workers = QueryWorkers(1, "test-shut")
+    workers.shutdown(wait=False)
+    with pytest.raises(ProtocolError) as caught:
+        asyncio.run(_in_worker(workers, EndpointLimits(timeout=1.0), lambda: "answer", g))
+    assert caught.value.status == 503 and "stopping" in caught.value.message
+    assert g.stats()["running"] == 0 and g.stats()["admitted"] == 1
+
+
+def test_reading_the_stats_does_not_extend_the_busy_hold() -> None:
+    g, clock, signal = gate()  # hold 1.0 s
+    signal.busy = True
+    assert g.try_enter(clock.now) is True  # busy until 101.0
+    clock.now += 0.9
+    assert g.stats()["intake_busy"] is True
+    signal.busy = False
+    clock.now += 0.5
+    assert g.busy(clock.now) is False  # the hold ran from the last decision, not from the stats read

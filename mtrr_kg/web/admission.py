@@ -405,17 +405,14 @@ class AdmissionGate:
             if waiter.charged is not None:
                 return waiter.charged, 0.0
             woken = self._serve(now) if self._queue and self._queue[0] is waiter else []
-            if waiter.charged is not None:
-                admitted: bool | None = waiter.charged
-            elif waiter.closed or now >= end:
+            admitted: bool | None = waiter.charged
+            failure: HeldBack | None = None
+            if admitted is None and (waiter.closed or now >= end):
                 if waiter in self._queue:
                     self._queue.remove(waiter)
                     woken = self._serve(now)
                 reason = SHUTTING_DOWN if waiter.closed else self._blocker(now)
-                failure: HeldBack | None = self._refuse(reason, now - started, now)
-                admitted = None
-            else:
-                admitted, failure = None, None
+                failure = self._refuse(reason, now - started, now)
             delay = min(end, self._look_at(waiter, now)) - now
         for other in woken:
             if other is not waiter:
