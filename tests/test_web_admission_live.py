@@ -86,6 +86,7 @@ def test_a_query_is_held_back_while_the_intake_is_busy_and_refused_past_the_time
     stats = _stats(url)
     assert stats["intake_busy"] is True
     assert stats["held_back"] == 1 and stats["refused"] == 1 and stats["admitted_while_busy"] == 1
+    assert stats["refused_intake_busy"] == 1 and stats["refused_queries_running"] == 0
 
 
 def test_a_held_back_query_is_answered_once_the_intake_is_idle(rig: Rig) -> None:
@@ -119,3 +120,30 @@ def test_without_admission_control_a_busy_intake_holds_nothing_back(rig: Rig) ->
         assert httpx.get(url + "/sparql", params={"query": WHERE}, timeout=10).status_code == 200
     stats = _stats(url)
     assert stats["held_back"] == 0 and stats["admission"] is False
+
+
+def test_stopping_the_server_answers_the_waiting_queries_503_at_once(rig: Rig) -> None:
+    url = rig.serve(sparql_timeout=60, sparql_busy_cpu=1e-9)
+    rig.intake_busy()
+    assert httpx.get(url + "/sparql", params={"query": WHERE}, timeout=30).status_code == 200
+    answers: list[httpx.Response | Exception] = []
+
+    def ask() -> None:
+        try:
+            answers.append(httpx.get(url + "/sparql", params={"query": WHERE}, timeout=60))
+        except httpx.HTTPError as exc:  # without the release: cut when the server gives up waiting
+            answers.append(exc)
+
+    waiting = threading.Thread(target=ask)
+    waiting.start()
+    for _ in range(400):
+        if _stats(url)["waiting"] == 1:
+            break
+        threading.Event().wait(0.05)
+    assert _stats(url)["waiting"] == 1
+    rig.servers[0].stop()
+    waiting.join(timeout=60)
+    answer = answers[0]
+    assert isinstance(answer, httpx.Response), answer
+    assert answer.status_code == 503 and "stopping" in answer.text
+    assert answer.headers["Retry-After"] == "5"
