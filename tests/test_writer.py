@@ -490,7 +490,8 @@ def test_a_known_pointer_moves_without_reading_the_graph(history: History, graph
         w.flush()
     assert len(store.selects) == 1, "a pointer the writer set is not read back"
     moves = [u for u in store.updates if "currentState" in u]
-    assert len(moves) == 4 and all("WHERE" not in u for u in moves), moves
+    # Each move removes the old pointer by pattern, with no lookup of the vectors' times.
+    assert len(moves) == 4 and all(str(vocab.time) not in u for u in moves), moves
     assert pointers(graph) == {AUV.iri: str(vocab.data_iri("sv", "AUV1", "sv-5"))}
     history.append_state_vectors([(vector(0), "m1")])  # a late report: the pointer stays
     w.flush()

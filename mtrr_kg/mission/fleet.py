@@ -231,11 +231,15 @@ def replace_descriptions(ports: Ports, vehicles: Iterable[str], described: Graph
 
 
 def describe(vehicles: Iterable[str], source: Graph) -> Graph:
-    """The descriptions of ``vehicles`` (IRIs) in ``source``, with the classes its axioms derive."""
+    """The descriptions of ``vehicles`` (IRIs) in ``source``, with the classes its axioms derive.
+
+    A vehicle's ``mtrr:currentState`` in ``source`` is left out: it is runtime state, which only the
+    graph writer sets (from the vehicle's state vectors); a description is no place for it."""
     desc = Graph()
     for iri in vehicles:
         for p, o in source.predicate_objects(URIRef(iri)):
-            desc.add((URIRef(iri), p, o))
+            if p != vocab.currentState:
+                desc.add((URIRef(iri), p, o))
     add_vehicle_classes(desc, source)
     return desc
 

@@ -4,9 +4,10 @@ The history is the journal of record (DESIGN.md, bottom-up flow): a report is ac
 history transaction commits, and that transaction also appended a ``graph_journal`` entry. The writer
 copies entries past its watermark into the graph in batches: one N-Quads load for every new node of
 the batch (state vectors, status and event reports, dispatches), one ``DELETE/INSERT`` for the mission
-and task states set in the batch, and one ``DELETE DATA``/``INSERT DATA`` moving every vehicle's
+and task states set in the batch, and one update moving every vehicle's
 current-state pointer (``?vehicle mtrr:currentState ?vector`` in the fleet graph) to its latest vector
-by time (the writer remembers the pointers it set; see :meth:`GraphWriter._move_pointers`).
+by time: whatever the pointer names is removed by pattern, and the writer remembers only the times of
+the vectors it pointed to, to tell a late report (see :meth:`GraphWriter._move_pointers`).
 
 Replays are harmless: every node IRI is minted deterministically from msg ids (or, for dispatches, the
 journal sequence number), loading a quad twice adds nothing, and the state and pointer updates set
@@ -47,7 +48,6 @@ log = logging.getLogger(__name__)
 
 VehicleIris = Mapping[str, str] | Callable[[str], str | None]
 
-_PREFIX = f"PREFIX mtrr: <{vocab.MTRR_NS}>\n"
 # Sets one value per (graph, subject, predicate): replaces whatever value was there.
 _SET_VALUES = """DELETE { GRAPH ?g { ?s ?p ?old } }
 INSERT { GRAPH ?g { ?s ?p ?o } }
@@ -55,18 +55,29 @@ WHERE {
   %s
   OPTIONAL { GRAPH ?g { ?s ?p ?old } }
 }"""
-# The pointers of vehicles the writer does not know yet (its first batch with each, after a start):
-# what the graph holds, and the time of the vector each points to, compared in Python.
-_READ_POINTERS = (
-    _PREFIX
-    + f"""SELECT ?v ?old ?ot WHERE {{
-  %s
-  GRAPH <{vocab.FLEET_GRAPH}> {{ ?v mtrr:currentState ?old }}
-  OPTIONAL {{ GRAPH ?og {{ ?old mtrr:time ?ot }} }}
-}}"""
-)
-_FLEET = f"<{vocab.FLEET_GRAPH}>"
+_FLEET = rdfmap.iri(str(vocab.FLEET_GRAPH))
 _CURRENT_STATE = rdfmap.iri(str(vocab.currentState))
+_TIME = rdfmap.iri(str(vocab.time))
+# The pointers of vehicles the writer does not know yet (its first batch with each, after a start):
+# every object the fleet graph names (of any term type, from any writer) and the time of the vector
+# each names, compared in Python.
+_READ_POINTERS = f"""SELECT ?v ?old ?ot WHERE {{
+  %s
+  GRAPH {_FLEET} {{ ?v {_CURRENT_STATE} ?old }}
+  OPTIONAL {{ GRAPH ?og {{ ?old {_TIME} ?ot }} }}
+}}"""
+# Moves pointers in one atomic update: removes whatever each vehicle's pointer names in the fleet
+# graph (looked up by subject: no time lookup), then names the new vector. Every term is serialized
+# by pyoxigraph's term classes (rdfmap.iri and the vectors' nodes): checked, nothing from the wire
+# goes in as text.
+_MOVE_POINTERS = f"""DELETE {{ GRAPH {_FLEET} {{ ?v {_CURRENT_STATE} ?old }} }}
+WHERE {{
+  %s
+  GRAPH {_FLEET} {{ ?v {_CURRENT_STATE} ?old }}
+}} ;
+INSERT DATA {{ GRAPH {_FLEET} {{
+%s
+}} }}"""
 #: Vehicles whose pointer the writer remembers; beyond, it forgets them all and reads them again.
 MAX_POINTERS = 100_000
 
@@ -177,13 +188,14 @@ class GraphWriter:
         self._vehicle_iris = vehicle_iris
         self._missions: dict[str, tuple[str, dict[str, str]]] = {}  # id → (IRI, codename → IRI)
         self._minted: dict[str, str] = {}  # codename → minted vehicle IRI
-        #: vehicle IRI → (utc_key of its time, serialized node) of the vector the graph's
-        #: pointer names, as this writer last set or read it (see :meth:`_move_pointers`).
-        self._pointers: dict[str, tuple[str, str]] = {}
+        #: vehicle IRI → utc_key of the time of the vector the graph's pointer names, as this writer
+        #: last set or read it: only to tell a late report (see :meth:`_move_pointers`).
+        self._pointers: dict[str, str] = {}
         self._lock = threading.RLock()
         self._cv = threading.Condition()
         self._pending = 0
         self._failures = 0
+        self._last_unexpected: str | None = None  # logged with its traceback once, not per retry
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self._persisted = history.watermark(name)
@@ -230,17 +242,28 @@ class GraphWriter:
         """Write one batch (``limit`` entries, default ``batch_size``) past the watermark, if any;
         returns the number of entries written.
 
-        Raises StoreError (counted in ``stats``) when the graph or the history refuses; the watermark
-        stays put.
+        Raises StoreError (counted in ``stats``) when the graph or the history refuses, or when
+        writing the batch failed in any other way (an unexpected error is logged with its traceback
+        once and raised as a StoreError, so that the thread, :meth:`flush` and :meth:`stop` retry or
+        give up as for an outage); the watermark stays put.
         """
         with self._lock:
             try:
                 return self._pump(limit or self.batch_size)
             except MtrrError as exc:
-                self._failures += 1
-                self.stats.errors += 1
-                self.stats.last_error = str(exc)
+                self._failed(str(exc))
                 raise
+            except Exception as exc:
+                self._failed(repr(exc))
+                if self.stats.last_error != self._last_unexpected:
+                    self._last_unexpected = self.stats.last_error
+                    log.exception("graph writer %s: unexpected failure writing a batch", self.name)
+                raise StoreError(f"graph writer {self.name}: writing a batch failed: {exc!r}") from exc
+
+    def _failed(self, error: str) -> None:
+        self._failures += 1
+        self.stats.errors += 1
+        self.stats.last_error = error
 
     def _pump(self, limit: int) -> int:
         entries = self.history.journal_after(self.watermark, limit)
@@ -332,80 +355,93 @@ class GraphWriter:
             except (ValueError, TypeError, KeyError, IndexError) as exc:
                 self.stats.skipped += 1
                 log.error("graph writer %s: journal entry %d (%s) skipped: %s", self.name, e.seq, e.kind, exc)
-        if chunks:
-            # The bulk loader writes SST files per call: ~100 ms whatever the size, so it only pays off
-            # when catching up on a deep backlog; live batches go through the atomic load.
-            self._load("".join(chunks), bulk=len(entries) >= self.bulk_min)
-        if values:
-            rows = [(g, s, p, o) for (g, s, p), o in values.items()]
-            self.graph.update(_SET_VALUES % rdfmap.values_block(("g", "s", "p", "o"), rows))
-        if pointer:
-            self._move_pointers(pointer)
+        try:
+            if chunks:
+                # The bulk loader writes SST files per call: ~100 ms whatever the size, so it only
+                # pays off when catching up on a deep backlog; live batches go through the atomic load.
+                self._load("".join(chunks), bulk=len(entries) >= self.bulk_min)
+            if values:
+                rows = [(g, s, p, o) for (g, s, p), o in values.items()]
+                self.graph.update(_SET_VALUES % rdfmap.values_block(("g", "s", "p", "o"), rows))
+            if pointer:
+                self._move_pointers(pointer)
+        except BaseException:
+            # A write reported failed may have been applied (a lost reply): the times remembered
+            # for these vehicles are no longer known to be the graph's, so read them again.
+            for v in pointer:
+                self._pointers.pop(v, None)
+            raise
 
     def _move_pointers(self, pointer: dict[str, tuple[str, str, str]]) -> None:
         """Move each vehicle's ``mtrr:currentState`` to the batch's latest vector of it, unless the
-        vector it names now is later (a late report), in one atomic ``DELETE DATA``/``INSERT DATA``.
+        vector it names now is later (a late report), in one atomic update: a ``DELETE … WHERE``
+        that removes whatever the fleet graph's pointers of these vehicles name (any term, however
+        many, written by any writer), then an ``INSERT DATA`` of the new ones.
 
-        The writer is the only one that moves pointers, so it remembers what it set (``_pointers``)
-        and reads the graph only for vehicles it has not met yet: a ``DELETE/INSERT … WHERE`` per
-        batch, which looked up every old pointer and its vector's time in the graph, cost 8 µs per
-        vector at 100 vehicles and 37 at 1,000. What it remembers is updated only once the graph took
-        the update, so a refused batch, retried, decides again from what the graph holds. A pointer
-        removed behind its back (a vehicle taken out of the registry) is simply set again by the
-        vehicle's next vector."""
+        To tell a late report, the writer remembers the *time* of the vector each vehicle's pointer
+        names (``_pointers``) and reads the graph only for vehicles it has not met yet. It does not
+        trust what it remembers for anything else: the removal is by pattern, so a pointer another
+        writer set, or one a lost reply left applied, is replaced all the same. What it remembers is
+        updated only once the graph took the update, and :meth:`_apply` forgets the batch's
+        vehicles on any failure (a failed update may have been applied), so they are read again. A
+        pointer removed behind its back (a vehicle taken out of the registry) is simply set again
+        by the vehicle's next vector."""
         known = self._pointers
-        unknown = [rdfmap.iri(v) for v in pointer if v not in known]
+        unknown = [v for v in pointer if v not in known]
         if unknown and len(known) + len(unknown) > MAX_POINTERS:
             known.clear()  # vehicle IRIs come from the wire: what is remembered stays bounded
-            unknown = [rdfmap.iri(v) for v in pointer]
-        found: dict[str, tuple[str, str]] = {}
-        removed: list[str] = []
-        if unknown:
-            found, removed = self._read_pointers(unknown)
-        added: list[str] = []
-        moved: dict[str, tuple[str, str]] = {}
+            unknown = list(pointer)
+        found = self._read_pointers(unknown) if unknown else {}
+        moved: dict[str, str] = {}
+        rows: list[tuple[str, str]] = []
         for v, (key, node, _) in pointer.items():
-            old = found.get(v) or known.get(v)
-            if old is not None and (old[1] == node or old[0] > key):
-                continue  # already there, or the graph names a later vector: a late report
-            vehicle = rdfmap.iri(v)
-            if old is not None:
-                removed.append(f"{vehicle} {_CURRENT_STATE} {old[1]} .")
-            added.append(f"{vehicle} {_CURRENT_STATE} {node} .")
-            moved[v] = (key, node)
-        if added or removed:
-            text = f"INSERT DATA {{ GRAPH {_FLEET} {{\n{chr(10).join(added)}\n}} }}"
-            if removed:
-                text = f"DELETE DATA {{ GRAPH {_FLEET} {{\n{chr(10).join(removed)}\n}} }} ;\n" + text
-            self.graph.update(text)
-        known.update(found)
+            latest: str | None = None
+            several = False
+            old_key: str | None
+            if v in found:
+                old_key, latest, several = found[v]
+            else:
+                old_key = known.get(v)
+            if old_key is not None and old_key > key:  # the graph names a later vector: a late report
+                if several and latest is not None:  # one pointer per vehicle: keep the latest only
+                    rows.append((rdfmap.iri(v), latest))
+                moved[v] = old_key
+                continue
+            rows.append((rdfmap.iri(v), node))
+            moved[v] = key
+        if rows:
+            vehicles = rdfmap.values_block(("v",), [[v] for v, _ in rows])
+            added = "\n".join(f"{v} {_CURRENT_STATE} {sv} ." for v, sv in rows)
+            self.graph.update(_MOVE_POINTERS % (vehicles, added))
         known.update(moved)
 
-    def _read_pointers(self, vehicles: list[str]) -> tuple[dict[str, tuple[str, str]], list[str]]:
-        """The graph's pointers of ``vehicles`` (serialized IRIs): vehicle IRI → (utc_key, node) — a
-        vehicle with no pointer is absent, one whose vector has no readable time gets the key ``""``
-        (any vector moves it, as the query did) — and the quads of any further pointer a vehicle has
-        (one per vehicle is the rule; the next move removes the others, as the query did)."""
-        rows = self.graph.select(_READ_POINTERS % rdfmap.values_block(("v",), [[v] for v in vehicles]))
-        found: dict[str, tuple[str, str]] = {}
-        every: dict[str, set[str]] = {}
-        for row in rows:
-            v, old, ot = str(row["v"]), rdfmap.term(row["old"]), row.get("ot")
+    def _read_pointers(self, vehicles: list[str]) -> dict[str, tuple[str, str | None, bool]]:
+        """What the fleet graph's pointers of ``vehicles`` (IRIs) name: vehicle IRI → (utc_key of
+        the latest time among the vectors they name, that vector serialized when it is an IRI,
+        whether the vehicle has several pointers). A vehicle with no pointer is absent; one whose
+        vector has no readable time, or that names no IRI (a blank node, a literal: not a vector
+        this writer made), gets the key ``""``, which any vector moves. So a key above ``""`` always
+        comes with its IRI."""
+        values = rdfmap.values_block(("v",), [[rdfmap.iri(v)] for v in vehicles])
+        found: dict[str, tuple[str, str | None, bool]] = {}
+        seen: dict[str, set[object]] = {}
+        for row in self.graph.select(_READ_POINTERS % values):
+            v, old, ot = str(row["v"]), row.get("old"), row.get("ot")
             key = ""
-            if ot is not None:
+            if ot is not None and isinstance(old, URIRef):  # the writer names vectors by IRI only
                 try:
                     key = rdfmap.utc_key(datetime.fromisoformat(str(ot)))
-                except (ValueError, TypeError):  # not a dateTime we wrote: compared as the oldest
+                except (ValueError, TypeError, OverflowError):  # not a dateTime we wrote: the oldest
                     key = ""
-            every.setdefault(v, set()).add(old)
-            if v not in found or key > found[v][0]:
-                found[v] = (key, old)
-        extra = [
-            f"{rdfmap.iri(v)} {_CURRENT_STATE} {node} ."
-            for v, nodes in every.items()
-            for node in sorted(nodes - {found[v][1]})
-        ]
-        return found, extra
+            nodes = seen.setdefault(v, set())
+            nodes.add(old)
+            node = rdfmap.iri(str(old)) if isinstance(old, URIRef) else None
+            previous = found.get(v)
+            if previous is None or key > previous[0]:
+                found[v] = (key, node, len(nodes) > 1)
+            else:
+                found[v] = (previous[0], previous[1], len(nodes) > 1)
+        return found
 
     def _entry(
         self,
