@@ -149,13 +149,14 @@ def test_a_group_of_deferred_messages_is_acknowledged_in_one_write(
     sub.subscribe("mtrr/group", held, qos=1)
     sub.connect(timeout=5)
     queued: list[bytes] = []
-    real = sub._client._packet_queue
+    real = sub._queue_packet  # paho's _packet_queue, as connect() found it
+    assert real is not None
 
     def spy(command: int, packet: bytes | bytearray, mid: int, qos: int, info: Any = None) -> Any:
         queued.append(bytes(packet))
         return real(command, packet, mid, qos, info)
 
-    monkeypatch.setattr(sub._client, "_packet_queue", spy)
+    monkeypatch.setattr(sub, "_queue_packet", spy)
     pub = client_factory("vehicle", clean_start=True)
     for n in range(5):
         pub.publish("mtrr/group", f"m{n}".encode(), qos=1)
@@ -168,6 +169,72 @@ def test_a_group_of_deferred_messages_is_acknowledged_in_one_write(
     time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
     sub.close()
     assert _redelivered(client_factory, "mtrr/group") == []  # the broker took every one
+
+
+@pytest.mark.real
+def test_a_failing_one_write_path_falls_back_to_one_ack_per_message(
+    client_factory: Callable[..., MqttTransport], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    tokens: list[AckToken] = []
+    sub = client_factory("manager", connect=False, ack_after_handler=True)
+
+    def held(topic: str, payload: bytes) -> None:
+        token = sub.defer_ack()
+        assert token is not None
+        tokens.append(token)
+
+    sub.subscribe("mtrr/fallback", held, qos=1)
+    calls: list[int] = []
+
+    def broken(command: int, packet: bytes | bytearray, mid: int, qos: int, info: Any = None) -> Any:
+        calls.append(mid)
+        raise RuntimeError("paho changed (test)")
+
+    sub.connect(timeout=5)
+    assert sub._queue_packet is not None  # this paho has it
+    monkeypatch.setattr(sub, "_queue_packet", broken)
+    acked: list[int] = []
+    real_ack = sub._client.ack
+
+    def ack(mid: int, qos: int) -> Any:
+        acked.append(mid)
+        return real_ack(mid, qos)
+
+    monkeypatch.setattr(sub._client, "ack", ack)
+    pub = client_factory("vehicle", clean_start=True)
+    for group in (4, 3):
+        tokens.clear()
+        for n in range(group):
+            pub.publish("mtrr/fallback", f"m{n}".encode(), qos=1)
+        deadline = time.monotonic() + 5
+        while len(tokens) < group and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert len(tokens) == group
+        sub.ack_all(tokens)  # before: the exception escaped and the group's slots were lost
+    assert len(calls) == 1, "tried once, then one ack() per message"
+    assert len(acked) == 7 and sub.pubacks.waiting == 0
+    time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
+    sub.close()
+    assert _redelivered(client_factory, "mtrr/fallback") == []  # the broker took every one
+
+
+def test_a_paho_without_a_usable_packet_queue_is_noticed_at_connect() -> None:
+    from mtrr_kg.transport.mqtt import _packet_queue_of
+
+    class Without:
+        pass
+
+    class OtherSignature:
+        def _packet_queue(self, packet: bytes) -> None:
+            pass
+
+    class Same:
+        def _packet_queue(self, command: int, packet: bytes, mid: int, qos: int, info: Any = None) -> None:
+            pass
+
+    assert _packet_queue_of(Without()) is None  # type: ignore[arg-type]
+    assert _packet_queue_of(OtherSignature()) is None  # type: ignore[arg-type]
+    assert _packet_queue_of(Same()) is not None  # type: ignore[arg-type]
 
 
 @pytest.mark.real

@@ -40,6 +40,7 @@ Contract, beyond :class:`~mtrr_kg.transport.base.Transport`:
 
 from __future__ import annotations
 
+import inspect
 import logging
 import queue
 import select
@@ -106,6 +107,20 @@ def parse_broker_url(url: str) -> BrokerAddress:
     except ValueError:
         raise ConfigError(f"broker URL {url!r}: bad port") from None
     return BrokerAddress(parts.hostname, port, parts.scheme == "mqtts")
+
+
+def _packet_queue_of(client: paho.Client) -> Callable[..., Any] | None:
+    """paho's private ``_packet_queue(command, packet, mid, qos)`` of ``client``, when this paho has
+    one taking these arguments; None (logged) otherwise, and the PUBACKs go out one ``ack()`` each."""
+    queue: Callable[..., Any] | None = getattr(client, "_packet_queue", None)
+    try:
+        if queue is not None and callable(queue):
+            inspect.signature(queue).bind(_PUBACK_TYPE, b"", 1, 1)
+            return queue
+    except (TypeError, ValueError):  # another signature, or none to read
+        pass
+    log.info("this paho-mqtt has no usable _packet_queue: PUBACKs go out one ack() per message")
+    return None
 
 
 def _is_state(pattern: str) -> bool:
@@ -184,6 +199,9 @@ class MqttTransport(Transport):
         self._client.on_message = self._on_message
         self._client.on_subscribe = self._on_subscribe
         self._client.on_publish = self._on_publish
+        #: paho's private packet queue, when this paho has it (checked at :meth:`connect`): the
+        #: one-write path of :meth:`_send_pubacks`; None means one ``ack()`` per message.
+        self._queue_packet: Callable[..., Any] | None = None
 
     # --- connection -----------------------------------------------------------------------------
 
@@ -210,6 +228,7 @@ class MqttTransport(Transport):
             )
         except (OSError, ssl.SSLError) as exc:
             raise TransportError(f"cannot reach the MQTT broker at {self.url}: {exc}") from None
+        self._queue_packet = _packet_queue_of(self._client)
         self._client.loop_start()
         answered = self._answered.wait(timeout)
         result = self._connect_result
@@ -480,16 +499,26 @@ class MqttTransport(Transport):
 
     def _send_pubacks(self, acks: list[tuple[int, int]]) -> None:
         """Several PUBACKs as one queued packet of paho's. paho has no public call for that: its
-        ``_packet_queue`` (what its own ``ack()`` uses, paho 2.0-2.2) takes the bytes of the PUBACKs
-        side by side, which the broker reads as the packets they are. Without it, or for a QoS other
-        than 1, one ``ack()`` per message."""
-        queue = getattr(self._client, "_packet_queue", None)
-        if queue is None or any(qos != 1 for _, qos in acks):
-            for mid, qos in acks:
-                self._client.ack(mid, qos)
-            return
-        data = b"".join(_PUBACK.pack(_PUBACK_TYPE, 2, mid) for mid, _ in acks)
-        queue(_PUBACK_TYPE, data, acks[0][0], 1)
+        ``_packet_queue`` (what its own ``ack()`` uses, paho 2.0-2.2; pyproject pins paho below 2.3,
+        and :meth:`connect` checks it is there) takes the bytes of the PUBACKs side by side, which
+        the broker reads as the packets they are. Without it, for a QoS other than 1, or when it
+        raises (it is then not used again on this transport), one ``ack()`` per message: a failure
+        of the one-write path loses no acknowledgement."""
+        queue = self._queue_packet
+        if queue is not None and all(qos == 1 for _, qos in acks):
+            data = b"".join(_PUBACK.pack(_PUBACK_TYPE, 2, mid) for mid, _ in acks)
+            try:
+                queue(_PUBACK_TYPE, data, acks[0][0], 1)
+                return
+            except Exception:
+                self._queue_packet = None
+                log.warning(
+                    "paho's packet queue refused %d PUBACKs; sending one ack() per message from now on",
+                    len(acks),
+                    exc_info=True,
+                )
+        for mid, qos in acks:
+            self._client.ack(mid, qos)
 
     def _dispatch(self, message: paho.MQTTMessage, handlers: list[Handler] | None = None) -> None:
         """Run the matching handlers (the caller holds ``_deliver``), then acknowledge if asked to."""
