@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from rdflib import RDF, URIRef
 
 from mtrr_kg import vocab
 from mtrr_kg.errors import StoreError
@@ -16,10 +17,12 @@ from mtrr_kg.store.graph import open_graph_store
 from mtrr_kg.store.history import History
 from mtrr_kg.store.oxigraph import OxigraphStore
 from mtrr_kg.transport.inprocess import InProcessBus
-from tests.conftest import EXAMPLES
+from tests.conftest import DATA, EXAMPLES
 
 FLEET = EXAMPLES / "fleet.ttl"
 RELAY = EXAMPLES / "plan-relay.ttl"
+FIG4 = EXAMPLES / "plan-fig4.ttl"
+MAROB_ONLY = DATA / "manager" / "plan-marob.ttl"
 
 
 def _manager(folder: Path) -> tuple[MissionManager, OxigraphStore, History]:
@@ -99,5 +102,50 @@ def test_a_failed_bulk_load_refuses_the_start_and_leaves_no_part_of_the_plan(
         assert history.mission("relay") is None
     finally:
         manager.close()
+        history.close()
+        graph.close()
+
+
+class Crash(BaseException):
+    """The process dying in the middle of the bulk load (nothing after it runs)."""
+
+
+def test_a_crash_in_a_large_plans_bulk_load_leaves_no_mission_graph_after_the_restart(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(start, "BULK_PLAN_TRIPLES", 10)  # every plan here counts as large
+    manager, graph, history = _manager(tmp_path)
+    assert manager.start_mission(MAROB_ONLY).accepted  # recorded: its graph stays
+
+    def crash(nquads: str) -> None:
+        lines = nquads.splitlines(keepends=True)
+        graph.bulk_load_real("".join(lines[: len(lines) // 2]))  # type: ignore[attr-defined]
+        raise Crash
+
+    graph.bulk_load_real = graph.bulk_load  # type: ignore[attr-defined]
+    monkeypatch.setattr(graph, "bulk_load", crash)
+    with pytest.raises(Crash):
+        manager.start_mission(FIG4)
+    fig4 = vocab.mission_graph("fig4")
+    assert graph.count(fig4) > 0 and history.mission("fig4") is None  # the ghost
+    # A graph named as a mission's, not in this history, that holds a vector: not a start's leftover.
+    kept = vocab.mission_graph("elsewhere")
+    sv = URIRef(vocab.data_iri("sv", "X", "1"))
+    graph.add([(sv, RDF.type, vocab.StateVector, kept)])
+    manager.writer.flush()
+    graph.close()
+    history.close()
+
+    graph = open_graph_store(f"oxigraph:{tmp_path / 'graph'}")  # type: ignore[assignment]
+    history = History(f"sqlite:///{tmp_path / 'history.sqlite'}")
+    again = MissionManager(graph, history, InProcessBus())
+    try:
+        assert again.restore() == ["marob-only"]
+        assert graph.count(fig4) == 0, "no ghost mission for analysts"
+        assert graph.count(vocab.mission_graph("marob-only")) > 0
+        assert graph.count(kept) == 1
+        assert again.start_mission(FIG4).accepted  # the id was never taken
+    finally:
+        again.close()
         history.close()
         graph.close()

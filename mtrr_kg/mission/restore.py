@@ -10,6 +10,7 @@ dispatch: docs/architecture.md).
 from __future__ import annotations
 
 import logging
+from urllib.parse import unquote
 
 from rdflib import Graph, URIRef
 
@@ -38,6 +39,7 @@ def restore(book: Book, ports: Ports) -> list[str]:
         ports.writer.flush()
     except StoreError as exc:
         log.warning("graph replay deferred, the graph refused it: %s", exc)
+    sweep_unstarted_missions(ports)
     # Availability survives the restart: a vehicle heard from just before it is available
     # now (until its freshness window passes), not "never seen" until it reports again.
     now = ports.clock()
@@ -52,6 +54,48 @@ def restore(book: Book, ports: Ports) -> list[str]:
     )
     ports.writer.notify()
     return restored
+
+
+_NAMED_GRAPHS = "SELECT DISTINCT ?g WHERE { GRAPH ?g { } }"
+# Any node the writer or the manager stores for a started mission (a start stores none before the
+# mission is recorded): a mission graph holding one is never a leftover of a start.
+_HOLDS_REPORTS = f"""ASK {{
+  VALUES ?c {{
+    <{vocab.StateVector}> <{vocab.TaskStatusReport}> <{vocab.VehicleEventReport}> <{vocab.Dispatch}>
+  }}
+  GRAPH ?g {{ ?r a ?c }}
+}}"""
+
+
+def sweep_unstarted_missions(ports: Ports) -> list[str]:
+    """Empty the mission graphs a start left behind when it stopped before recording its mission:
+    a large plan goes into its graph by the store's bulk loader, which is not atomic, before the
+    mission is recorded (:func:`~mtrr_kg.mission.start.load_plan`), so a crash in the middle leaves
+    part of a plan for a mission no one started. Such a graph is one named as a mission's whose
+    mission the history does not know and that holds no report, vector or dispatch. Run at restore,
+    before any start (a start under way has not recorded its mission yet either). Returns the
+    mission ids whose graphs were emptied; a store that refuses is logged, never raised."""
+    prefix = str(vocab.mission_graph(""))
+    try:
+        graphs = [str(row["g"]) for row in ports.graph.select(_NAMED_GRAPHS)]
+        candidates = {unquote(g[len(prefix) :]): g for g in graphs if g.startswith(prefix)}
+        if not candidates:
+            return []
+        known = {rec.id for rec in ports.history.missions()}
+        swept: list[str] = []
+        for mission_id, graph in sorted(candidates.items()):
+            mgraph = vocab.mission_graph(mission_id)
+            if mission_id in known or str(mgraph) != graph:
+                continue
+            if ports.graph.ask(_HOLDS_REPORTS, {"g": mgraph}):
+                continue
+            ports.graph.clear(mgraph)
+            swept.append(mission_id)
+            log.warning("mission graph of %r emptied: a start that was never recorded left it", mission_id)
+    except StoreError as exc:
+        log.warning("mission graphs of unrecorded starts not swept: %s", exc)
+        return []
+    return swept
 
 
 def restore_mission(

@@ -380,8 +380,11 @@ def load_plan(ports: Ports, plan_nt: str, lines: list[str], mgraph: URIRef) -> N
     Up to :data:`BULK_PLAN_TRIPLES` triples in one transaction. A larger plan goes through the store's
     bulk loader, which is not atomic: a reader may see part of the plan while it loads (the mission is
     not in the history yet: not started), and a crash in the middle leaves part of it in the graph of
-    a mission that never started. That graph is emptied first, so a later start of the same mission
-    id (never recorded, so still free) does not inherit it; a load that fails is emptied again."""
+    a mission that never started, until the next start-up's restore empties it
+    (:func:`~mtrr_kg.mission.restore.sweep_unstarted_missions`: a mission graph the history does not
+    know and that holds no report). That graph is also emptied first, so a later start of the same
+    mission id (never recorded, so still free) does not inherit it; a load that fails is emptied
+    again."""
     if len(lines) <= BULK_PLAN_TRIPLES:
         ports.graph.load(plan_nt, "ntriples", graph=mgraph)
         return
