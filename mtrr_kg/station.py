@@ -177,7 +177,17 @@ class Station:
         (QoS 1) as they do after a crash."""
         self.channel.detach(keep_session=True)
         self.manager.detach(keep_session=True)
-        self.writer.stop()
-        self.manager.close()
-        self.history.close()
-        self.graph.close()
+        try:
+            self.writer.stop()
+            self.manager.close()
+        except StoreError as exc:
+            # The graph store is out (or refuses): what it misses is journaled in the history, which
+            # the next start replays past the watermark, so the station still closes its stores.
+            log.warning(
+                "closing with the graph store behind the history (%s); it catches up at the next start", exc
+            )
+        finally:
+            try:
+                self.history.close()
+            finally:
+                self.graph.close()

@@ -6,9 +6,11 @@ from __future__ import annotations
 import json
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import Any
 
 from mtrr_kg import protocol
 from mtrr_kg.clock import FutureStamps
+from mtrr_kg.errors import StoreError
 from mtrr_kg.limits import Limits
 from mtrr_kg.station import Station
 from mtrr_kg.transport import InProcessBus
@@ -72,3 +74,22 @@ def test_a_resumed_sessions_backlog_is_judged_by_the_limits_the_station_opens_wi
         assert station.manager.limits.max_message_bytes == 500
     finally:
         station.close()
+
+
+def test_closing_during_a_graph_outage_still_closes_the_stores(tmp_path: Path, monkeypatch: Any) -> None:
+    # The last flush fails while the graph store is out; the history (the journal the next start
+    # replays) and the graph must still be closed, or the next start finds them locked.
+    station = Station.open(InProcessBus(), data=tmp_path, threaded_writer=False, accept_unregistered=True)
+    closed: list[str] = []
+
+    def outage() -> None:
+        raise StoreError("graph store unreachable")
+
+    monkeypatch.setattr(station.manager, "close", outage)
+    real_history_close, real_graph_close = station.history.close, station.graph.close
+    monkeypatch.setattr(station.history, "close", lambda: (closed.append("history"), real_history_close()))
+    monkeypatch.setattr(station.graph, "close", lambda: (closed.append("graph"), real_graph_close()))
+    station.close()
+    assert closed == ["history", "graph"]
+    reopened = Station.open(InProcessBus(), data=tmp_path, threaded_writer=False, accept_unregistered=True)
+    reopened.close()
