@@ -87,8 +87,17 @@ def test_closing_during_a_graph_outage_still_closes_the_stores(tmp_path: Path, m
 
     monkeypatch.setattr(station.manager, "close", outage)
     real_history_close, real_graph_close = station.history.close, station.graph.close
-    monkeypatch.setattr(station.history, "close", lambda: (closed.append("history"), real_history_close()))
-    monkeypatch.setattr(station.graph, "close", lambda: (closed.append("graph"), real_graph_close()))
+
+    def close_history() -> None:
+        closed.append("history")
+        real_history_close()
+
+    def close_graph() -> None:
+        closed.append("graph")
+        real_graph_close()
+
+    monkeypatch.setattr(station.history, "close", close_history)
+    monkeypatch.setattr(station.graph, "close", close_graph)
     station.close()
     assert closed == ["history", "graph"]
     reopened = Station.open(InProcessBus(), data=tmp_path, threaded_writer=False, accept_unregistered=True)
