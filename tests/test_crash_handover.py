@@ -139,6 +139,8 @@ class Rig:
     bus: BrokerLikeBus = field(default_factory=BrokerLikeBus)
     manager: MissionManager = field(init=False)
     fleet: ScriptedFleet = field(init=False)
+    #: The managers' monotonic clock (seconds): the tick commits a held report once it is due.
+    mono: float = 0.0
 
     def __post_init__(self) -> None:
         self.graph = open_graph_store("memory:")
@@ -148,7 +150,9 @@ class Rig:
         self.manager.load_fleet(read_rdf(FLEET))
 
     def _manager(self) -> MissionManager:
-        manager = MissionManager(self.graph, self.history, self.bus, clock=FakeClock())
+        manager = MissionManager(
+            self.graph, self.history, self.bus, clock=FakeClock(), monotonic=lambda: self.mono
+        )
         manager.attach()
         return manager
 
@@ -281,13 +285,22 @@ def test_a_failed_commit_keeps_the_report_held_and_the_tick_retries_it(
 
     monkeypatch.setattr(rig.history, "batch", down)
     rig.bus.puback()
+    # Still held, but its acknowledgement is abandoned: it must not hold back every later PUBACK.
     assert msg_id not in rig.bus.acked and rig.manager.book.held
+    assert rig.bus.events == ["publish auv-2", f"abandon {msg_id}"]
+    rig.mono += 1.0
     rig.manager.tick()  # still down: logged, still held
-    assert msg_id not in rig.bus.acked
+    assert rig.manager.book.held
     monkeypatch.setattr(rig.history, "batch", batch)
+    rig.manager.tick()  # failed a moment ago: not due yet
+    assert rig.manager.book.held
+    rig.mono += 1.0
     rig.manager.tick()
-    assert not rig.manager.book.held and msg_id in rig.bus.acked
+    assert not rig.manager.book.held and msg_id not in rig.bus.acked
     assert rig.reports() == [msg_id] and rig.dispatched().count("auv-2") == 1
+    rig.bus.redeliver()  # after a reconnection: a duplicate now, acknowledged
+    assert msg_id in rig.bus.acked and rig.reports() == [msg_id]
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]
 
 
 def test_an_operator_command_commits_what_is_held_first(rig: Rig) -> None:

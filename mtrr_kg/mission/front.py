@@ -331,9 +331,10 @@ class MissionManager:
         """Let time pass (``mtrr serve`` calls it every 50 ms; tests with their clock's time): notify
         every availability change (available → stale, asked → unreachable) and resolve the waits
         whose vehicles all answered or whose deadline passed — a pending start completes or is
-        refused here. Returns the transitions."""
+        refused here. Returns the transitions. Reports held for their hand-over a second or more (a
+        late PUBACK, a failed commit) are committed here (:func:`~.handover.settle_due`)."""
         with self._locked():
-            self._settle()
+            handover.settle_due(self.book, self.ports)
             now = now if now is not None else self.clock()
             return fleet.tick(self.book, self.ports, now)
 
@@ -551,7 +552,7 @@ class MissionManager:
     # ------------------------------------------------------------------ helpers
     def _settle(self) -> None:
         """Commit the reports held for their hand-over (mtrr_kg/mission/handover.py); a history that
-        refuses is logged, and they stay held (and unacknowledged) for the next try."""
+        fails is logged, and they stay held (their acknowledgements abandoned) for the next try."""
         try:
             handover.settle(self.book, self.ports)
         except StoreError as exc:

@@ -28,8 +28,22 @@ in agreement:
   commit (a RUNNING report or an abort that came first is not overwritten: :func:`write_dispatches`);
 - anything else that writes the vehicle's or the mission's history first commits what is held
   (:func:`settle`: the operator's abort, pause, resume, reassign and plan edits, a later report of the
-  same vehicle, the serve loop's tick, the manager's close), or waits for its commit under way. A held
-  report whose commit failed stays held and is retried there; its acknowledgement is still owed.
+  same vehicle, the end of a lost vehicle's plan before its work is reassigned, the manager's close),
+  or waits for its commit under way. The serve loop's tick (:func:`settle_due`) commits only what
+  has been held for :data:`DUE_AFTER` seconds (a PUBACK that is late, a commit that failed), and
+  never waits for a commit under way.
+
+A commit that fails is handled as the same report would be on its own (docs/protocol.md):
+
+- refused for good (:class:`~mtrr_kg.errors.HistoryRefused`, a report the history cannot hold): the
+  report is not stored (``report_not_stored``, as for any report) and its acknowledgements are sent;
+  the task states and dispatch records it carried are committed without its row, so that the
+  history agrees with the next task that went out. It is no longer held.
+- any other failure (an outage): the report stays held and is retried (by the next report of the
+  vehicle, an operator command, the tick), but its acknowledgements are abandoned at once, so that
+  it does not hold back every later acknowledgement of the connection (the broker's in-flight
+  window would fill and stop all delivery). The broker delivers it again after a reconnection:
+  a duplicate once the retry committed it, else a repeat that waits for that commit (:func:`repeat`).
 
 The commit that comes with the transport's acknowledgement (:func:`commit_unlocked`, on the MQTT
 callback thread) runs outside the manager's lock: under the lock it fsync'd while the next report
@@ -44,7 +58,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import datetime
 
-from mtrr_kg.errors import StoreError
+from mtrr_kg.errors import HistoryRefused, MtrrError, StoreError
 from mtrr_kg.fleet import VirtualVehicle
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import Book
@@ -56,6 +70,12 @@ from mtrr_kg.transport.base import AckToken
 Handed = tuple[str, list[Task], VirtualVehicle | None]
 
 log = logging.getLogger("mtrr_kg.manager")
+
+#: Seconds a report stays held before the serve loop's tick commits it without its dispatch: longer
+#: than a broker's PUBACK normally takes, so that the tick does not undo the hand-over.
+DUE_AFTER = 1.0
+#: Seconds between two log lines about the same held report that cannot be committed.
+LOG_EVERY = 30.0
 
 
 @dataclass(eq=False)
@@ -80,6 +100,12 @@ class HeldReport:
     holder: dict[tuple[str, str], HeldReport] = field(default_factory=dict)
     dispatch: list[Handed] | None = None
     settled: bool = False
+    #: Refused for good by the history: the retry writes the task states and dispatches, not the row.
+    refused: bool = False
+    #: :attr:`Ports.monotonic` time from which the tick commits it (:func:`settle_due`).
+    due: float = 0.0
+    #: :attr:`Ports.monotonic` time of the last log line about a failed commit (rate-limited).
+    logged: float | None = None
     #: Set while no commit of it is under way (:func:`commit_unlocked` commits outside the lock).
     idle: threading.Event = field(default_factory=threading.Event)
 
@@ -96,8 +122,10 @@ class HeldReport:
         The row is not written again when the history holds its msg_id already; the state always is,
         so that the history agrees with the dispatch that went out. (A hand-over is decided before
         the history is read: a COMPLETED reusing the msg_id of another report of the vehicle, which
-        the protocol forbids, is taken rather than dropped as a repeat.)"""
-        b.append_status(self.report, accepted=True, vehicle_iri=self.vehicle_iri)
+        the protocol forbids, is taken rather than dropped as a repeat.) A report the history refused
+        for good (:attr:`refused`) writes no row."""
+        if not self.refused:
+            b.append_status(self.report, accepted=True, vehicle_iri=self.vehicle_iri)
         b.set_task_state(self.mission_id, self.task, TaskState.COMPLETED, self.decided)
 
 
@@ -114,6 +142,7 @@ def hold(book: Book, ports: Ports, report: TaskStatusReport, vv: VirtualVehicle,
         vv,
         [token] if token is not None else [],
         book.held,
+        due=ports.monotonic() + DUE_AFTER,
     )
     book.held[held.key] = held
     return held
@@ -172,26 +201,76 @@ def _claim(held: HeldReport, dispatches: list[Handed] | None) -> _Write | None:
 
 def _write(ports: Ports, held: HeldReport, w: _Write) -> None:
     """The commit of a claimed ``held`` (needs no lock: the history is thread-safe and nothing else
-    writes this vehicle's history meanwhile, see :func:`settle`), then its acknowledgements."""
-    now = ports.clock()
+    writes this vehicle's history meanwhile, see :func:`settle`), then its acknowledgements.
+
+    Refused for good (HistoryRefused): notified as not stored, acknowledged, and its task states and
+    dispatches committed without its row; it is no longer held, and nothing is raised (a states-only
+    commit refused too is logged and dropped). Any other failure: still held, remembering the
+    dispatches for the retry, its acknowledgements abandoned; raised."""
     try:
-        with ports.history.batch() as b:
-            held.write(b)
-            for vehicle_iri, tasks, _ in w.dispatches:
-                for t in tasks:
-                    b.record_dispatch(held.mission_id, vehicle_iri, t, now)
-            for _, t in w.dispatched:
-                b.set_task_state(held.mission_id, t.task, TaskState.DISPATCHED, now)
+        try:
+            _transaction(ports, held, w)
+        except HistoryRefused as exc:
+            if held.refused:
+                raise
+            held.refused = True
+            _not_stored(ports, held, exc)
+            _transaction(ports, held, w)  # the states and dispatches, without the refused row
+    except HistoryRefused as exc:
+        log.error(
+            "task states of report %r of %s not recorded (refused): %s",
+            held.report.msg_id,
+            held.report.vehicle,
+            exc,
+        )
     except BaseException:  # a failed commit (or a bug): still held, and no one waits for it forever
         held.dispatch = w.dispatches
+        held.due = ports.monotonic() + DUE_AFTER
+        _abandon(held)
         held.idle.set()
         raise
     held.settled = True
     held.holder.pop(held.key, None)
     held.idle.set()
-    ports.writer.notify()
+    # The graph writer is told by the history's journal listener, after the commit.
     for token in held.acks:  # in arrival order; the transport keeps MQTT's order across topics
         token.ack()
+    held.acks.clear()
+
+
+def _transaction(ports: Ports, held: HeldReport, w: _Write) -> None:
+    now = ports.clock()
+    with ports.history.batch() as b:
+        held.write(b)
+        for vehicle_iri, tasks, _ in w.dispatches:
+            for t in tasks:
+                b.record_dispatch(held.mission_id, vehicle_iri, t, now)
+        for _, t in w.dispatched:
+            b.set_task_state(held.mission_id, t.task, TaskState.DISPATCHED, now)
+
+
+def _abandon(held: HeldReport) -> None:
+    """Leave the report and its repeats unacknowledged (the broker delivers them again after a
+    reconnection), so that they hold back no later acknowledgement while the commit is retried."""
+    acks, held.acks = held.acks, []
+    for token in acks:
+        token.abandon()
+
+
+def _not_stored(ports: Ports, held: HeldReport, exc: HistoryRefused) -> None:
+    """The held report refused for good: logged, its acknowledgements sent (it is not retried, as
+    any report refused so), and ``report_not_stored`` notified (one per burst, as for any report)."""
+    vehicle, msg_id = held.report.vehicle, held.report.msg_id
+    log.error("report %r of %s not stored: %s", msg_id, vehicle, exc)
+    acks, held.acks = held.acks, []
+    for token in acks:
+        token.ack()
+    if ports.gate.throttle.refused(("not_stored", vehicle)) is not None:
+        detail = {"msg_id": msg_id, "reason": str(exc)[:1000]}
+        try:
+            ports.notify("report_not_stored", held.mission_id, vehicle, detail)
+        except MtrrError as err:
+            log.error("notification report_not_stored failed: %s", err)
 
 
 def commit(ports: Ports, held: HeldReport, dispatches: list[Handed] | None = None) -> None:
@@ -215,14 +294,15 @@ def commit_unlocked(ports: Ports, held: HeldReport, dispatches: list[Handed]) ->
     try:
         _write(ports, held, w)
     except StoreError as exc:
-        log.error("task report %r of %s not committed yet: %s", held.report.msg_id, held.report.vehicle, exc)
+        _failed(ports, held, exc)
     return True
 
 
 def settle(book: Book, ports: Ports, vehicle: str | None = None) -> None:
     """Commit every held report (of ``vehicle`` only, when given) now, with what it owes. A dispatch
     not yet handed over is recorded by its own ``on_sent`` later, as any dispatch is. Raises the first
-    StoreError after trying each (those that failed stay held)."""
+    StoreError after trying each (those that failed stay held; never HistoryRefused: a report
+    refused for good is no longer held, see :func:`_write`)."""
     failed: StoreError | None = None
     for held in list(book.held.values()):
         if vehicle is not None and held.report.vehicle != vehicle:
@@ -230,9 +310,33 @@ def settle(book: Book, ports: Ports, vehicle: str | None = None) -> None:
         try:
             commit(ports, held)
         except StoreError as exc:
-            log.error(
-                "task report %r of %s not committed yet: %s", held.report.msg_id, held.report.vehicle, exc
-            )
+            _failed(ports, held, exc)
             failed = failed or exc
     if failed is not None:
         raise failed
+
+
+def settle_due(book: Book, ports: Ports) -> int:
+    """The serve loop's tick: commit the held reports due (held :data:`DUE_AFTER` seconds, or that
+    long after their last failed commit) and not under way on another thread — never waiting for
+    one. Never raises a StoreError (each failure is logged, rate-limited); returns how many are
+    still held."""
+    now = ports.monotonic()
+    for held in list(book.held.values()):
+        if held.due > now or not held.idle.is_set():
+            continue
+        try:
+            commit(ports, held)
+        except StoreError as exc:
+            _failed(ports, held, exc)
+    return len(book.held)
+
+
+def _failed(ports: Ports, held: HeldReport, exc: StoreError) -> None:
+    """Log a failed commit of ``held``: the first, then at most one line per :data:`LOG_EVERY`
+    seconds (the tick retries it every :data:`DUE_AFTER` seconds during an outage)."""
+    now = ports.monotonic()
+    if held.logged is not None and now - held.logged < LOG_EVERY:
+        return
+    held.logged = now
+    log.error("task report %r of %s not committed yet: %s", held.report.msg_id, held.report.vehicle, exc)

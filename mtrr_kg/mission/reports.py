@@ -24,7 +24,7 @@ from datetime import datetime
 from typing import Any, TypeVar
 
 from mtrr_kg import protocol, vocab
-from mtrr_kg.errors import HistoryRefused, MessageError, MtrrError, StoreError
+from mtrr_kg.errors import HistoryRefused, MessageError, MtrrError, StoreError, StoreUnavailable
 from mtrr_kg.fleet import PlanState, VirtualVehicle
 from mtrr_kg.mission import ending, handover, proposals
 from mtrr_kg.mission.dispatch import dispatch, release_waiting, touched
@@ -183,7 +183,7 @@ def task_status(book: Book, ports: Ports, r: TaskStatusReport) -> str:
     if book.held:
         # This vehicle's earlier report, if still held, is committed first: its history stays in
         # the order its reports arrived.
-        handover.settle(book, ports, r.vehicle)
+        _settle_before(book, ports, r)
     if rt is None or vv is None or task is None:
         return _refuse_status(ports, r, rt, vv)
     decision = decide(rt, vv, task, r.status)
@@ -214,6 +214,19 @@ def task_status(book: Book, ports: Ports, r: TaskStatusReport) -> str:
     ports.observers.tasks_changed(rt.mission_id)
     ports.ledger.add(rt.mission_id, "task_report", watch.finish())
     return "accepted"
+
+
+def _settle_before(book: Book, ports: Ports, r: TaskStatusReport) -> None:
+    """Commit the vehicle's held report before ``r``. Its failure is not ``r``'s: it is raised as a
+    temporary error (never HistoryRefused, which :func:`guard` would blame on ``r`` and let the
+    transport acknowledge), so ``r`` is left unacknowledged and comes again after the outage."""
+    try:
+        handover.settle(book, ports, r.vehicle)
+    except StoreError as exc:
+        raise StoreUnavailable(
+            f"task report {r.msg_id!r} of {r.vehicle} not taken: the vehicle's earlier report could "
+            f"not be committed first ({exc})"
+        ) from exc
 
 
 def _hands_over(rt: MissionRuntime, vv: VirtualVehicle, status: TaskStatus, decision: Decision) -> bool:

@@ -1,0 +1,165 @@
+"""What a hand-over does when its commit fails, and what the serve loop's tick leaves to it
+(review of integ, H1 and M5; mtrr_kg/mission/handover.py). The rig is test_crash_handover's: an
+in-process bus that acknowledges as MQTT does."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mtrr_kg.errors import HistoryRefused, StoreError, StoreUnavailable
+from mtrr_kg.model import TaskState, TaskStatusReport
+from mtrr_kg.store.history import HistoryBatch
+from tests.test_crash_handover import RELAY, Rig
+
+
+@pytest.fixture(name="rig")
+def _rig(tmp_path: Path) -> Iterator[Rig]:
+    """A relay mission whose first task went out (as test_crash_handover's ``rig``)."""
+    r = Rig(tmp_path)
+    r.manager.start_mission(RELAY)
+    r.bus.puback()
+    r.bus.pump()
+    r.bus.events.clear()
+    yield r
+    r.close()
+
+
+def _refuse_row_of(monkeypatch: pytest.MonkeyPatch, msg_id: str) -> None:
+    """The history refuses the report row of ``msg_id`` for good (as a too-long msg_id would be)."""
+    append = HistoryBatch.append_status
+
+    def refusing(self: HistoryBatch, report: TaskStatusReport, **kw: Any) -> bool:
+        if report.msg_id == msg_id:
+            raise HistoryRefused(f"report msg_id {msg_id!r} refused")
+        return append(self, report, **kw)
+
+    monkeypatch.setattr(HistoryBatch, "append_status", refusing)
+
+
+def test_a_held_report_refused_for_good_is_not_stored_and_blocks_nothing(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    first = rig.fleet.report("NTNU", "COMPLETED")
+    _refuse_row_of(monkeypatch, first)
+    rig.bus.puback()
+    # Not retried: no longer held, acknowledged (as any report refused for good), and notified.
+    assert not rig.manager.book.held
+    assert rig.bus.events == ["publish auv-2", f"ack {first}"]
+    refused = [n for n in rig.history.notifications("relay") if n.kind == "report_not_stored"]
+    assert [n.detail["msg_id"] for n in refused] == [first]
+    # What it decided is in the history all the same: the next task went out.
+    assert rig.state("auv-1") is TaskState.COMPLETED and rig.state("auv-2") is TaskState.DISPATCHED
+    assert rig.dispatched().count("auv-2") == 1
+    # The vehicle's next report is taken, stored and acknowledged, not blamed for the first.
+    second = rig.fleet.report("NTNU", "RUNNING")
+    assert rig.bus.events[-1] == f"ack {second}"
+    assert rig.reports() == [second] and rig.state("auv-2") is TaskState.RUNNING
+    refused = [n for n in rig.history.notifications("relay") if n.kind == "report_not_stored"]
+    assert [n.detail["msg_id"] for n in refused] == [first]
+
+
+def test_a_later_report_behind_a_held_commit_that_fails_is_left_for_redelivery(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rig.manager.propagate_store_errors = True  # as `mtrr serve`: a store error leaves it unacknowledged
+    first = rig.fleet.report("NTNU", "COMPLETED")
+    batch = rig.history.batch
+
+    def down() -> Any:
+        raise StoreUnavailable("history unreachable")
+
+    monkeypatch.setattr(rig.history, "batch", down)
+    rig.bus.puback()
+    assert rig.bus.events == ["publish auv-2", f"abandon {first}"]
+    with pytest.raises(StoreUnavailable) as caught:
+        rig.fleet.report("NTNU", "RUNNING")
+    assert not isinstance(caught.value, HistoryRefused)  # a temporary error: never "refused for good"
+    assert "earlier report" in str(caught.value)
+    second = next(m for m in rig.bus.status if m != first)
+    assert second not in rig.bus.acked and rig.manager.book.held
+    monkeypatch.setattr(rig.history, "batch", batch)
+    rig.mono += 1.0
+    rig.manager.tick()
+    assert not rig.manager.book.held
+    rig.bus.redeliver()  # the broker, after a reconnection: both again, in order
+    assert {first, second} <= rig.bus.acked
+    assert rig.reports() == [first, second]
+    assert rig.state("auv-2") is TaskState.RUNNING and rig.dispatched().count("auv-2") == 1
+    assert not [n for n in rig.history.notifications("relay") if n.kind == "report_not_stored"]
+
+
+def test_the_tick_leaves_a_fresh_hand_over_to_its_puback(rig: Rig) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    rig.manager.tick()
+    assert rig.manager.book.held and msg_id not in rig.reports()  # the PUBACK commits it, with its dispatch
+    rig.mono += 0.5
+    rig.manager.tick()
+    assert rig.manager.book.held
+    rig.bus.puback()
+    assert not rig.manager.book.held and msg_id in rig.bus.acked
+    assert rig.dispatched().count("auv-2") == 1
+
+
+def test_the_tick_commits_a_held_report_whose_puback_is_late(rig: Rig) -> None:
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    rig.mono += 1.0
+    rig.manager.tick()
+    assert not rig.manager.book.held and msg_id in rig.reports() and msg_id in rig.bus.acked
+    assert rig.dispatched().count("auv-2") == 0
+    rig.bus.puback()  # the dispatch is recorded on its own
+    assert rig.dispatched().count("auv-2") == 1 and rig.state("auv-2") is TaskState.DISPATCHED
+
+
+def test_the_tick_does_not_wait_for_a_commit_under_way(rig: Rig, monkeypatch: pytest.MonkeyPatch) -> None:
+    rig.fleet.report("NTNU", "COMPLETED")
+    batch = rig.history.batch
+    entered, release = threading.Event(), threading.Event()
+
+    @contextmanager
+    def slow() -> Iterator[Any]:
+        if threading.current_thread().name == "puback":
+            entered.set()
+            assert release.wait(10)
+        with batch() as b:
+            yield b
+
+    monkeypatch.setattr(rig.history, "batch", slow)
+    broker = threading.Thread(target=rig.bus.puback, name="puback")
+    broker.start()
+    try:
+        assert entered.wait(10)
+        rig.mono += 5.0
+        ticker = threading.Thread(target=rig.manager.tick)
+        ticker.start()
+        ticker.join(5)
+        assert not ticker.is_alive()  # returned at once: the commit under way is not waited for
+    finally:
+        release.set()
+        broker.join(10)
+    assert not rig.manager.book.held
+
+
+def test_a_held_commit_that_keeps_failing_is_logged_once_in_a_while(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    rig.fleet.report("NTNU", "COMPLETED")
+
+    def down() -> Any:
+        raise StoreError("history unreachable")
+
+    monkeypatch.setattr(rig.history, "batch", down)
+    with caplog.at_level(logging.ERROR, logger="mtrr_kg.manager"):
+        rig.bus.puback()
+        for _ in range(20):  # 20 s of an outage, one try a second
+            rig.mono += 1.0
+            rig.manager.tick()
+    lines = [r for r in caplog.records if "not committed" in r.getMessage()]
+    assert len(lines) == 1
+    assert rig.manager.book.held
