@@ -163,3 +163,45 @@ def test_a_held_commit_that_keeps_failing_is_logged_once_in_a_while(
     lines = [r for r in caplog.records if "not committed" in r.getMessage()]
     assert len(lines) == 1
     assert rig.manager.book.held
+
+
+def test_a_lost_vehicle_s_plan_ends_after_its_held_report_is_committed(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Review M4: the commit that came with the PUBACK claimed the report (auv-2 DISPATCHED) and
+    runs outside the lock; ending the plan meanwhile must not be overwritten by it."""
+    from mtrr_kg.mission import proposals
+
+    msg_id = rig.fleet.report("NTNU", "COMPLETED")
+    batch = rig.history.batch
+    entered, release = threading.Event(), threading.Event()
+
+    @contextmanager
+    def slow() -> Iterator[Any]:
+        if threading.current_thread().name == "puback":
+            entered.set()
+            assert release.wait(10)  # claimed, not yet written
+        with batch() as b:
+            yield b
+
+    monkeypatch.setattr(rig.history, "batch", slow)
+    broker = threading.Thread(target=rig.bus.puback, name="puback")
+    broker.start()
+    assert entered.wait(10)
+
+    def end(m: Any) -> None:
+        rt = m.book.missions["relay"]
+        proposals.end_lost(m.book, m.ports, rt, rt.by_codename("NTNU"), "lost contact")
+
+    ender = threading.Thread(target=lambda: rig.manager.inspect(end))
+    ender.start()
+    ender.join(0.3)
+    assert ender.is_alive()  # it waits for the commit under way
+    release.set()
+    broker.join(10)
+    ender.join(10)
+    assert msg_id in rig.reports() and msg_id in rig.bus.acked
+    assert rig.state("auv-1") is TaskState.COMPLETED
+    assert rig.state("auv-2") is TaskState.FAILED  # the plan's end is the last word
+    log = [c for c in rig.history.task_state_log("relay") if (c.action_iri or "").endswith("/auv-2")]
+    assert log[-1].state == TaskState.FAILED.value

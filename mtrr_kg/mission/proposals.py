@@ -18,7 +18,7 @@ from rdflib import URIRef
 from mtrr_kg import protocol, vocab
 from mtrr_kg.errors import MissionError, MtrrError, StoreError, UnknownVehicle
 from mtrr_kg.fleet import PlanState, VirtualVehicle
-from mtrr_kg.mission import changes
+from mtrr_kg.mission import changes, handover
 from mtrr_kg.mission.dispatch import units
 from mtrr_kg.mission.ending import check_mission_end
 from mtrr_kg.mission.ports import Ports
@@ -69,9 +69,15 @@ def lost_contact(
 
 def end_lost(book: Book, ports: Ports, rt: MissionRuntime, vv: VirtualVehicle, reason: str) -> None:
     """End the plan of a vehicle that lost contact, before its work is reassigned: ABORT on its
-    control topic (delivered if it comes back), current task FAILED, the rest SKIPPED."""
+    control topic (delivered if it comes back), current task FAILED, the rest SKIPPED.
+
+    Its report held for a hand-over is committed first (or its commit under way waited for:
+    mtrr_kg/mission/handover.py), so that the history ends with these states, not with that
+    report's. Raises StoreError when that commit fails: nothing is ended then (the reassignment is
+    deferred, :func:`_advance`)."""
     if vv.finished:
         return
+    handover.settle(book, ports, vv.codename)
     now = ports.clock()
     cur = vv.current()
     rest = [t for t in vv.tasks[vv.cursor + 1 :] if not vv.states[t.task].is_final]
