@@ -205,3 +205,18 @@ def test_a_lost_vehicle_s_plan_ends_after_its_held_report_is_committed(
     assert rig.state("auv-2") is TaskState.FAILED  # the plan's end is the last word
     log = [c for c in rig.history.task_state_log("relay") if (c.action_iri or "").endswith("/auv-2")]
     assert log[-1].state == TaskState.FAILED.value
+
+
+def test_a_hand_over_tells_the_graph_writer_once_through_the_journal(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Review L5: the history's journal listener tells the writer after the commit; the hand-over
+    adding a notify() of its own counted one entry more per hand-over."""
+    writer = rig.manager.ports.writer
+    direct: list[object] = []
+    # The history keeps the writer's own bound method as its listener: this sees only direct calls.
+    monkeypatch.setattr(writer, "notify", lambda count=None: direct.append(count))
+    rig.fleet.report("NTNU", "COMPLETED")
+    rig.bus.puback()
+    assert not rig.manager.book.held
+    assert direct == []
