@@ -220,3 +220,29 @@ def test_a_hand_over_tells_the_graph_writer_once_through_the_journal(
     rig.bus.puback()
     assert not rig.manager.book.held
     assert direct == []
+
+
+def test_start_timings_whose_commit_failed_are_recorded_on_their_own(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Review L4: the commit that carries the first dispatches and the start's timings fails; the
+    log names both, and the timings are written again on their own (they were lost silently)."""
+    from mtrr_kg.testing import ManagerRig
+    from tests.test_crash_handover import FLEET
+
+    timing = HistoryBatch.record_timing
+    failed: list[bool] = []
+
+    def once(self: HistoryBatch, *args: Any) -> None:
+        if not failed:
+            failed.append(True)
+            raise StoreUnavailable("history unreachable for a moment")
+        timing(self, *args)
+
+    monkeypatch.setattr(HistoryBatch, "record_timing", once)
+    with ManagerRig.open(tmp_path, fleet=FLEET) as mr, caplog.at_level(logging.ERROR, "mtrr_kg.manager"):
+        assert mr.manager.start_mission(RELAY).accepted
+        assert failed
+        assert {t.sub for t in mr.history.timings("relay")} >= {"publish_first", "store_plan", "validate"}
+    lines = [r.getMessage() for r in caplog.records if "not recorded" in r.getMessage()]
+    assert len(lines) == 1 and "dispatch of" in lines[0] and "the start's timings" in lines[0]

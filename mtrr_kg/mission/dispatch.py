@@ -40,12 +40,23 @@ class _Group:
     held: HeldReport | None = None
 
 
+@dataclass
+class Rider:
+    """Rows that ride with the commit of a :func:`dispatch`'s records (a start's timings):
+    :attr:`write` runs inside that transaction; :attr:`committed` tells afterwards whether it was
+    committed (False: the commit failed, and the rider's rows are not in the history)."""
+
+    what: str
+    write: Callable[[HistoryBatch], None]
+    committed: bool = False
+
+
 def dispatch(
     ports: Ports,
     rt: MissionRuntime,
     vvs: list[VirtualVehicle],
     carry: HeldReport | None = None,
-    also: Callable[[HistoryBatch], None] | None = None,
+    also: Rider | None = None,
 ) -> dict[str, str | None]:
     """Publish each vehicle's pending work, its current task (task mode) or its whole plan (full
     mode). Returns codename → first task sent.
@@ -57,7 +68,8 @@ def dispatch(
 
     What the transport hands over while this runs (in process: everything) is recorded in one
     commit when it returns, with what ``also`` writes (a start's timings), if every publication went
-    out; ``also`` runs (in a commit of its own when nothing was handed over yet) either way.
+    out; ``also`` runs (in a commit of its own when nothing was handed over yet) either way, and
+    :attr:`Rider.committed` says whether that commit succeeded (a failure is logged, not raised).
     """
     first: dict[str, str | None] = {}
     states: dict[str, TaskState] | None = None
@@ -166,12 +178,13 @@ def record_dispatch(
     mission_id: str,
     items: list[Handed],
     held: HeldReport | None = None,
-    also: Callable[[HistoryBatch], None] | None = None,
+    also: Rider | None = None,
 ) -> None:
     """Record dispatches the transport has handed over, in one transaction (runs on the transport's
     thread for MQTT, under the manager's lock through :attr:`Ports.guarded`), with the ``held``
     report that waited for them if it is still held. A task a vehicle is already past in memory
-    keeps its later state. ``also`` writes into the same transaction."""
+    keeps its later state. ``also`` writes into the same transaction (marked committed after it).
+    A StoreError is logged, naming what was not recorded, not raised."""
     try:
         if held is not None and not held.settled:
             handover.commit(ports, held, items)
@@ -182,11 +195,16 @@ def record_dispatch(
         with ports.history.batch() as b:
             handover.write_dispatches(b, mission_id, items, now)
             if also is not None:
-                also(b)
+                also.write(b)
+        if also is not None:
+            also.committed = True
     except StoreError as exc:
         # The message is with the broker; unrecorded, it is sent again after a restart (a held
         # report keeps it, and the commit is retried with the report: mission/handover.py).
-        log.error("dispatch of %s not recorded: %s", [t.task for _, ts, _ in items for t in ts], exc)
+        lost = [f"dispatch of {[t.task for _, ts, _ in items for t in ts]}"] if items else []
+        if also is not None:
+            lost.append(also.what)
+        log.error("%s not recorded in mission %r: %s", " and ".join(lost) or "nothing", mission_id, exc)
 
 
 def mission_states(rt: MissionRuntime) -> dict[str, TaskState]:

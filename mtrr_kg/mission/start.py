@@ -24,7 +24,7 @@ from mtrr_kg.errors import InputError, StoreError
 from mtrr_kg.fleet import build_virtual_vehicles, plan_virtual_vehicles
 from mtrr_kg.limits import Limits
 from mtrr_kg.mission import ending
-from mtrr_kg.mission.dispatch import dispatch
+from mtrr_kg.mission.dispatch import Rider, dispatch
 from mtrr_kg.mission.fleet import describe, replace_descriptions, request_state
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import Book, MissionRuntime, Mode, Triple, Wait
@@ -145,20 +145,25 @@ def _start(
         laps.update(watch.finish())
         write_start_timings(b, mission.mission_id, laps, ports.clock())
 
+    rider = Rider("the start's timings", record_laps)
     # From here the history holds the mission ACTIVE: whatever fails now (a first task that
     # cannot be encoded, a bug) must not leave it so, or every restart would meet it again.
     try:
         rt, first = launch(
-            book, ports, mission, checked.vehicles, stored_plan, mode, dropped, avail, watch, record_laps
+            book, ports, mission, checked.vehicles, stored_plan, mode, dropped, avail, watch, rider
         )
     except Exception as exc:
         reason = recovery.fail_recorded_start((book, ports), mission.mission_id, exc)
         return refused(ports, mission.mission_id, [reason], report)
     # Started: what follows is bookkeeping, whose failure does not undo the start.
-    if not laps:  # not written with the first dispatches
-        watch.lap("publish_first")
-        laps = watch.finish()
-        persist_start_timings(ports, mission.mission_id, laps)
+    if not rider.committed:  # not written with the first dispatches (or that commit failed)
+        if not laps:
+            watch.lap("publish_first")
+            laps = watch.finish()
+        try:
+            persist_start_timings(ports, mission.mission_id, laps)
+        except StoreError as exc:
+            log.error("start timings of mission %r not recorded: %s", mission.mission_id, exc)
     ports.notify(
         "mission_started",
         mission.mission_id,
@@ -408,7 +413,7 @@ def launch(
     dropped: tuple[str, ...],
     avail: Mapping[str, str],
     watch: Stopwatch,
-    also: Callable[[HistoryBatch], None] | None = None,
+    also: Rider | None = None,
 ) -> tuple[MissionRuntime, dict[str, str | None]]:
     """Build a virtual vehicle per vehicle (the dispatch query), route their reports to the
     mission and publish the first actions (their records committed with what ``also`` writes).
