@@ -246,3 +246,23 @@ def test_start_timings_whose_commit_failed_are_recorded_on_their_own(
         assert {t.sub for t in mr.history.timings("relay")} >= {"publish_first", "store_plan", "validate"}
     lines = [r.getMessage() for r in caplog.records if "not recorded" in r.getMessage()]
     assert len(lines) == 1 and "dispatch of" in lines[0] and "the start's timings" in lines[0]
+
+
+def test_a_copy_of_a_report_stored_as_refused_does_not_hand_over_later(rig: Rig) -> None:
+    """Review L1: a COMPLETED of auv-2 sent before the vehicle had it is stored as refused; the
+    broker delivers the same message again once auv-2 is current: still a duplicate."""
+    from mtrr_kg import protocol
+
+    vv = rig.manager.book.missions["relay"].by_codename("NTNU")
+    assert vv is not None
+    auv2 = next(t.task for t in vv.tasks if t.task.endswith("/auv-2"))
+    copy = rig.fleet.report("NTNU", "COMPLETED", task=auv2)  # never dispatched: refused, stored so
+    rig.fleet.report("NTNU", "COMPLETED", task=rig.fleet["NTNU"].tasks[0]["task"])
+    rig.bus.puback()
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"] and rig.state("auv-2") is TaskState.DISPATCHED
+    rig.bus.publish(protocol.status_topic("NTNU"), rig.bus.status[copy])  # delivered again
+    rig.bus.pump()
+    rig.bus.puback()
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]  # the plan did not move on a duplicate
+    assert rig.state("auv-2") is TaskState.DISPATCHED and not rig.manager.book.held
+    assert [s.accepted for s in rig.history.status_reports("relay") if s.report.msg_id == copy] == [False]

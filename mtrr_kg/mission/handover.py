@@ -120,10 +120,11 @@ class HeldReport:
         """The report row and the completed task's state, into ``b``.
 
         The row is not written again when the history holds its msg_id already; the state always is,
-        so that the history agrees with the dispatch that went out. (A hand-over is decided before
-        the history is read: a COMPLETED reusing the msg_id of another report of the vehicle, which
-        the protocol forbids, is taken rather than dropped as a repeat.) A report the history refused
-        for good (:attr:`refused`) writes no row."""
+        so that the history agrees with the dispatch that went out. (A report whose msg_id the
+        history held when it came is not handed over but dropped as a duplicate,
+        mtrr_kg/mission/reports.py; one stored between that look-up and this commit cannot be, as
+        the vehicle's reports are taken in turn.) A report the history refused for good
+        (:attr:`refused`) writes no row."""
         if not self.refused:
             b.append_status(self.report, accepted=True, vehicle_iri=self.vehicle_iri)
         b.set_task_state(self.mission_id, self.task, TaskState.COMPLETED, self.decided)

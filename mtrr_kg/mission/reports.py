@@ -187,7 +187,9 @@ def task_status(book: Book, ports: Ports, r: TaskStatusReport) -> str:
     if rt is None or vv is None or task is None:
         return _refuse_status(ports, r, rt, vv)
     decision = decide(rt, vv, task, r.status)
-    if _hands_over(rt, vv, r.status, decision):
+    # A hand-over moves the plan before its commit: a msg_id the history holds already (a copy of a
+    # report stored as refused, delivered again) is told from it first, and stays a duplicate.
+    if _hands_over(rt, vv, r.status, decision) and not ports.history.has_status(r.vehicle, r.msg_id):
         return _hand_over(book, ports, r, rt, vv, task, decision, watch)
     if not _record_status(book, ports, r, rt, vv, task, decision):
         return "duplicate"

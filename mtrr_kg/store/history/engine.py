@@ -20,7 +20,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import ColumnElement, Connection, Engine, create_engine, event, text
+from sqlalchemy import ColumnElement, Connection, Engine, create_engine, event, select, text
 from sqlalchemy import exc as sa_exc
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import StaticPool
@@ -369,6 +369,14 @@ class History:
         """Every task status report of the mission (accepted or not), in the order received."""
         with self._read() as conn:
             return reads.status_reports(conn, mission_id)
+
+    def has_status(self, vehicle: str, msg_id: str) -> bool:
+        """Whether task status report ``msg_id`` of ``vehicle`` is stored, accepted or not (one
+        lookup by its unique key, in a read transaction: it never waits for a writer)."""
+        c = t.status_reports.c
+        with self._read() as conn:
+            query = select(c.msg_id).where(c.vehicle == vehicle, c.msg_id == msg_id).limit(1)
+            return conn.execute(query).first() is not None
 
     def last_vector_times(self, codenames: Iterable[str]) -> dict[str, datetime]:
         """codename → time of its latest stored state vector, for the vehicles that have one (one
