@@ -378,3 +378,33 @@ def test_the_commit_after_the_puback_runs_outside_the_lock_and_a_later_report_wa
     waiter.join(10)
     assert [s.report.msg_id for s in rig.history.status_reports("relay")] == [msg_id, rig.reports()[1]]
     assert rig.state("auv-2") is TaskState.RUNNING and msg_id in rig.bus.acked
+
+
+def test_a_report_of_the_next_task_completes_a_hand_over_the_broker_forgot(rig: Rig) -> None:
+    """Review M6: the manager died before the hand-over's commit and the broker lost its session
+    (down longer than the session expiry, or restarted without persistence): the COMPLETED is never
+    delivered again. The vehicle's report of the task it has then shows the completion."""
+    first = rig.fleet.report("NTNU", "COMPLETED")
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]
+    rig.bus.crash()
+    rig.manager.detach()
+    rig.bus.acked.add(first)  # the broker forgot it: nothing is delivered again
+    rig.manager = rig._manager()
+    rig.manager.restore()
+    rig.bus.alive = True
+    rig.bus.pump()
+    assert rig.state("auv-1") is TaskState.DISPATCHED and first not in rig.reports()
+    running = rig.fleet.report("NTNU", "RUNNING")  # of auv-2, which the vehicle has
+    assert rig.state("auv-1") is TaskState.COMPLETED and rig.state("auv-2") is TaskState.RUNNING
+    assert rig.dispatched().count("auv-2") == 1 and running in rig.reports()
+    rig.fleet.report("NTNU", "COMPLETED")
+    rig.bus.puback()
+    assert rig.sent("NTNU")[-1] == "auv-3" and rig.state("auv-2") is TaskState.COMPLETED
+
+
+def test_a_report_of_a_task_further_ahead_is_still_refused(rig: Rig) -> None:
+    vv = rig.manager.book.missions["relay"].by_codename("NTNU")
+    assert vv is not None and len(vv.tasks) >= 3
+    msg_id = rig.fleet.report("NTNU", "RUNNING", task=vv.tasks[2].task)  # two ahead: no evidence
+    assert [s.accepted for s in rig.history.status_reports("relay") if s.report.msg_id == msg_id] == [False]
+    assert rig.state("auv-1") is TaskState.DISPATCHED

@@ -27,7 +27,7 @@ from mtrr_kg import protocol, vocab
 from mtrr_kg.errors import HistoryRefused, MessageError, MtrrError, StoreError, StoreUnavailable
 from mtrr_kg.fleet import PlanState, VirtualVehicle
 from mtrr_kg.mission import ending, handover, proposals
-from mtrr_kg.mission.dispatch import dispatch, release_waiting, touched
+from mtrr_kg.mission.dispatch import dispatch, mission_states, release_waiting, touched, waits_for
 from mtrr_kg.mission.fleet import heard
 from mtrr_kg.mission.ports import Ports
 from mtrr_kg.mission.state import Book, MissionRuntime
@@ -186,6 +186,8 @@ def task_status(book: Book, ports: Ports, r: TaskStatusReport) -> str:
         _settle_before(book, ports, r)
     if rt is None or vv is None or task is None:
         return _refuse_status(ports, r, rt, vv)
+    if _handed_over_before(rt, vv, task):
+        _take_hand_over_as_done(ports, rt, vv, task, r)
     decision = decide(rt, vv, task, r.status)
     # A hand-over moves the plan before its commit: a msg_id the history holds already (a copy of a
     # report stored as refused, delivered again) is told from it first, and stays a duplicate.
@@ -229,6 +231,55 @@ def _settle_before(book: Book, ports: Ports, r: TaskStatusReport) -> None:
             f"task report {r.msg_id!r} of {r.vehicle} not taken: the vehicle's earlier report could "
             f"not be committed first ({exc})"
         ) from exc
+
+
+def _handed_over_before(rt: MissionRuntime, vv: VirtualVehicle, task: Task) -> bool:
+    """Whether a report of ``task`` shows that the vehicle has it although the manager's plan
+    controller is one task behind: ``task`` is the next one (task mode), never sent by this manager,
+    and free of unmet mtrr:dependsOn once the current one is done. Only a hand-over whose COMPLETED
+    was never recorded (its commit lost in a crash, and the broker's session lost or expired so that
+    it was not delivered again: docs/protocol.md) leaves a vehicle so."""
+    if rt.mode != "task" or rt.state is not MissionState.ACTIVE or vv.finished:
+        return False
+    cur = vv.current()
+    nxt = vv.cursor + 1
+    if cur is None or nxt >= len(vv.tasks) or vv.tasks[nxt].task != task.task:
+        return False
+    if vv.states[cur.task] not in (TaskState.DISPATCHED, TaskState.RUNNING):
+        return False
+    if vv.states[task.task] is not TaskState.PENDING:
+        return False
+    states = mission_states(rt)
+    states[cur.task] = TaskState.COMPLETED
+    return not waits_for(rt, task, states)
+
+
+def _take_hand_over_as_done(
+    ports: Ports, rt: MissionRuntime, vv: VirtualVehicle, task: Task, r: TaskStatusReport
+) -> None:
+    """The vehicle reports its next task: its current one completed and the next was handed over.
+    Both are recorded (one commit), the plan controller moves, and what the completion released is
+    sent; the report is then decided as any."""
+    done = vv.current()
+    assert done is not None  # _handed_over_before
+    now = ports.clock()
+    with ports.history.batch() as b:
+        b.set_task_state(rt.mission_id, done.task, TaskState.COMPLETED, now)
+        b.record_dispatch(rt.mission_id, vv.vehicle.iri, task, now)
+        b.set_task_state(rt.mission_id, task.task, TaskState.DISPATCHED, now)
+    log.warning(
+        "%s reports %s of mission %r: %s taken as completed and %s as dispatched (their record was lost)",
+        vv.codename,
+        task.task,
+        rt.mission_id,
+        done.task,
+        task.task,
+    )
+    vv.complete_current()
+    vv.mark_dispatched()
+    if rt.waiting:
+        release_waiting(ports, rt, touched(rt, done))
+    ports.observers.tasks_changed(rt.mission_id)
 
 
 def _hands_over(rt: MissionRuntime, vv: VirtualVehicle, status: TaskStatus, decision: Decision) -> bool:
