@@ -402,9 +402,14 @@ def test_a_report_of_the_next_task_completes_a_hand_over_the_broker_forgot(rig: 
     assert rig.sent("NTNU")[-1] == "auv-3" and rig.state("auv-2") is TaskState.COMPLETED
 
 
-def test_a_report_of_a_task_further_ahead_is_still_refused(rig: Rig) -> None:
+@pytest.mark.parametrize("restored", [False, True])
+def test_a_report_of_a_task_not_sent_is_still_refused(rig: Rig, restored: bool) -> None:
+    """No evidence: the next task without a restore (a vehicle reporting early), or a task two ahead."""
+    if restored:
+        rig.restart()
     vv = rig.manager.book.missions["relay"].by_codename("NTNU")
     assert vv is not None and len(vv.tasks) >= 3
-    msg_id = rig.fleet.report("NTNU", "RUNNING", task=vv.tasks[2].task)  # two ahead: no evidence
+    ahead = vv.tasks[2 if restored else 1].task
+    msg_id = rig.fleet.report("NTNU", "RUNNING", task=ahead)
     assert [s.accepted for s in rig.history.status_reports("relay") if s.report.msg_id == msg_id] == [False]
     assert rig.state("auv-1") is TaskState.DISPATCHED

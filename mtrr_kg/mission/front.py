@@ -524,7 +524,9 @@ class MissionManager:
         A mission that cannot be restored is skipped with a ``mission_restore_failed`` notification
         (mtrr_kg/recovery.py). Returns the restored mission ids."""
         with self._locked():
-            return restore.restore(self.book, self.ports)
+            restored = restore.restore(self.book, self.ports)
+            reports.note_restored(self.book, restored)  # a lost hand-over's evidence (docs/protocol.md)
+            return restored
 
     # ------------------------------------------------------------------ inferred events
     def infer(self, *, flush: bool = True) -> list[EventChange]:

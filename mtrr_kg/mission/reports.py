@@ -186,8 +186,8 @@ def task_status(book: Book, ports: Ports, r: TaskStatusReport) -> str:
         _settle_before(book, ports, r)
     if rt is None or vv is None or task is None:
         return _refuse_status(ports, r, rt, vv)
-    if _handed_over_before(rt, vv, task):
-        _take_hand_over_as_done(ports, rt, vv, task, r)
+    if _handed_over_before(book, rt, vv, task):
+        _take_hand_over_as_done(book, ports, rt, vv, task)
     decision = decide(rt, vv, task, r.status)
     # A hand-over moves the plan before its commit: a msg_id the history holds already (a copy of a
     # report stored as refused, delivered again) is told from it first, and stays a duplicate.
@@ -233,15 +233,28 @@ def _settle_before(book: Book, ports: Ports, r: TaskStatusReport) -> None:
         ) from exc
 
 
-def _handed_over_before(rt: MissionRuntime, vv: VirtualVehicle, task: Task) -> bool:
+def note_restored(book: Book, mission_ids: list[str]) -> None:
+    """Remember each restored vehicle's current task (:attr:`Book.restored`)."""
+    for mission_id in mission_ids:
+        rt = book.missions.get(mission_id)
+        for vv in rt.vehicles.values() if rt is not None else ():
+            if (cur := vv.current()) is not None:
+                book.restored[(mission_id, vv.codename)] = cur.task
+
+
+def _handed_over_before(book: Book, rt: MissionRuntime, vv: VirtualVehicle, task: Task) -> bool:
     """Whether a report of ``task`` shows that the vehicle has it although the manager's plan
-    controller is one task behind: ``task`` is the next one (task mode), never sent by this manager,
-    and free of unmet mtrr:dependsOn once the current one is done. Only a hand-over whose COMPLETED
-    was never recorded (its commit lost in a crash, and the broker's session lost or expired so that
-    it was not delivered again: docs/protocol.md) leaves a vehicle so."""
+    controller is one task behind: the vehicle's current task is the one it had when the mission was
+    restored, ``task`` is the next one (task mode), never sent by this manager, and free of unmet
+    mtrr:dependsOn once the current one is done. Only a hand-over whose COMPLETED was never recorded
+    (its commit lost in a crash, and the broker's session lost or expired so that it was not
+    delivered again: docs/protocol.md) leaves a vehicle so; without a restore, a report of a task
+    not sent is refused as any."""
     if rt.mode != "task" or rt.state is not MissionState.ACTIVE or vv.finished:
         return False
     cur = vv.current()
+    if cur is None or book.restored.get((rt.mission_id, vv.codename)) != cur.task:
+        return False
     nxt = vv.cursor + 1
     if cur is None or nxt >= len(vv.tasks) or vv.tasks[nxt].task != task.task:
         return False
@@ -255,7 +268,7 @@ def _handed_over_before(rt: MissionRuntime, vv: VirtualVehicle, task: Task) -> b
 
 
 def _take_hand_over_as_done(
-    ports: Ports, rt: MissionRuntime, vv: VirtualVehicle, task: Task, r: TaskStatusReport
+    book: Book, ports: Ports, rt: MissionRuntime, vv: VirtualVehicle, task: Task
 ) -> None:
     """The vehicle reports its next task: its current one completed and the next was handed over.
     Both are recorded (one commit), the plan controller moves, and what the completion released is
@@ -275,6 +288,7 @@ def _take_hand_over_as_done(
         done.task,
         task.task,
     )
+    del book.restored[(rt.mission_id, vv.codename)]
     vv.complete_current()
     vv.mark_dispatched()
     if rt.waiting:

@@ -146,6 +146,9 @@ class Book:
     #: Accepted COMPLETED reports whose commit rides with the next task's dispatch, by (vehicle,
     #: msg_id) (mtrr_kg/mission/handover.py).
     held: dict[tuple[str, str], HeldReport] = field(default_factory=dict)
+    #: (mission id, codename) → the vehicle's current task when its mission was restored: only there
+    #: may a report of the next task stand for a lost hand-over (mtrr_kg/mission/reports.py).
+    restored: dict[tuple[str, str], str] = field(default_factory=dict)
     #: Every vehicle's availability (docs/fleet.md).
     registry: AvailabilityTracker = field(default_factory=AvailabilityTracker)
     #: Missions that ended and whose end hook (final flush, rules) has not run yet: the front
