@@ -121,9 +121,14 @@ def _message(
 
 
 def _handed_over(ports: Ports, group: _Group, mission_id: str, item: Handed, held: HeldReport | None) -> None:
-    """The transport's ``on_sent`` of one dispatch (on its thread for MQTT): collected while its
-    :func:`dispatch` runs, else recorded at once, under the manager's lock — but a hand-over's
-    commit, which runs outside it (mtrr_kg/mission/handover.py)."""
+    """The transport's ``on_sent`` of one dispatch (on the transport's thread for MQTT).
+
+    While its :func:`dispatch` call still runs, the dispatch is collected, and recorded with the
+    others when that call returns. Later, it is recorded at once, under the manager's lock. The one
+    exception is a dispatch that carries a report still held for its hand-over: that report is
+    committed with the dispatch record outside the lock (:func:`handover.commit_unlocked
+    <mtrr_kg.mission.handover.commit_unlocked>`). If the report was committed already, the dispatch
+    is recorded on its own."""
     with ports.locked():
         if group.open:
             group.items.append(item)
