@@ -139,6 +139,8 @@ class Rig:
     bus: BrokerLikeBus = field(default_factory=BrokerLikeBus)
     manager: MissionManager = field(init=False)
     fleet: ScriptedFleet = field(init=False)
+    #: The managers' monotonic clock (seconds): the tick commits a held report once it is due.
+    mono: float = 0.0
 
     def __post_init__(self) -> None:
         self.graph = open_graph_store("memory:")
@@ -148,7 +150,9 @@ class Rig:
         self.manager.load_fleet(read_rdf(FLEET))
 
     def _manager(self) -> MissionManager:
-        manager = MissionManager(self.graph, self.history, self.bus, clock=FakeClock())
+        manager = MissionManager(
+            self.graph, self.history, self.bus, clock=FakeClock(), monotonic=lambda: self.mono
+        )
         manager.attach()
         return manager
 
@@ -281,13 +285,22 @@ def test_a_failed_commit_keeps_the_report_held_and_the_tick_retries_it(
 
     monkeypatch.setattr(rig.history, "batch", down)
     rig.bus.puback()
+    # Still held, but its acknowledgement is abandoned: it must not hold back every later PUBACK.
     assert msg_id not in rig.bus.acked and rig.manager.book.held
+    assert rig.bus.events == ["publish auv-2", f"abandon {msg_id}"]
+    rig.mono += 1.0
     rig.manager.tick()  # still down: logged, still held
-    assert msg_id not in rig.bus.acked
+    assert rig.manager.book.held
     monkeypatch.setattr(rig.history, "batch", batch)
+    rig.manager.tick()  # failed a moment ago: not due yet
+    assert rig.manager.book.held
+    rig.mono += 1.0
     rig.manager.tick()
-    assert not rig.manager.book.held and msg_id in rig.bus.acked
+    assert not rig.manager.book.held and msg_id not in rig.bus.acked
     assert rig.reports() == [msg_id] and rig.dispatched().count("auv-2") == 1
+    rig.bus.redeliver()  # after a reconnection: a duplicate now, acknowledged
+    assert msg_id in rig.bus.acked and rig.reports() == [msg_id]
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]
 
 
 def test_an_operator_command_commits_what_is_held_first(rig: Rig) -> None:
@@ -365,3 +378,38 @@ def test_the_commit_after_the_puback_runs_outside_the_lock_and_a_later_report_wa
     waiter.join(10)
     assert [s.report.msg_id for s in rig.history.status_reports("relay")] == [msg_id, rig.reports()[1]]
     assert rig.state("auv-2") is TaskState.RUNNING and msg_id in rig.bus.acked
+
+
+def test_a_report_of_the_next_task_completes_a_hand_over_the_broker_forgot(rig: Rig) -> None:
+    """Review M6: the manager died before the hand-over's commit and the broker lost its session
+    (down longer than the session expiry, or restarted without persistence): the COMPLETED is never
+    delivered again. The vehicle's report of the task it has then shows the completion."""
+    first = rig.fleet.report("NTNU", "COMPLETED")
+    assert rig.sent("NTNU") == ["auv-1", "auv-2"]
+    rig.bus.crash()
+    rig.manager.detach()
+    rig.bus.acked.add(first)  # the broker forgot it: nothing is delivered again
+    rig.manager = rig._manager()
+    rig.manager.restore()
+    rig.bus.alive = True
+    rig.bus.pump()
+    assert rig.state("auv-1") is TaskState.DISPATCHED and first not in rig.reports()
+    running = rig.fleet.report("NTNU", "RUNNING")  # of auv-2, which the vehicle has
+    assert rig.state("auv-1") is TaskState.COMPLETED and rig.state("auv-2") is TaskState.RUNNING
+    assert rig.dispatched().count("auv-2") == 1 and running in rig.reports()
+    rig.fleet.report("NTNU", "COMPLETED")
+    rig.bus.puback()
+    assert rig.sent("NTNU")[-1] == "auv-3" and rig.state("auv-2") is TaskState.COMPLETED
+
+
+@pytest.mark.parametrize("restored", [False, True])
+def test_a_report_of_a_task_not_sent_is_still_refused(rig: Rig, restored: bool) -> None:
+    """No evidence: the next task without a restore (a vehicle reporting early), or a task two ahead."""
+    if restored:
+        rig.restart()
+    vv = rig.manager.book.missions["relay"].by_codename("NTNU")
+    assert vv is not None and len(vv.tasks) >= 3
+    ahead = vv.tasks[2 if restored else 1].task
+    msg_id = rig.fleet.report("NTNU", "RUNNING", task=ahead)
+    assert [s.accepted for s in rig.history.status_reports("relay") if s.report.msg_id == msg_id] == [False]
+    assert rig.state("auv-1") is TaskState.DISPATCHED
