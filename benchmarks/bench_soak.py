@@ -59,9 +59,9 @@ def _vector(codename: str, tick: int, k: int) -> dict[str, Any]:
 
 
 def _publish(bus: Any, topic: str, payload: dict[str, Any]) -> None:
-    """Publish, waiting while the client's window is full: at QoS 1 paho numbers messages with 16
-    bits, so once 65,535 wait for the broker's acknowledgement a publish is refused ("Message queue
-    full"). A real vehicle would wait too: the offered rate is then what the broker takes."""
+    """Publish, waiting while the client's queue is full (50,000 messages awaiting the broker's
+    PUBACK, see _fleet): a real vehicle would wait too, so the offered rate is then what the broker
+    takes."""
     from mtrr_kg.errors import TransportError
 
     while True:
@@ -84,6 +84,10 @@ def _fleet(url: str, n: int, seconds: float, probe_every: int, qos: int, sent: A
     bus = MqttTransport(
         BrokerSettings(url=url), client_id="bench-soak-fleet", clean_start=True, state_qos=qos
     )
+    # At most 50,000 messages wait for the broker's PUBACK (then a publish is refused and retried,
+    # see _publish): paho numbers them with 16 bits, and with all 65,535 ids waiting a new message
+    # only goes out when its next id happens to be free, which stalls the sender.
+    bus._client.max_queued_messages_set(50_000)
     bus.connect(10)
     names = [f"S{k:05d}" for k in range(n)]
     topics = [protocol.state_topic(c) for c in names]
