@@ -112,7 +112,9 @@ def test_endpoint_benchmark_runs_and_reports(tmp_path: Path) -> None:
         ["--vectors", "2000", "--runs", "3", "--burst", "1000", "--analysts", "2", "--out", str(out)]
     )
     text = out.read_text()
-    assert "analyst/where-is-everyone" in text and "Ingest slowed by" in text
+    assert "analyst/where-is-everyone" in text and "analyst/vehicle-track-10min" in text
+    assert "| 2 analysts, with admission control |" in text and "vs alone" in text
+    assert "analysts' share" in text
     assert "bench_endpoint" in bench_main.modules()
 
 

@@ -10,9 +10,11 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -77,40 +79,48 @@ def validate(*args: str, stdin: int | None = None) -> tuple[int, str, str, float
     return run_measured([sys.executable, "-m", "mtrr_kg", "validate", *args], stdin=stdin)
 
 
+#: Runs the command given after it and writes its peak RSS (KiB, from ``os.wait4``) to the file named
+#: first. Why a wrapper: a child's ``ru_maxrss`` counts the address space it was forked from, and exec
+#: keeps that high-water mark, so measured straight from the test process it would read the pytest
+#: process's own RSS (735 MB late in a full run) as the command's. Spawned from this small
+#: interpreter, the command's figure is its own.
+_PEAK_RSS = (
+    "import os, sys\n"
+    "pid = os.posix_spawn(sys.argv[2], sys.argv[2:], os.environ)\n"
+    "_, status, usage = os.wait4(pid, 0)\n"
+    "open(sys.argv[1], 'w').write(str(usage.ru_maxrss))\n"
+    "code = os.waitstatus_to_exitcode(status)\n"
+    "sys.exit(code if code >= 0 else 128 - code)\n"
+)
+
+
 def run_measured(argv: list[str], *, stdin: int | None = None) -> tuple[int, str, str, float, float]:
-    """Run ``argv``: (exit code, stdout, stderr, wall seconds, peak RSS in MB of that process,
-    from ``os.wait4``). Killed after twice :data:`WALL_S`, so a regression cannot hang the suite."""
+    """Run ``argv``: (exit code, stdout, stderr, wall seconds, peak RSS in MB of that process, from
+    ``os.wait4`` in a small wrapper, see :data:`_PEAK_RSS`). Killed after twice :data:`WALL_S`, so a
+    regression cannot hang the suite."""
     start = time.monotonic()
-    process = subprocess.Popen(
-        argv,
-        stdin=stdin if stdin is not None else subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
-    output: dict[str, bytes] = {}
-    readers = [
-        threading.Thread(target=lambda k=k, f=f: output.__setitem__(k, f.read()), daemon=True)
-        for k, f in (("out", process.stdout), ("err", process.stderr))
-    ]
-    for reader in readers:
-        reader.start()
-    timer = threading.Timer(WALL_S * 2, process.kill)
-    timer.start()
-    try:
-        _, status, usage = os.wait4(process.pid, 0)
-    finally:
-        timer.cancel()
-    process.returncode = os.waitstatus_to_exitcode(status)  # reaped here, so Popen must not wait
-    for reader in readers:
-        reader.join()
+    with tempfile.TemporaryDirectory(prefix="mtrr-rss-") as tmp:
+        peak_file = Path(tmp) / "peak"
+        process = subprocess.Popen(
+            [sys.executable, "-c", _PEAK_RSS, str(peak_file), *argv],
+            stdin=stdin if stdin is not None else subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            start_new_session=True,  # the timer kills the wrapper and the command together
+        )
+        timer = threading.Timer(WALL_S * 2, lambda: os.killpg(process.pid, signal.SIGKILL))
+        timer.start()
+        try:
+            out, err = process.communicate()
+        finally:
+            timer.cancel()
+        peak_kib = float(peak_file.read_text()) if peak_file.exists() else 0.0
     wall = time.monotonic() - start
-    return (
-        process.returncode,
-        output["out"].decode(),
-        output["err"].decode(),
-        wall,
-        usage.ru_maxrss / 1024,
-    )
+    code = process.returncode
+    # The wrapper passes a signal death on as 128 + the signal; give it back as subprocess does.
+    if code is not None and code > 128 and code - 128 < 65:
+        code = -(code - 128)
+    return (code, out.decode(), err.decode(), wall, peak_kib / 1024)
 
 
 def assert_refused(code: int, err: str, *expected: str) -> None:
@@ -335,3 +345,14 @@ def test_check_plan_work_counts_actions_and_lists() -> None:
     )
     with pytest.raises(LimitExceeded, match="an RDF list of 3 items"):
         check_plan_work(ring, "ring", Limits(max_list_items=2))
+
+
+def test_the_peak_rss_measured_is_the_commands_own_not_the_test_processs() -> None:
+    # Measured straight from a large test process, a small command's ru_maxrss read as the test's
+    # own RSS: every bound above then failed late in a full run, whatever the command did.
+    ballast = bytearray(800 * 2**20)
+    ballast[::4096] = b"x" * len(ballast[::4096])  # touch every page: resident, not just reserved
+    code, _, _, _, rss_mb = run_measured([sys.executable, "-c", "pass"])
+    assert code == 0
+    assert 0 < rss_mb < 200, rss_mb
+    del ballast
