@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import queue
 import sqlite3
 import statistics
 import tempfile
@@ -130,7 +131,7 @@ def _rss(pid: int) -> float:
 
 
 def _watch(
-    db: Path, pid: int, sender: Any, sent: Any, sample: float
+    db: Path, pid: int, sender: Any, sent: Any, sample: float, probes: Any, got: list[Any]
 ) -> tuple[list[tuple[float, int]], list[dict[str, float]]]:
     """Poll the history's max(id) every 10 ms while the sender runs, and then until it drains (or
     30 s); a sample of backlog and RSS every ``sample`` seconds."""
@@ -155,6 +156,13 @@ def _watch(
                     }
                 )
                 next_sample += sample
+            # Take the probes as they come: a process cannot exit while what it put in a queue
+            # waits in the pipe, so left for after the run they held the sender (and this loop) up.
+            while True:
+                try:
+                    got.append(probes.get_nowait())
+                except queue.Empty:
+                    break
             if not sender.is_alive():
                 drained_by = drained_by or now + 30
                 if stored >= sent.value or now > drained_by:
@@ -247,11 +255,13 @@ def run(n: int, seconds: float, sample: float, probe_every: int, qos: int = 1) -
             sent, probes = ctx.Value("q", 0), ctx.Queue()
             sender = ctx.Process(target=_fleet, args=(broker.url, n, seconds, probe_every, qos, sent, probes))
             sender.start()
-            polls, samples = _watch(serve.data / "history.sqlite", serve.proc.pid, sender, sent, sample)
+            got: list[Any] = []
+            polls, samples = _watch(
+                serve.data / "history.sqlite", serve.proc.pid, sender, sent, sample, probes, got
+            )
             sender.join()
             if sender.exitcode != 0:  # figures of a run whose sender died would look like a result
                 raise SystemExit(f"bench_soak: the sender process failed (exit code {sender.exitcode})")
-            got = []
             while not probes.empty():
                 got.append(probes.get())
         finally:
