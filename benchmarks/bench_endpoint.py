@@ -2,7 +2,9 @@
 
 Run: ``python -m benchmarks.bench_endpoint [--quick] [--vectors N]`` (never part of ``make test``).
 Writes ``benchmarks/results/endpoint.md``. In one process, as in ``mtrr serve``: an embedded store on
-disk holding N state vectors (default 1,000,000, bulk-loaded), the history + graph writer thread
+disk holding N state vectors (default 1,000,000, bulk-loaded then compacted, as a station's store that
+grew by transactions would be; ``--no-compact`` leaves it as loaded, ``--store-cache DIR`` keeps it
+for the next run), the history + graph writer thread
 ingesting new vectors, and the SPARQL endpoint on uvicorn (its own thread) reading the same store.
 
 1. **Round trips** over HTTP (keep-alive client, one at a time) while the writer ingests 1,000
@@ -353,15 +355,37 @@ def ingest_rounds(bench: Bench, urls: dict[str, str], span_s: int, args: Any) ->
     for group in groups.values():
         group.pause()
     runs: dict[str, list[Run]] = {kind: [] for kind in KINDS}
+    during: dict[str, float] = dict.fromkeys(BURST_COUNTS, 0.0)  # the gate's counts during the bursts
+
+    def counts() -> dict[str, float]:
+        stats = httpx.get(urls["with"] + "/sparql/stats", timeout=10).json()
+        return {key: float(stats[key]) for key in BURST_COUNTS}
+
     for k in range(args.rounds):
         for kind in KINDS[k % 3 :] + KINDS[: k % 3]:
+            before = counts() if kind == "with" else {}
             run = bench.burst(args.burst, groups.get(kind), 10 * (k + 1) + KINDS.index(kind))
+            if kind == "with":
+                after = counts()
+                for key in BURST_COUNTS:
+                    during[key] += after[key] - before[key]
             runs[kind].append(run)
             print(f"(round {k + 1}: {kind} {run.rate:,.0f} vectors/s)", flush=True)
     for group in groups.values():
         bench.paced(args.idle, group, IDLE_PHASE)
     gate = httpx.get(urls["with"] + "/sparql/stats", timeout=10).json()
-    return {"runs": runs, "records": {name: g.finish() for name, g in groups.items()}, "gate": gate}
+    records = {name: g.finish() for name, g in groups.items()}
+    return {"runs": runs, "records": records, "gate": gate, "during": during}
+
+
+#: The admission control's counts read before and after each burst with it (``GET /sparql/stats``).
+BURST_COUNTS = (
+    "admitted",
+    "admitted_while_busy",
+    "held_back",
+    "cpu_seconds_while_busy",
+    "cpu_seconds_while_idle",
+)
 
 
 def _answers_row(name: str, records: list[tuple[int, int, float]], phases: set[int], seconds: float) -> str:
@@ -428,6 +452,15 @@ def ingest_report(result: dict[str, Any], args: Any) -> list[str]:
         busy_s = sum(r.seconds for r in runs[name])
         lines.append(_answers_row(f"{name} admission, burst", records, {r.phase for r in runs[name]}, busy_s))
         lines.append(_answers_row(f"{name} admission, idle", records, {IDLE_PHASE}, args.idle))
+    during = result["during"]
+    lines += [
+        "",
+        f"During the {args.rounds} bursts with admission control: {during['admitted']:.0f} queries "
+        f"admitted, {during['admitted_while_busy']:.0f} of them while the intake counted as busy, "
+        f"{during['held_back']:.0f} held back; their evaluations' CPU: "
+        f"{during['cpu_seconds_while_busy']:.2f} s admitted while busy, "
+        f"{during['cpu_seconds_while_idle']:.2f} s admitted while idle (counted when they end).",
+    ]
     gate = result["gate"]
     lines += ["", "Admission control's counts at the end (`GET /sparql/stats`): "]
     lines[-1] += ", ".join(f"{k} {v}" for k, v in gate.items()) + "."
@@ -474,6 +507,28 @@ def _servers(station: Any, gated: dict[str, Any]) -> dict[str, WebServer]:
     return servers
 
 
+def prepared_store(target: Path, n: int, args: Any) -> str:
+    """Build the store of ``n`` vectors at ``target`` (compacted unless ``args.no_compact``: see
+    :func:`benchmarks.bench_store.build_large_store`), or copy it from ``args.store_cache`` where an
+    earlier run left it; returns how it was made, for the report."""
+    how = "bulk-loaded" if args.no_compact else "bulk-loaded, then compacted"
+    if args.store_cache is None:
+        t0 = time.perf_counter()
+        build_large_store(target, n, compact=not args.no_compact)
+        return f"{how} in {time.perf_counter() - t0:.0f} s"
+    cached = args.store_cache / f"{n}-{'bulk' if args.no_compact else 'compacted'}"
+    made = ""
+    if not (cached / "CURRENT").exists():
+        partial = cached.with_name(cached.name + ".partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        t0 = time.perf_counter()
+        build_large_store(partial, n, compact=not args.no_compact)
+        partial.rename(cached)  # only a whole store is ever found in the cache
+        made = f", built into the cache in {time.perf_counter() - t0:.0f} s"
+    shutil.copytree(cached, target)
+    return f"{how}, copied from {cached}{made}"
+
+
 def _arguments(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--quick", action="store_true", help="small sizes (a minute or so)")
@@ -490,12 +545,23 @@ def _arguments(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--busy-queries", type=int, help="the endpoint's --sparql-busy-queries")
     parser.add_argument("--busy-cpu", type=float, help="the endpoint's --sparql-busy-cpu")
     parser.add_argument("--busy-rate", type=float, help="the endpoint's --sparql-busy-rate")
+    parser.add_argument("--busy-duty", type=float, help="the endpoint's --sparql-busy-duty")
     parser.add_argument(
         "--analyst-nice",
         type=int,
         default=0,
         help="CPU priority of the analysts' process (0; 19 leaves the cores to the server, as when the "
         "analysts are on machines of their own)",
+    )
+    parser.add_argument(
+        "--no-compact",
+        action="store_true",
+        help="leave the store as the bulk load made it (RocksDB then compacts it during the run)",
+    )
+    parser.add_argument(
+        "--store-cache",
+        type=Path,
+        help="folder keeping the built store between runs (copied for each run; built when absent)",
     )
     parser.add_argument("--out", type=Path, default=RESULTS, help="where to write the Markdown results")
     args = parser.parse_args(argv)
@@ -518,11 +584,11 @@ def main(argv: list[str] | None = None) -> None:
         gated["sparql_busy_cpu"] = args.busy_cpu
     if args.busy_rate is not None:
         gated["sparql_busy_rate"] = args.busy_rate
+    if args.busy_duty is not None:
+        gated["sparql_busy_duty"] = args.busy_duty
     try:
-        t0 = time.perf_counter()
-        build_large_store(root / "graph", n)
-        t_build = time.perf_counter() - t0
-        print(f"(store of {n:,} vectors built in {t_build:.0f} s)", flush=True)
+        built = prepared_store(root / "graph", n, args)
+        print(f"(store of {n:,} vectors {built})", flush=True)
         graph = open_graph_store(f"oxigraph:{root / 'graph'}")
         history = History(f"sqlite:///{root / 'history.sqlite'}")
         station = SimpleNamespace(graph=graph, writer=None, history=history)
@@ -554,8 +620,8 @@ def main(argv: list[str] | None = None) -> None:
         lines = [
             f"# Endpoint benchmark ({kind} run, {started_at:%Y-%m-%d %H:%M}–{datetime.now(UTC):%H:%M} UTC)",
             "",
-            f"Embedded store with {n:,} state vectors of {len(VEHICLES)} vehicles (bulk-loaded in "
-            f"{t_build:.0f} s); endpoint on uvicorn in the same process as the history + graph writer. "
+            f"Embedded store with {n:,} state vectors of {len(VEHICLES)} vehicles ({built}); endpoint "
+            "on uvicorn in the same process as the history + graph writer. "
             f"Admission control: {gated or 'defaults'}; analysts' process at nice {args.analyst_nice}.",
             "",
             *round_trip_report(trips, achieved, gate_rt, args.runs),

@@ -174,8 +174,14 @@ def oxigraph_server(folder: Path) -> Iterator[Any]:
 
 
 # --- reads on a large store ------------------------------------------------------------------------
-def build_large_store(path: Path, n: int) -> None:
-    """``n`` vectors bulk-loaded in chunks, plus each vehicle's codename and current-state pointer."""
+def build_large_store(path: Path, n: int, compact: bool = False) -> None:
+    """``n`` vectors bulk-loaded in chunks, plus each vehicle's codename and current-state pointer.
+
+    ``compact``: then compact the whole store (``Store.optimize``). Why: a bulk load leaves RocksDB's
+    levels unbalanced, and it goes on compacting them for minutes after the store is opened again,
+    competing for the cores and slowing every read (measured at 1,000,000 vectors: the 10-minute
+    track 100 ms on a fresh bulk load, 38 ms once compacted). A station's store grows by small
+    transactions and is compacted as it goes; a benchmark of a station's reads wants that state."""
     store = ox.Store(str(path))
     chunk = 50_000
     latest: dict[str, StateVector] = {}
@@ -194,6 +200,8 @@ def build_large_store(path: Path, n: int) -> None:
         )
     store.load("".join(lines), ox.RdfFormat.N_QUADS)
     store.flush()
+    if compact:
+        store.optimize()
     del store
 
 

@@ -7,6 +7,7 @@ test creates its own database with a random name on that server and drops it aft
 from __future__ import annotations
 
 import os
+import time
 import uuid
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta, timezone
@@ -334,6 +335,21 @@ def test_everything_for_the_graph_is_journaled_in_order(history: History) -> Non
     history.append_state_vectors([(vector(3), None), (vector(4), None)])
     history.append_notification(Notification(T0, None, None, "x"))  # not journaled: no call
     assert seen == [2]
+
+
+def test_write_seconds_counts_the_time_in_write_transactions_committed_or_not(history: History) -> None:
+    before = history.write_seconds
+    with history.batch():
+        time.sleep(0.05)
+    after_commit = history.write_seconds
+    assert after_commit - before >= 0.05
+    with pytest.raises(RuntimeError), history.batch():
+        time.sleep(0.05)
+        raise RuntimeError("rolled back")
+    after_rollback = history.write_seconds
+    assert after_rollback - after_commit >= 0.05
+    history.journal_head()  # reads are not counted
+    assert history.write_seconds == after_rollback
 
 
 def test_watermarks_persist(history: History, db_url: str) -> None:

@@ -69,6 +69,19 @@ def test_a_busy_intake_admits_busy_running_at_once_and_charges_them() -> None:
     stats = g.stats()
     assert stats["admitted_while_busy"] == 2 and stats["intake_busy"] is True
     assert stats["cpu_seconds_while_busy"] == pytest.approx(0.02)
+    assert stats["cpu_seconds_while_idle"] == 0.0
+
+
+def test_the_cpu_of_evaluations_admitted_while_idle_is_counted_apart() -> None:
+    g, clock, signal = gate()
+    assert g.try_enter(clock.now) is False
+    g.leave(False, 0.3, clock.now)
+    signal.busy = True
+    assert g.try_enter(clock.now) is True
+    g.leave(True, 0.01, clock.now)
+    stats = g.stats()
+    assert stats["cpu_seconds_while_idle"] == pytest.approx(0.3)
+    assert stats["cpu_seconds_while_busy"] == pytest.approx(0.01)
 
 
 def test_the_cpu_budget_refills_at_busy_cpu_per_second() -> None:
@@ -141,6 +154,17 @@ def test_the_default_signal_is_two_full_batches_pending_in_the_graph_writer(pend
     assert writer_busy(station)() is busy
 
 
+def test_a_writer_that_fell_behind_counts_as_busy_until_it_is_under_half_a_batch() -> None:
+    writer = SimpleNamespace(pending=0, batch_size=500)
+    busy = writer_busy(SimpleNamespace(writer=writer))
+    seen = []
+    for pending in (300, 1_000, 900, 400, 250, 249, 400, 999):
+        writer.pending = pending
+        seen.append(busy())
+    # behind at 1,000; still while it writes its last batches; caught up under 250; steady again
+    assert seen == [False, True, True, True, True, False, False, False]
+
+
 def test_a_station_without_a_writer_is_never_busy() -> None:
     assert writer_busy(SimpleNamespace())() is False
     assert writer_busy(SimpleNamespace(writer=None))() is False
@@ -192,6 +216,7 @@ def test_waiting_on_the_event_loop_admits_when_a_turn_frees_and_refuses_past_the
 class FakeHistory:
     def __init__(self) -> None:
         self.listeners: list[object] = []
+        self.write_seconds = 0.0
 
     def add_journal_listener(self, fn: object) -> None:
         self.listeners.append(fn)
@@ -220,6 +245,61 @@ def test_the_intake_signal_is_the_journal_rate_or_the_writers_backlog() -> None:
     assert signal() is True
     signal.close()
     assert history.listeners == []
+
+
+def test_the_intake_counts_as_busy_when_the_history_writes_most_of_the_time_at_any_rate() -> None:
+    """The regression: analysts slowed a flat-out intake under --sparql-busy-rate, so the rate said
+    idle and they were admitted at full speed (14.3 s of their CPU in three bursts, half the ingest).
+    The history's duty cycle says busy at any rate."""
+    clock = Clock()
+    history = FakeHistory()
+    signal = IntakeSignal(SimpleNamespace(writer=None, history=history), busy_rate=1_500, clock=clock)
+
+    def commits(count: int, every: float, writing: float, n: int) -> None:
+        for _ in range(n):
+            clock.now += every
+            history.write_seconds += writing
+            signal.journaled(count)
+
+    commits(100, 0.1, 0.01, 10)  # a steady fleet: 1,000/s, 10 % of the time writing
+    assert signal.duty() == pytest.approx(0.1, abs=0.03) and signal() is False
+    commits(300, 0.3, 0.24, 4)  # slowed: 1,000/s only, but writing 80 % of the time
+    assert signal.rate() < 1_500 and signal.flooding() is False
+    assert signal.duty() >= 0.5 and signal() is True
+    clock.now += 1.0  # nothing committed for longer than the window
+    assert signal.duty() == 0.0 and signal() is False
+    history.write_seconds += 5.0  # writes that journal nothing (a mission's record) are told with the next
+    commits(10, 0.1, 0.0, 1)
+    assert signal.duty() == 1.0  # capped at the whole window
+
+
+def test_a_floods_first_commit_trips_the_signal_before_its_rate_shows() -> None:
+    """One commit of a whole writer batch (500) is a flood's: busy at once, where the rate over the
+    window (1,000/s) would wait for the second commit, while every query admitted meanwhile runs."""
+    clock = Clock()
+    history = FakeHistory()
+    writer = SimpleNamespace(pending=0, batch_size=500)
+    signal = IntakeSignal(SimpleNamespace(writer=writer, history=history), busy_rate=1_500, clock=clock)
+    signal.journaled(499)
+    assert signal.flooding() is False and signal() is False
+    clock.now += 1.0
+    signal.journaled(500)
+    assert signal.rate() == pytest.approx(1_000) and signal.duty() == 0.0
+    assert signal.flooding() is True and signal() is True
+    clock.now += 0.6  # the window has passed
+    assert signal.flooding() is False and signal() is False
+    writer.batch_size = 2_000  # the writer's own batch is what counts
+    signal.journaled(500)
+    assert signal() is False
+
+
+def test_a_station_whose_history_has_no_write_counter_is_judged_by_rate_and_backlog() -> None:
+    clock = Clock()
+    history = FakeHistory()
+    del history.write_seconds
+    signal = IntakeSignal(SimpleNamespace(writer=None, history=history), busy_rate=1_500, clock=clock)
+    signal.journaled(100)
+    assert signal.duty() == 0.0 and signal() is False
 
 
 # --- one expensive query, the queue, the reasons, the stop (review M1, M2, M3 and the unverified items)

@@ -19,7 +19,12 @@ from mtrr_kg.clock import DEFAULT_FUTURE_TOLERANCE, FutureStamps
 from mtrr_kg.config import BrokerSettings
 from mtrr_kg.errors import InputError
 from mtrr_kg.notifications import mission_logger
-from mtrr_kg.web.admission import DEFAULT_BUSY_CPU, DEFAULT_BUSY_RATE, DEFAULT_BUSY_RUNNING
+from mtrr_kg.web.admission import (
+    DEFAULT_BUSY_CPU,
+    DEFAULT_BUSY_DUTY,
+    DEFAULT_BUSY_RATE,
+    DEFAULT_BUSY_RUNNING,
+)
 
 
 class JsonFormatter(logging.Formatter):
@@ -268,7 +273,8 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     show_default=True,
     envvar="MTRR_SPARQL_ADMISSION",
     help="Hold the endpoint's queries back while the intake is busy (reports above --sparql-busy-rate, "
-    "or the graph writer two batches behind), so that analysts cannot slow the vehicles' reports down; "
+    "the history writing above --sparql-busy-duty of the time, or the graph writer two batches behind), "
+    "so that analysts cannot slow the vehicles' reports down; "
     "a query that waits longer than --sparql-timeout is refused (503, Retry-After) "
     "[MTRR_SPARQL_ADMISSION].",
 )
@@ -299,6 +305,16 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     help="Reports per second (history journal entries) from which the intake counts as busy, as it does "
     "while the graph writer is two batches behind; set it above the fleet's steady rate "
     "[MTRR_SPARQL_BUSY_RATE].",
+)
+@click.option(
+    "--sparql-busy-duty",
+    type=click.FloatRange(min=0.01, max=1.0),
+    default=DEFAULT_BUSY_DUTY,
+    show_default=True,
+    envvar="MTRR_SPARQL_BUSY_DUTY",
+    help="Share of the time (0.01-1) the history spends writing from which the intake counts as busy, "
+    "however many reports per second it reaches: an intake committing back to back, or slowed "
+    "down by the queries themselves [MTRR_SPARQL_BUSY_DUTY].",
 )
 @click.option(
     "--sparql-update",
@@ -365,6 +381,7 @@ def command(
     sparql_busy_queries: int,
     sparql_busy_cpu: float,
     sparql_busy_rate: float,
+    sparql_busy_duty: float,
     log_level: str,
     library_log_level: str,
 ) -> None:
@@ -401,6 +418,7 @@ def command(
             sparql_busy_queries=sparql_busy_queries,
             sparql_busy_cpu=sparql_busy_cpu,
             sparql_busy_rate=sparql_busy_rate,
+            sparql_busy_duty=sparql_busy_duty,
         )
         if sparql_update and not web_settings.tokens:
             raise InputError(

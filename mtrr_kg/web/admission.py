@@ -7,15 +7,10 @@ and the engine evaluates with the GIL released. So while the intake is **busy** 
 fewer evaluations, and spends at most a budget of CPU time per second on them; while it is **idle**
 they run at full speed (``max_running`` at once, no budget).
 
-Busy is read from signals the station already has (:class:`IntakeSignal`): the history's journal
-rate (``busy_rate`` entries per second or more: a flood), and the graph writer's pending entries
-(journaled, not yet in the graph): ``BUSY_BATCHES`` full batches or more pending means the writer is
-behind and writing back to back (:func:`writer_busy`). Measured on the shared 2-core machine
-(20,000-vector store, pending sampled every 5 ms, 2026-12-24 11:13 UTC, load 7): with the writer
-paced at 1,000 vectors/s, pending was 300 at p50, 700 at p90 and ≥ 1,000 in 2 % of the samples
-(≥ 500, one batch, in 24 %: one batch would call a steady fleet busy); flat out, ≥ 1,000 in
-96–98 %. The signal dips between two of the
-writer's batches, so the intake stays busy for ``hold`` seconds after it was last seen busy
+Busy is read from signals the station already has (:class:`mtrr_kg.web.intake_signal.IntakeSignal`):
+the history's journal rate, a flood's first commit, the history's duty cycle (the share of the time
+it spends in write transactions) and the graph writer's backlog. The writer's backlog dips between
+two of its batches, so the intake stays busy for ``hold`` seconds after it was last seen busy
 (otherwise one dip would let every waiting query in at once).
 
 While busy, a query is admitted when fewer than ``busy_running`` evaluate and the CPU budget is not
@@ -52,15 +47,26 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol, TypeVar
+from typing import TypeVar
+
+from mtrr_kg.web.intake_signal import (
+    BUSY_BATCHES,
+    DEFAULT_BUSY_DUTY,
+    DEFAULT_BUSY_RATE,
+    FLOOD_COMMIT,
+    IntakeSignal,
+    writer_busy,
+)
 
 __all__ = [
     "BUSY_BATCHES",
     "DEFAULT_BUSY_CPU",
+    "DEFAULT_BUSY_DUTY",
     "DEFAULT_BUSY_RATE",
     "DEFAULT_BUSY_RUNNING",
     "DEFAULT_HOLD",
     "DEFAULT_MAX_WAITING",
+    "FLOOD_COMMIT",
     "INTAKE_BUSY",
     "MAX_OWED",
     "QUERIES_RUNNING",
@@ -82,14 +88,6 @@ DEFAULT_BUSY_RUNNING = 1
 DEFAULT_BUSY_CPU = 0.02
 #: Seconds the intake stays busy after the signal was last seen busy.
 DEFAULT_HOLD = 0.5
-#: The intake is busy when the graph writer has this many full batches pending (see the module docstring).
-BUSY_BATCHES = 2
-#: The intake is busy when the history journals this many entries per second (``--sparql-busy-rate``):
-#: half as much again as the 1,000 vectors/s of the benchmark's steady fleet, under the 2,500/s at
-#: which the graph writer (500 a batch, 0.2 s) starts writing full batches back to back.
-DEFAULT_BUSY_RATE = 1_500.0
-#: Seconds over which the journal's rate is measured.
-RATE_WINDOW = 0.5
 #: The CPU budget is never overdrawn by more than this many seconds of its refill (see the module
 #: docstring: one expensive query holds the others back for at most this long).
 MAX_OWED = 5.0
@@ -149,74 +147,6 @@ class HeldBack(Exception):
         self.blocker = blocker or reason
 
 
-class _Writer(Protocol):
-    @property
-    def pending(self) -> int: ...
-
-    batch_size: int
-
-
-def writer_busy(station: Any) -> Callable[[], bool]:
-    """The graph writer's half of the busy signal: ``station.writer`` has at least ``BUSY_BATCHES``
-    full batches pending. The writer is looked up on every call (a benchmark replaces it); a station
-    without one is never busy."""
-
-    def busy() -> bool:
-        writer: _Writer | None = getattr(station, "writer", None)
-        return writer is not None and writer.pending >= BUSY_BATCHES * writer.batch_size
-
-    return busy
-
-
-class IntakeSignal:
-    """The station's busy signal (the default of the endpoint): the graph writer is behind
-    (:func:`writer_busy`), **or** the history journaled at least ``busy_rate`` entries per second
-    over the last ``RATE_WINDOW`` seconds (told by the history after each commit:
-    ``History.add_journal_listener``).
-
-    Why both: when the cores are shared with other work, the writer keeps up with an intake that is
-    itself slowed (measured: flat out at 1,500–2,700 vectors/s on the loaded machine, the writer's
-    backlog stayed under two batches and the analysts ran at full speed, taking a third of the
-    rate); the journal's rate sees such a flood, the backlog sees a writer falling behind a fleet."""
-
-    def __init__(self, station: Any, busy_rate: float, clock: Callable[[], float] = time.monotonic) -> None:
-        self.busy_rate = busy_rate
-        self._writer = writer_busy(station)
-        self._clock = clock
-        self._lock = threading.Lock()
-        self._commits: deque[tuple[float, int]] = deque()
-        self._in_window = 0
-        self._history = getattr(station, "history", None)
-        if self._history is not None:
-            self._history.add_journal_listener(self.journaled)
-
-    def journaled(self, count: int) -> None:
-        """``count`` entries were journaled (the history's listener call: cheap, any thread)."""
-        now = self._clock()
-        with self._lock:
-            self._commits.append((now, count))
-            self._in_window += count
-            self._trim(now)
-
-    def _trim(self, now: float) -> None:
-        while self._commits and self._commits[0][0] < now - RATE_WINDOW:
-            self._in_window -= self._commits.popleft()[1]
-
-    def rate(self) -> float:
-        """Entries journaled per second over the last ``RATE_WINDOW`` seconds."""
-        with self._lock:
-            self._trim(self._clock())
-            return self._in_window / RATE_WINDOW
-
-    def __call__(self) -> bool:
-        return self._writer() or self.rate() >= self.busy_rate
-
-    def close(self) -> None:
-        """Stop listening to the history."""
-        if self._history is not None:
-            self._history.remove_journal_listener(self.journaled)
-
-
 class _Waiter:
     """One query waiting in the gate's queue: ``wake`` tells it to look again (from any thread);
     ``charged`` is set when the gate admitted it (True: charged), ``closed`` when the gate closed."""
@@ -271,6 +201,7 @@ class AdmissionGate:
         self.refused = 0
         self.refused_by = dict.fromkeys(REASONS, 0)
         self.busy_cpu_spent = 0.0
+        self.idle_cpu_spent = 0.0
 
     # --- steppable core (the caller holds no lock; every public method takes it)
     def busy(self, now: float) -> bool:
@@ -340,6 +271,8 @@ class AdmissionGate:
                 self._refill(now)
                 self._credit = max(self._credit - cpu, -MAX_OWED * self.policy.busy_cpu)
                 self.busy_cpu_spent += cpu
+            else:
+                self.idle_cpu_spent += cpu
             if took is not None:
                 self._took = took if self._took == 0.0 else 0.8 * self._took + 0.2 * took
             woken = self._serve(now)
@@ -548,6 +481,7 @@ class AdmissionGate:
                 "refused": self.refused,
                 **{f"refused_{reason}": count for reason, count in self.refused_by.items()},
                 "cpu_seconds_while_busy": round(self.busy_cpu_spent, 6),
+                "cpu_seconds_while_idle": round(self.idle_cpu_spent, 6),
                 "max_running": self.max_running,
                 "busy_running": self.policy.busy_running,
                 "busy_cpu": self.policy.busy_cpu,

@@ -23,7 +23,8 @@ never on the event loop; see :mod:`mtrr_kg.web.sparql_protocol` for the limits.
 
 Feature options (``WebSettings.options``): ``sparql_timeout`` (s), ``sparql_max_rows``, ``sparql_update``,
 and the admission control's ``sparql_busy_queries``, ``sparql_busy_cpu`` (CPU s per s),
-``sparql_busy_rate`` (journal entries per s) and ``sparql_admission`` (False: never held back).
+``sparql_busy_rate`` (journal entries per s), ``sparql_busy_duty`` (the history's share of time in
+write transactions, 0–1) and ``sparql_admission`` (False: never held back).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ import pyoxigraph as ox
 
 from mtrr_kg.errors import MtrrError, QueryError
 from mtrr_kg.web.admission import (
+    DEFAULT_BUSY_DUTY,
     DEFAULT_BUSY_RATE,
     INTAKE_BUSY,
     QUEUE_FULL,
@@ -261,7 +263,9 @@ class Endpoint:
         self.executor = QueryWorkers(MAX_WORKERS, "mtrr-sparql", initializer=_lower_priority)
         #: Analysts' queries wait here while the station's intake is busy (mtrr_kg/web/admission.py).
         self.intake = IntakeSignal(
-            ctx.station, float(ctx.settings.options.get("sparql_busy_rate", DEFAULT_BUSY_RATE))
+            ctx.station,
+            float(ctx.settings.options.get("sparql_busy_rate", DEFAULT_BUSY_RATE)),
+            busy_duty=float(ctx.settings.options.get("sparql_busy_duty", DEFAULT_BUSY_DUTY)),
         )
         ctx.on_shutdown.append(self.intake.close)
         self.gate = AdmissionGate(self.limits.max_running, admission_of(ctx.settings.options), self.intake)
@@ -504,6 +508,8 @@ class Endpoint:
 
         stats = {**self.gate.stats(), "journal_rate": round(self.intake.rate(), 1)}
         stats["busy_rate"] = self.intake.busy_rate
+        stats["history_duty"] = round(self.intake.duty(), 3)
+        stats["busy_duty"] = self.intake.busy_duty
         body = json.dumps(stats, indent=2)
         return Response(body, media_type="application/json", headers=_HEADERS)
 

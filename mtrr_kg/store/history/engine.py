@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from datetime import datetime
@@ -151,6 +152,7 @@ class History:
         self._inserts = PreparedInserts(self._engine.dialect)
         self._listeners: list[Callable[[int], None]] = []
         self._listeners_lock = threading.Lock()
+        self._writing = 0.0  # wall seconds spent in write transactions (see write_seconds)
         with self._mapped("creating or upgrading the schema"):
             self._upgrade()
 
@@ -213,16 +215,33 @@ class History:
     def batch(self) -> Iterator[HistoryBatch]:
         """One transaction: committed (durably) when the block exits, rolled back on any exception.
 
-        Journal listeners (the graph writer) are told after the commit.
+        Journal listeners (the graph writer) are told after the commit. The block's wall time,
+        committed or not, is added to :attr:`write_seconds`.
         """
-        with self._mapped("a write"), self._engine.connect() as conn:
-            conn.execution_options(mtrr_write=True)
-            with conn.begin():
-                b = HistoryBatch(conn, self.dialect, self._inserts)
-                yield b
-                b.flush()  # the collected rows, one executemany per table, inside the transaction
+        started = time.perf_counter()
+        try:
+            with self._mapped("a write"), self._engine.connect() as conn:
+                conn.execution_options(mtrr_write=True)
+                with conn.begin():
+                    b = HistoryBatch(conn, self.dialect, self._inserts)
+                    yield b
+                    b.flush()  # the collected rows, one executemany per table, inside the transaction
+        finally:
+            took = time.perf_counter() - started
+            with self._listeners_lock:
+                self._writing += took
         if b.journaled:
             self._tell(b.journaled)
+
+    @property
+    def write_seconds(self) -> float:
+        """Wall seconds this history has spent in write transactions since it was opened (building
+        the rows, waiting for the database, committing), a counter that only grows. Its rate is
+        the intake's duty cycle: near 1 when the intake commits back to back (a flood, or an
+        intake slowed by other work on its cores), low for a steady fleet (the SPARQL endpoint's
+        admission control reads it, mtrr_kg/web/admission.py)."""
+        with self._listeners_lock:
+            return self._writing
 
     def _write(self, fn: Callable[[HistoryBatch], R]) -> R:
         with self.batch() as b:
