@@ -7,190 +7,25 @@ behaves as MQTT does at the two places that matter: it holds each task's ``on_se
 lets the "broker" acknowledge it, and it gives each task status report an acknowledgement token.
 A crash is the manager dropped on the floor (nothing more of it runs: no callback, no close, no
 acknowledgement) and a new one restored on the same stores; the broker then delivers again every
-report that was not acknowledged.
+report that was not acknowledged. The bus and the rig are in tests/handover_kit.py.
 """
 
 from __future__ import annotations
 
-import json
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from mtrr_kg import protocol
-from mtrr_kg.errors import StoreError
-from mtrr_kg.manager import MissionManager
 from mtrr_kg.model import TaskState
-from mtrr_kg.plan import read_rdf
-from mtrr_kg.store.base import GraphStore
-from mtrr_kg.store.graph import open_graph_store
-from mtrr_kg.store.history import History
-from mtrr_kg.testing import FakeClock
-from mtrr_kg.testing.fleet import ScriptedFleet
-from mtrr_kg.transport.base import AckToken, Handler, Subscription
-from mtrr_kg.transport.inprocess import InProcessBus
-from tests.conftest import EXAMPLES
-
-FLEET = EXAMPLES / "fleet.ttl"
-RELAY = EXAMPLES / "plan-relay.ttl"
-
-
-class Token:
-    """The acknowledgement of one delivered report, logged as the broker would see it."""
-
-    def __init__(self, bus: BrokerLikeBus, msg_id: str) -> None:
-        self.bus, self.msg_id = bus, msg_id
-
-    def ack(self) -> None:
-        if self.bus.alive:  # a dead manager sends no PUBACK
-            self.bus.events.append(f"ack {self.msg_id}")
-            self.bus.acked.add(self.msg_id)
-
-    def abandon(self) -> None:
-        self.bus.events.append(f"abandon {self.msg_id}")
-
-
-class BrokerLikeBus(InProcessBus):
-    """The in-process bus with MQTT's acknowledgements: task messages' ``on_sent`` wait for
-    :meth:`puback`; a task status report's handler may defer its acknowledgement; one not deferred
-    is acknowledged when its handler returns. :attr:`status` keeps every report delivered, so that
-    :meth:`redeliver` can hand the unacknowledged ones to a restarted manager."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.alive = True
-        self.events: list[str] = []
-        self.acked: set[str] = set()
-        self.unsent: list[Callable[[], None]] = []
-        self.status: dict[str, bytes] = {}
-        self._current: str | None = None
-        self._deferred = False
-
-    def publish(
-        self,
-        topic: str,
-        payload: Mapping[str, Any] | bytes,
-        qos: int = 1,
-        on_sent: Callable[[], None] | None = None,
-    ) -> None:
-        if topic.endswith("/tasks") and on_sent is not None:
-            self.events.append(f"publish {json.loads(self._encoded(payload))['task'].rsplit('/', 1)[-1]}")
-            self.unsent.append(on_sent)
-            on_sent = None
-        super().publish(topic, payload, qos, on_sent)
-
-    @staticmethod
-    def _encoded(payload: Mapping[str, Any] | bytes) -> bytes:
-        return payload if isinstance(payload, bytes) else json.dumps(payload).encode()
-
-    def subscribe(self, pattern: str, handler: Handler, qos: int = 1) -> Subscription:
-        if pattern != protocol.ALL_TASK_STATUS:
-            return super().subscribe(pattern, handler, qos)
-
-        def delivering(topic: str, data: bytes) -> None:
-            msg_id = str(json.loads(data)["msg_id"])
-            self.status.setdefault(msg_id, data)
-            self._current, self._deferred = msg_id, False
-            try:
-                handler(topic, data)
-            finally:
-                self._current = None
-            if not self._deferred:
-                Token(self, msg_id).ack()
-
-        return super().subscribe(pattern, delivering, qos)
-
-    def defer_ack(self) -> AckToken | None:
-        if self._current is None:
-            return None
-        self._deferred = True
-        return Token(self, self._current)
-
-    def puback(self) -> None:
-        """The broker acknowledges every task published so far."""
-        callbacks, self.unsent = self.unsent, []
-        for callback in callbacks:
-            callback()
-
-    def crash(self) -> None:
-        """The manager dies: its pending callbacks and acknowledgements never happen."""
-        self.alive = False
-        self.unsent = []
-        self._queue.clear()
-
-    def redeliver(self) -> None:
-        """After the restart, the broker delivers every report not acknowledged again, in order."""
-        self.alive = True
-        for msg_id, data in self.status.items():
-            if msg_id not in self.acked:
-                vehicle = json.loads(data)["vehicle"]
-                self.publish(protocol.status_topic(vehicle), data)
-        self.pump()
-
-
-@dataclass
-class Rig:
-    folder: Path
-    graph: GraphStore = field(init=False)
-    history: History = field(init=False)
-    bus: BrokerLikeBus = field(default_factory=BrokerLikeBus)
-    manager: MissionManager = field(init=False)
-    fleet: ScriptedFleet = field(init=False)
-    #: The managers' monotonic clock (seconds): the tick commits a held report once it is due.
-    mono: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.graph = open_graph_store("memory:")
-        self.history = History(f"sqlite:///{self.folder / 'history.sqlite'}")
-        self.fleet = ScriptedFleet(self.bus)
-        self.manager = self._manager()
-        self.manager.load_fleet(read_rdf(FLEET))
-
-    def _manager(self) -> MissionManager:
-        manager = MissionManager(
-            self.graph, self.history, self.bus, clock=FakeClock(), monotonic=lambda: self.mono
-        )
-        manager.attach()
-        return manager
-
-    def restart(self) -> None:
-        """Kill -9, then a new manager on the same stores, restored; then the broker's redelivery."""
-        self.bus.crash()
-        self.manager.detach()
-        self.manager = self._manager()
-        self.manager.restore()
-        self.bus.pump()
-        self.bus.redeliver()
-
-    def sent(self, codename: str) -> list[str]:
-        return [t["task"].rsplit("/", 1)[-1] for t in self.fleet[codename].tasks]
-
-    def reports(self) -> list[str]:
-        return [r.report.msg_id for r in self.history.status_reports("relay")]
-
-    def dispatched(self) -> list[str]:
-        return [d.task.task.rsplit("/", 1)[-1] for d in self.history.dispatches("relay")]
-
-    def state(self, task: str) -> TaskState:
-        states = self.history.task_states("relay")
-        return next(s for iri, s in states.items() if iri.endswith("/" + task))
-
-    def close(self) -> None:
-        self.history.close()
-        self.graph.close()
+from tests.handover_kit import FLEET, RELAY, Rig, hold_the_puback_commit, started_relay, take_the_history_down
 
 
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[Rig]:
-    r = Rig(tmp_path)
-    r.manager.start_mission(RELAY)
-    r.bus.puback()
-    r.bus.pump()
+    r = started_relay(tmp_path)
     assert r.sent("NTNU") == ["auv-1"]
-    r.bus.events.clear()
     yield r
     r.close()
 
@@ -278,12 +113,7 @@ def test_a_failed_commit_keeps_the_report_held_and_the_tick_retries_it(
     rig: Rig, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     msg_id = rig.fleet.report("NTNU", "COMPLETED")
-    batch = rig.history.batch
-
-    def down() -> Any:
-        raise StoreError("history unreachable")
-
-    monkeypatch.setattr(rig.history, "batch", down)
+    batch = take_the_history_down(rig, monkeypatch)
     rig.bus.puback()
     # Still held, but its acknowledgement is abandoned: it must not hold back every later PUBACK.
     assert msg_id not in rig.bus.acked and rig.manager.book.held
@@ -349,32 +179,18 @@ def test_the_commit_after_the_puback_runs_outside_the_lock_and_a_later_report_wa
     rig: Rig, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import threading
-    from contextlib import contextmanager
 
     msg_id = rig.fleet.report("NTNU", "COMPLETED")
-    batch = rig.history.batch
-    entered, release = threading.Event(), threading.Event()
-
-    @contextmanager
-    def slow() -> Iterator[Any]:
-        with batch() as b:
-            if threading.current_thread().name == "puback":
-                entered.set()
-                assert release.wait(10)  # an fsync that takes its time
-            yield b
-
-    monkeypatch.setattr(rig.history, "batch", slow)
-    broker = threading.Thread(target=rig.bus.puback, name="puback")
-    broker.start()
-    assert entered.wait(10)
+    held = hold_the_puback_commit(rig, monkeypatch, in_the_batch=True)  # an fsync that takes its time
+    assert held.entered.wait(10)
     # The manager's lock is free meanwhile: another activity goes on.
     assert rig.manager.inspect(lambda m: len(m.book.held)) == 1
     waiter = threading.Thread(target=lambda: rig.fleet.report("NTNU", "RUNNING"), name="vehicle")
     waiter.start()
     waiter.join(0.3)
     assert waiter.is_alive()  # the vehicle's next report waits for the commit under way
-    release.set()
-    broker.join(10)
+    held.release.set()
+    held.broker.join(10)
     waiter.join(10)
     assert [s.report.msg_id for s in rig.history.status_reports("relay")] == [msg_id, rig.reports()[1]]
     assert rig.state("auv-2") is TaskState.RUNNING and msg_id in rig.bus.acked

@@ -1,13 +1,12 @@
 """What a hand-over does when its commit fails, and what the serve loop's tick leaves to it
-(review of integ, H1 and M5; mtrr_kg/mission/handover.py). The rig is test_crash_handover's: an
-in-process bus that acknowledges as MQTT does."""
+(review of integ, H1 and M5; mtrr_kg/mission/handover.py). The rig is test_crash_handover's
+(tests/handover_kit.py): an in-process bus that acknowledges as MQTT does."""
 
 from __future__ import annotations
 
 import logging
 import threading
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -16,17 +15,13 @@ import pytest
 from mtrr_kg.errors import HistoryRefused, StoreError, StoreUnavailable
 from mtrr_kg.model import TaskState, TaskStatusReport
 from mtrr_kg.store.history import HistoryBatch
-from tests.test_crash_handover import RELAY, Rig
+from tests.handover_kit import RELAY, Rig, hold_the_puback_commit, started_relay, take_the_history_down
 
 
 @pytest.fixture(name="rig")
 def _rig(tmp_path: Path) -> Iterator[Rig]:
     """A relay mission whose first task went out (as test_crash_handover's ``rig``)."""
-    r = Rig(tmp_path)
-    r.manager.start_mission(RELAY)
-    r.bus.puback()
-    r.bus.pump()
-    r.bus.events.clear()
+    r = started_relay(tmp_path)
     yield r
     r.close()
 
@@ -70,12 +65,7 @@ def test_a_later_report_behind_a_held_commit_that_fails_is_left_for_redelivery(
 ) -> None:
     rig.manager.propagate_store_errors = True  # as `mtrr serve`: a store error leaves it unacknowledged
     first = rig.fleet.report("NTNU", "COMPLETED")
-    batch = rig.history.batch
-
-    def down() -> Any:
-        raise StoreUnavailable("history unreachable")
-
-    monkeypatch.setattr(rig.history, "batch", down)
+    batch = take_the_history_down(rig, monkeypatch, StoreUnavailable)
     rig.bus.puback()
     assert rig.bus.events == ["publish auv-2", f"abandon {first}"]
     with pytest.raises(StoreUnavailable) as caught:
@@ -119,30 +109,17 @@ def test_the_tick_commits_a_held_report_whose_puback_is_late(rig: Rig) -> None:
 
 def test_the_tick_does_not_wait_for_a_commit_under_way(rig: Rig, monkeypatch: pytest.MonkeyPatch) -> None:
     rig.fleet.report("NTNU", "COMPLETED")
-    batch = rig.history.batch
-    entered, release = threading.Event(), threading.Event()
-
-    @contextmanager
-    def slow() -> Iterator[Any]:
-        if threading.current_thread().name == "puback":
-            entered.set()
-            assert release.wait(10)
-        with batch() as b:
-            yield b
-
-    monkeypatch.setattr(rig.history, "batch", slow)
-    broker = threading.Thread(target=rig.bus.puback, name="puback")
-    broker.start()
+    held = hold_the_puback_commit(rig, monkeypatch, in_the_batch=False)
     try:
-        assert entered.wait(10)
+        assert held.entered.wait(10)
         rig.mono += 5.0
         ticker = threading.Thread(target=rig.manager.tick)
         ticker.start()
         ticker.join(5)
         assert not ticker.is_alive()  # returned at once: the commit under way is not waited for
     finally:
-        release.set()
-        broker.join(10)
+        held.release.set()
+        held.broker.join(10)
     assert not rig.manager.book.held
 
 
@@ -150,11 +127,7 @@ def test_a_held_commit_that_keeps_failing_is_logged_once_in_a_while(
     rig: Rig, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
     rig.fleet.report("NTNU", "COMPLETED")
-
-    def down() -> Any:
-        raise StoreError("history unreachable")
-
-    monkeypatch.setattr(rig.history, "batch", down)
+    take_the_history_down(rig, monkeypatch, StoreError)
     with caplog.at_level(logging.ERROR, logger="mtrr_kg.manager"):
         rig.bus.puback()
         for _ in range(20):  # 20 s of an outage, one try a second
@@ -173,21 +146,8 @@ def test_a_lost_vehicle_s_plan_ends_after_its_held_report_is_committed(
     from mtrr_kg.mission import proposals
 
     msg_id = rig.fleet.report("NTNU", "COMPLETED")
-    batch = rig.history.batch
-    entered, release = threading.Event(), threading.Event()
-
-    @contextmanager
-    def slow() -> Iterator[Any]:
-        if threading.current_thread().name == "puback":
-            entered.set()
-            assert release.wait(10)  # claimed, not yet written
-        with batch() as b:
-            yield b
-
-    monkeypatch.setattr(rig.history, "batch", slow)
-    broker = threading.Thread(target=rig.bus.puback, name="puback")
-    broker.start()
-    assert entered.wait(10)
+    held = hold_the_puback_commit(rig, monkeypatch, in_the_batch=False)  # claimed, not yet written
+    assert held.entered.wait(10)
 
     def end(m: Any) -> None:
         rt = m.book.missions["relay"]
@@ -197,8 +157,8 @@ def test_a_lost_vehicle_s_plan_ends_after_its_held_report_is_committed(
     ender.start()
     ender.join(0.3)
     assert ender.is_alive()  # it waits for the commit under way
-    release.set()
-    broker.join(10)
+    held.release.set()
+    held.broker.join(10)
     ender.join(10)
     assert msg_id in rig.reports() and msg_id in rig.bus.acked
     assert rig.state("auv-1") is TaskState.COMPLETED
@@ -228,7 +188,7 @@ def test_start_timings_whose_commit_failed_are_recorded_on_their_own(
     """Review L4: the commit that carries the first dispatches and the start's timings fails; the
     log names both, and the timings are written again on their own (they were lost silently)."""
     from mtrr_kg.testing import ManagerRig
-    from tests.test_crash_handover import FLEET
+    from tests.handover_kit import FLEET
 
     timing = HistoryBatch.record_timing
     failed: list[bool] = []
