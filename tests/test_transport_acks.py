@@ -15,7 +15,7 @@ import pytest
 from mtrr_kg import protocol
 from mtrr_kg.errors import StoreError
 from mtrr_kg.station import Station
-from mtrr_kg.transport import InProcessBus
+from mtrr_kg.transport import InProcessBus, Transport
 from mtrr_kg.transport.acks import OrderedAcks
 from mtrr_kg.transport.base import AckToken
 from mtrr_kg.transport.mqtt import MqttTransport
@@ -24,9 +24,14 @@ from tests.mosquitto import client_factory, mosquitto
 __all__ = ["client_factory", "mosquitto"]
 
 
-def test_acks_leave_in_delivery_order_whatever_order_they_are_released_in() -> None:
+def _recorded() -> tuple[OrderedAcks, list[int]]:
+    """Ordered acknowledgements that send one at a time, and the packet ids they sent, in order."""
     sent: list[int] = []
-    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    return OrderedAcks(lambda mid, qos: sent.append(mid)), sent
+
+
+def test_acks_leave_in_delivery_order_whatever_order_they_are_released_in() -> None:
+    acks, sent = _recorded()
     a, b, c = (acks.enter(mid, 1) for mid in (7, 8, 9))
     c.ack()
     b.ack()
@@ -37,8 +42,7 @@ def test_acks_leave_in_delivery_order_whatever_order_they_are_released_in() -> N
 
 
 def test_an_abandoned_slot_is_passed_over_and_never_acknowledged() -> None:
-    sent: list[int] = []
-    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    acks, sent = _recorded()
     a, b = acks.enter(1, 1), acks.enter(2, 1)
     b.ack()
     a.abandon()
@@ -48,8 +52,7 @@ def test_an_abandoned_slot_is_passed_over_and_never_acknowledged() -> None:
 
 
 def test_a_lost_connection_forgets_the_held_slots() -> None:
-    sent: list[int] = []
-    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    acks, sent = _recorded()
     held = acks.enter(1, 1)
     acks.forget()
     held.ack()  # an old packet id must not be acknowledged on the next connection
@@ -73,8 +76,7 @@ def test_a_group_released_together_goes_out_in_one_write_in_delivery_order() -> 
 
 
 def test_without_a_group_send_a_group_goes_out_one_by_one() -> None:
-    sent: list[int] = []
-    acks = OrderedAcks(lambda mid, qos: sent.append(mid))
+    acks, sent = _recorded()
     slots = [acks.enter(mid, 1) for mid in (5, 6, 7)]
     acks.release_many(reversed(slots))
     assert sent == [5, 6, 7]
@@ -97,20 +99,51 @@ def _redelivered(make: Callable[..., MqttTransport], topic: str, wait: float = 0
     return got
 
 
+def _deferring(
+    make: Callable[..., MqttTransport], topic: str, keep: Callable[[AckToken | None], None]
+) -> MqttTransport:
+    """The manager's side, connected, subscribed to ``topic`` at QoS 1: each message's handler defers
+    its acknowledgement and hands what :meth:`MqttTransport.defer_ack` gave to ``keep``."""
+    sub = make("manager", connect=False, ack_after_handler=True)
+    sub.subscribe(topic, lambda t, p: keep(sub.defer_ack()), qos=1)
+    sub.connect(timeout=5)
+    return sub
+
+
+def _holding(make: Callable[..., MqttTransport], topic: str) -> tuple[MqttTransport, list[AckToken]]:
+    """:func:`_deferring`'s subscriber, and the list it keeps each message's token in (a QoS 1
+    message must have one)."""
+    tokens: list[AckToken] = []
+
+    def keep(token: AckToken | None) -> None:
+        assert token is not None
+        tokens.append(token)
+
+    return _deferring(make, topic, keep), tokens
+
+
+def _wait_for(size: Callable[[], int], count: int) -> None:
+    """Polls until ``size()`` reaches ``count``, for 5 s at most (the caller asserts what it needs)."""
+    deadline = time.monotonic() + 5
+    while size() < count and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def _close_after_pubacks(sub: MqttTransport) -> None:
+    time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
+    sub.close()
+
+
 @pytest.mark.real
 def test_a_deferred_message_is_acknowledged_only_by_its_token(
     client_factory: Callable[..., MqttTransport],
 ) -> None:
     tokens: list[AckToken | None] = []
-    sub = client_factory("manager", connect=False, ack_after_handler=True)
-    sub.subscribe("mtrr/held", lambda t, p: tokens.append(sub.defer_ack()), qos=1)
-    sub.connect(timeout=5)
+    sub = _deferring(client_factory, "mtrr/held", tokens.append)
     pub = client_factory("vehicle", clean_start=True)
     pub.publish("mtrr/held", b"first", qos=1)
     pub.publish("mtrr/held", b"second", qos=1)
-    deadline = time.monotonic() + 5
-    while len(tokens) < 2 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    _wait_for(lambda: len(tokens), 2)
     first, second = tokens
     assert first is not None and second is not None
     second.ack()  # held behind the first: nothing is acknowledged yet
@@ -120,17 +153,12 @@ def test_a_deferred_message_is_acknowledged_only_by_its_token(
         b"second",
     ]  # the handler returned: not enough
     tokens.clear()
-    sub = client_factory("manager", connect=False, ack_after_handler=True)
-    sub.subscribe("mtrr/held", lambda t, p: tokens.append(sub.defer_ack()), qos=1)
-    sub.connect(timeout=5)
-    deadline = time.monotonic() + 5
-    while len(tokens) < 2 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    sub = _deferring(client_factory, "mtrr/held", tokens.append)
+    _wait_for(lambda: len(tokens), 2)
     for token in tokens:
         assert token is not None
         token.ack()
-    time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
-    sub.close()
+    _close_after_pubacks(sub)
     assert _redelivered(client_factory, "mtrr/held") == []
 
 
@@ -138,16 +166,7 @@ def test_a_deferred_message_is_acknowledged_only_by_its_token(
 def test_a_group_of_deferred_messages_is_acknowledged_in_one_write(
     client_factory: Callable[..., MqttTransport], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    tokens: list[AckToken] = []
-    sub = client_factory("manager", connect=False, ack_after_handler=True)
-
-    def held(topic: str, payload: bytes) -> None:
-        token = sub.defer_ack()
-        assert token is not None
-        tokens.append(token)
-
-    sub.subscribe("mtrr/group", held, qos=1)
-    sub.connect(timeout=5)
+    sub, tokens = _holding(client_factory, "mtrr/group")
     queued: list[bytes] = []
     real = sub._queue_packet  # paho's _packet_queue, as connect() found it
     assert real is not None
@@ -160,14 +179,11 @@ def test_a_group_of_deferred_messages_is_acknowledged_in_one_write(
     pub = client_factory("vehicle", clean_start=True)
     for n in range(5):
         pub.publish("mtrr/group", f"m{n}".encode(), qos=1)
-    deadline = time.monotonic() + 5
-    while len(tokens) < 5 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    _wait_for(lambda: len(tokens), 5)
     sub.ack_all(tokens)
     assert len(queued) == 1 and len(queued[0]) == 5 * 4  # five 4-byte PUBACKs side by side
     assert [queued[0][i] for i in range(0, 20, 4)] == [0x40] * 5
-    time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
-    sub.close()
+    _close_after_pubacks(sub)
     assert _redelivered(client_factory, "mtrr/group") == []  # the broker took every one
 
 
@@ -175,22 +191,13 @@ def test_a_group_of_deferred_messages_is_acknowledged_in_one_write(
 def test_a_failing_one_write_path_falls_back_to_one_ack_per_message(
     client_factory: Callable[..., MqttTransport], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    tokens: list[AckToken] = []
-    sub = client_factory("manager", connect=False, ack_after_handler=True)
-
-    def held(topic: str, payload: bytes) -> None:
-        token = sub.defer_ack()
-        assert token is not None
-        tokens.append(token)
-
-    sub.subscribe("mtrr/fallback", held, qos=1)
+    sub, tokens = _holding(client_factory, "mtrr/fallback")
     calls: list[int] = []
 
     def broken(command: int, packet: bytes | bytearray, mid: int, qos: int, info: Any = None) -> Any:
         calls.append(mid)
         raise RuntimeError("paho changed (test)")
 
-    sub.connect(timeout=5)
     assert sub._queue_packet is not None  # this paho has it
     monkeypatch.setattr(sub, "_queue_packet", broken)
     acked: list[int] = []
@@ -206,15 +213,12 @@ def test_a_failing_one_write_path_falls_back_to_one_ack_per_message(
         tokens.clear()
         for n in range(group):
             pub.publish("mtrr/fallback", f"m{n}".encode(), qos=1)
-        deadline = time.monotonic() + 5
-        while len(tokens) < group and time.monotonic() < deadline:
-            time.sleep(0.02)
+        _wait_for(lambda: len(tokens), group)
         assert len(tokens) == group
         sub.ack_all(tokens)  # before: the exception escaped and the group's slots were lost
     assert len(calls) == 1, "tried once, then one ack() per message"
     assert len(acked) == 7 and sub.pubacks.waiting == 0
-    time.sleep(0.3)  # let the PUBACKs out before the clean disconnect
-    sub.close()
+    _close_after_pubacks(sub)
     assert _redelivered(client_factory, "mtrr/fallback") == []  # the broker took every one
 
 
@@ -270,6 +274,20 @@ def _vector(codename: str, n: int) -> bytes:
     ).encode()
 
 
+def _station(transport: Transport, data: Path, *, propagate_store_errors: bool = False) -> Station:
+    """A station as these tests run it: an in-memory graph, the graph writer inline, state vectors
+    group-committed (200 at most, or a burst's end), vehicles taken unregistered."""
+    return Station.open(
+        transport,
+        data=data,
+        graph_url="memory:",
+        threaded_writer=False,
+        intake_batch=200,
+        propagate_store_errors=propagate_store_errors,
+        accept_unregistered=True,
+    )
+
+
 @pytest.mark.real
 def test_the_manager_acknowledges_a_vector_only_after_the_commit_that_holds_it(
     client_factory: Callable[..., MqttTransport], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
@@ -277,15 +295,7 @@ def test_the_manager_acknowledges_a_vector_only_after_the_commit_that_holds_it(
     # As mtrr serve runs it: state vectors at QoS 1, group-committed (200 at most, or a burst's end).
     transport = client_factory("manager", connect=False, ack_after_handler=True, state_qos=1)
     transport.connect(timeout=5)
-    station = Station.open(
-        transport,
-        data=tmp_path,
-        graph_url="memory:",
-        threaded_writer=False,
-        intake_batch=200,
-        propagate_store_errors=True,
-        accept_unregistered=True,
-    )
+    station = _station(transport, tmp_path, propagate_store_errors=True)
     history = station.manager.history
     append = history.append_state_vectors
     commits: list[int] = []
@@ -298,9 +308,7 @@ def test_the_manager_acknowledges_a_vector_only_after_the_commit_that_holds_it(
     vehicle = client_factory("vehicle", clean_start=True, state_qos=1)
     for n in range(3):
         vehicle.publish(protocol.state_topic("NTNU"), _vector("NTNU", n), qos=1)
-    deadline = time.monotonic() + 5
-    while len(station.manager._intake) < 3 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    _wait_for(lambda: len(station.manager._intake), 3)
     assert commits, "the burst's end did not trigger a commit"
     # Every commit failed: the vectors are held for the next flush, and none was acknowledged.
     assert [v.msg_id for v, _, _ in station.manager._intake] == ["held-0", "held-1", "held-2"]
@@ -347,14 +355,7 @@ def test_held_vectors_are_acknowledged_after_their_commit_in_arrival_order(
 ) -> None:
     log: list[str] = []
     bus = _DeferringBus(log)
-    station = Station.open(
-        bus,
-        data=tmp_path,
-        graph_url="memory:",
-        threaded_writer=False,
-        intake_batch=200,
-        accept_unregistered=True,
-    )
+    station = _station(bus, tmp_path)
     history = station.manager.history
     append = history.append_state_vectors
 
