@@ -507,6 +507,19 @@ def _servers(station: Any, gated: dict[str, Any]) -> dict[str, WebServer]:
     return servers
 
 
+def _store_format() -> str:
+    """A short digest of the code that decides the store's content (the synthetic vectors and their
+    RDF mapping): a cached store built by other code is not reused."""
+    import hashlib
+
+    from benchmarks import bench_store
+
+    digest = hashlib.sha256()
+    for module in (bench_store, rdfmap):
+        digest.update(Path(str(module.__file__)).read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def prepared_store(target: Path, n: int, args: Any) -> str:
     """Build the store of ``n`` vectors at ``target`` (compacted unless ``args.no_compact``: see
     :func:`benchmarks.bench_store.build_large_store`), or copy it from ``args.store_cache`` where an
@@ -516,7 +529,7 @@ def prepared_store(target: Path, n: int, args: Any) -> str:
         t0 = time.perf_counter()
         build_large_store(target, n, compact=not args.no_compact)
         return f"{how} in {time.perf_counter() - t0:.0f} s"
-    cached = args.store_cache / f"{n}-{'bulk' if args.no_compact else 'compacted'}"
+    cached = args.store_cache / f"{n}-{'bulk' if args.no_compact else 'compacted'}-{_store_format()}"
     made = ""
     if not (cached / "CURRENT").exists():
         partial = cached.with_name(cached.name + ".partial")

@@ -6,7 +6,9 @@ test creates its own database with a random name on that server and drops it aft
 
 from __future__ import annotations
 
+import contextlib
 import os
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -350,6 +352,28 @@ def test_write_seconds_counts_the_time_in_write_transactions_committed_or_not(hi
     assert after_rollback - after_commit >= 0.05
     history.journal_head()  # reads are not counted
     assert history.write_seconds == after_rollback
+
+
+def test_write_seconds_grows_by_at_most_the_time_elapsed_when_writes_overlap(history: History) -> None:
+    """Two threads writing at once (the serve loop and the hand-over's commit) count once: the
+    counter is the time at least one write was open, so its rate is a duty cycle of 0 to 1."""
+    inside = threading.Barrier(2)
+
+    def write() -> None:
+        with history.batch():
+            with contextlib.suppress(threading.BrokenBarrierError):
+                inside.wait(timeout=0.5)  # both open at once where the database allows it
+            time.sleep(0.2)
+
+    before, started = history.write_seconds, time.perf_counter()
+    threads = [threading.Thread(target=write) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    elapsed = time.perf_counter() - started
+    grown = history.write_seconds - before
+    assert 0.2 <= grown <= elapsed + 0.01
 
 
 def test_watermarks_persist(history: History, db_url: str) -> None:

@@ -264,33 +264,15 @@ def test_the_intake_counts_as_busy_when_the_history_writes_most_of_the_time_at_a
     commits(100, 0.1, 0.01, 10)  # a steady fleet: 1,000/s, 10 % of the time writing
     assert signal.duty() == pytest.approx(0.1, abs=0.03) and signal() is False
     commits(300, 0.3, 0.24, 4)  # slowed: 1,000/s only, but writing 80 % of the time
-    assert signal.rate() < 1_500 and signal.flooding() is False
+    assert signal.rate() < 1_500
     assert signal.duty() >= 0.5 and signal() is True
     clock.now += 1.0  # nothing committed for longer than the window
     assert signal.duty() == 0.0 and signal() is False
-    history.write_seconds += 5.0  # writes that journal nothing (a mission's record) are told with the next
+    for _ in range(10):  # a quiet spell: writes that journal nothing (watermarks), 2.5 % of the time
+        clock.now += 1.0
+        history.write_seconds += 0.025
     commits(10, 0.1, 0.0, 1)
-    assert signal.duty() == 1.0  # capped at the whole window
-
-
-def test_a_floods_first_commit_trips_the_signal_before_its_rate_shows() -> None:
-    """One commit of a whole writer batch (500) is a flood's: busy at once, where the rate over the
-    window (1,000/s) would wait for the second commit, while every query admitted meanwhile runs."""
-    clock = Clock()
-    history = FakeHistory()
-    writer = SimpleNamespace(pending=0, batch_size=500)
-    signal = IntakeSignal(SimpleNamespace(writer=writer, history=history), busy_rate=1_500, clock=clock)
-    signal.journaled(499)
-    assert signal.flooding() is False and signal() is False
-    clock.now += 1.0
-    signal.journaled(500)
-    assert signal.rate() == pytest.approx(1_000) and signal.duty() == 0.0
-    assert signal.flooding() is True and signal() is True
-    clock.now += 0.6  # the window has passed
-    assert signal.flooding() is False and signal() is False
-    writer.batch_size = 2_000  # the writer's own batch is what counts
-    signal.journaled(500)
-    assert signal() is False
+    assert signal.duty() < 0.05  # the spell's 0.25 s is not one lump in the last window
 
 
 def test_a_station_whose_history_has_no_write_counter_is_judged_by_rate_and_backlog() -> None:

@@ -6,13 +6,11 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Iterator
-from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
 import pytest
 
-from mtrr_kg.model import StateVector
 from mtrr_kg.station import Station
 from mtrr_kg.testing import ScriptedFleet
 from mtrr_kg.transport import InProcessBus
@@ -149,22 +147,3 @@ def test_stopping_the_server_answers_the_waiting_queries_503_at_once(rig: Rig) -
     assert isinstance(answer, httpx.Response), answer
     assert answer.status_code == 503 and "stopping" in answer.text
     assert answer.headers["Retry-After"] == "5"
-
-
-def test_a_floods_first_commit_holds_queries_back_before_its_rate_or_backlog_shows(rig: Rig) -> None:
-    """One commit of a whole writer batch, already written to the graph: no backlog, a rate far
-    under --sparql-busy-rate, and the duty threshold out of reach; the intake is busy all the same."""
-    url = rig.serve(sparql_timeout=0.3, sparql_busy_cpu=1e-9, sparql_busy_duty=1.0)
-    t0 = datetime(2026, 3, 1, 12, tzinfo=UTC)
-    batch = [  # one group commit of a whole batch, as the MQTT intake's at QoS 1
-        (StateVector("NTNU", t0 + timedelta(seconds=i), 63.4, 10.4, 5.0, 3.0, 1.2, 90.0, f"f{i}"), None)
-        for i in range(rig.station.writer.batch_size)
-    ]
-    rig.station.history.append_state_vectors(batch)
-    rig.intake_idle()
-    assert httpx.get(url + "/sparql", params={"query": WHERE}, timeout=10).status_code == 200
-    held = httpx.get(url + "/sparql", params={"query": WHERE}, timeout=10)
-    assert held.status_code == 503 and "intake is busy" in held.text
-    stats = _stats(url)
-    assert stats["busy_duty"] == 1.0 and float(str(stats["journal_rate"])) < 1_500
-    assert 0.0 <= float(str(stats["history_duty"])) < 1.0

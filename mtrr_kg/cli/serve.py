@@ -273,7 +273,7 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     show_default=True,
     envvar="MTRR_SPARQL_ADMISSION",
     help="Hold the endpoint's queries back while the intake is busy (reports above --sparql-busy-rate, "
-    "the history writing above --sparql-busy-duty of the time, or the graph writer two batches behind), "
+    "the history writing --sparql-busy-duty of the time, or the graph writer two batches behind), "
     "so that analysts cannot slow the vehicles' reports down; "
     "a query that waits longer than --sparql-timeout is refused (503, Retry-After) "
     "[MTRR_SPARQL_ADMISSION].",
@@ -312,9 +312,9 @@ _LEVELS = ["debug", "info", "warning", "error", "critical"]
     default=DEFAULT_BUSY_DUTY,
     show_default=True,
     envvar="MTRR_SPARQL_BUSY_DUTY",
-    help="Share of the time (0.01-1) the history spends writing from which the intake counts as busy, "
-    "however many reports per second it reaches: an intake committing back to back, or slowed "
-    "down by the queries themselves [MTRR_SPARQL_BUSY_DUTY].",
+    help="Share of the time (0.01-1) with a history write open, over the last 0.5 s, from which the "
+    "intake counts as busy, however many reports per second it reaches: an intake committing back to "
+    "back, or slowed down by the queries themselves [MTRR_SPARQL_BUSY_DUTY].",
 )
 @click.option(
     "--sparql-update",

@@ -8,7 +8,7 @@ fewer evaluations, and spends at most a budget of CPU time per second on them; w
 they run at full speed (``max_running`` at once, no budget).
 
 Busy is read from signals the station already has (:class:`mtrr_kg.web.intake_signal.IntakeSignal`):
-the history's journal rate, a flood's first commit, the history's duty cycle (the share of the time
+the history's journal rate, the history's duty cycle (the share of the time
 it spends in write transactions) and the graph writer's backlog. The writer's backlog dips between
 two of its batches, so the intake stays busy for ``hold`` seconds after it was last seen busy
 (otherwise one dip would let every waiting query in at once).
@@ -53,7 +53,6 @@ from mtrr_kg.web.intake_signal import (
     BUSY_BATCHES,
     DEFAULT_BUSY_DUTY,
     DEFAULT_BUSY_RATE,
-    FLOOD_COMMIT,
     IntakeSignal,
     writer_busy,
 )
@@ -66,7 +65,6 @@ __all__ = [
     "DEFAULT_BUSY_RUNNING",
     "DEFAULT_HOLD",
     "DEFAULT_MAX_WAITING",
-    "FLOOD_COMMIT",
     "INTAKE_BUSY",
     "MAX_OWED",
     "QUERIES_RUNNING",

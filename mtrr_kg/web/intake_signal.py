@@ -1,7 +1,7 @@
 """The station's busy signal, read by the SPARQL endpoint's admission control (mtrr_kg/web/admission.py).
 
-The intake is **busy** while it must have the cores to itself: a flood of reports, a flood's first
-commit, an intake committing back to back (the history's duty cycle), or a graph writer behind.
+The intake is **busy** while it must have the cores to itself: a flood of reports, an intake
+committing back to back (the history's duty cycle), or a graph writer behind.
 :class:`IntakeSignal` reads these from what the station already has (its history and its graph
 writer); it is cheap, thread-safe and never raises, and it takes the time from an injected clock, so
 it is steppable in tests.
@@ -19,7 +19,6 @@ __all__ = [
     "BUSY_BATCHES",
     "DEFAULT_BUSY_DUTY",
     "DEFAULT_BUSY_RATE",
-    "FLOOD_COMMIT",
     "RATE_WINDOW",
     "IntakeSignal",
     "writer_busy",
@@ -37,13 +36,10 @@ BUSY_BATCHES = 2
 DEFAULT_BUSY_RATE = 1_500.0
 #: The intake is busy when the history spent this share of the last ``RATE_WINDOW`` seconds in write
 #: transactions (``--sparql-busy-duty``; ``History.write_seconds``): see :class:`IntakeSignal`.
-#: Measured (50,000-vector store, 2026-12-24 14:25 UTC, sampled every 10 ms): the writer paced at 1,000
-#: vectors/s, duty 0.10 at p50 and 0.21 at p90 alone, 0.31 and 0.57 beside four unthrottled analysts;
-#: flat out, 0.84 at p50 alone and 0.87 beside them (the hold bridges its dips between commits).
-DEFAULT_BUSY_DUTY = 0.5
-#: Entries one commit journals from which it counts as a flood's (without a graph writer to ask for
-#: its ``batch_size``: the writer's default).
-FLOOD_COMMIT = 500
+#: Measured (50,000-vector store, 2026-12-24 14:52 UTC, sampled every 10 ms): the writer paced at 1,000
+#: vectors/s, duty 0.12 at p50 and 0.23 at p90 alone, 0.38 and 0.55 beside four unthrottled analysts;
+#: flat out, 0.88 at p50 alone (the rate sees that flood), 0.89 at p50 and 0.84 at p10 beside them.
+DEFAULT_BUSY_DUTY = 0.7
 #: Seconds over which the journal's rate and the history's duty cycle are measured.
 RATE_WINDOW = 0.5
 
@@ -61,7 +57,8 @@ def writer_busy(station: Any) -> Callable[[], bool]:
     after a flood: measured on 1,000,000 vectors, 2026-12-24 14:38 UTC, the writer took 1.5–2 s
     over the last two batches of a burst while the queries admitted the moment it dipped under two
     ran beside it). The writer is looked up on every call (a benchmark replaces it); a station
-    without one is never busy."""
+    without one is never busy. The returned callable keeps that state unsynchronized: call it from
+    one thread at a time (the admission gate reads the signal under its lock)."""
     behind = False
 
     def busy() -> bool:
@@ -81,20 +78,21 @@ def writer_busy(station: Any) -> Callable[[], bool]:
 
 
 class IntakeSignal:
-    """The station's busy signal (the default of the endpoint), true when any of four holds:
+    """The station's busy signal (the default of the endpoint), true when any of three holds:
 
     - the graph writer is behind (:func:`writer_busy`);
     - the history journaled at least ``busy_rate`` entries per second over the last
       ``RATE_WINDOW`` seconds (a flood);
-    - one commit in the last ``RATE_WINDOW`` seconds journaled a whole batch of the graph writer's
-      (``writer.batch_size``, :data:`FLOOD_COMMIT` without a writer): a flood's first commit,
-      which the rate alone would see only at its second;
     - the history spent at least ``busy_duty`` of the last ``RATE_WINDOW`` seconds in write
       transactions (its duty cycle, from ``History.write_seconds``): the intake commits back to
       back, whatever rate it reaches.
 
     The history tells the signal after each commit that journaled entries
-    (``History.add_journal_listener``).
+    (``History.add_journal_listener``). The duty cycle is the growth of ``History.write_seconds``
+    (the time at least one write transaction was open, whatever journals) since a sample taken at
+    least ``RATE_WINDOW`` seconds ago, over the time since it (at least ``RATE_WINDOW``): samples
+    are taken at each commit told and each reading, so after a quiet spell the first readings
+    average over the spell and err towards idle.
 
     Why three: when the cores are shared with other work, the writer keeps up with an intake that
     is itself slowed, so its backlog never shows (measured: flat out at 1,500–2,700 vectors/s on
@@ -104,8 +102,7 @@ class IntakeSignal:
     admitted as idle, at 1,264–3,005 vectors/s, and their 14.3 s of CPU took half the ingest. The
     duty cycle rises as the intake is slowed, so that feedback runs the right way: the more the
     analysts take, the busier the intake counts. Every query admitted before the signal trips
-    runs to its end (an evaluation cannot be interrupted), which is why a flood's first commit
-    counts."""
+    runs to its end (an evaluation cannot be interrupted)."""
 
     def __init__(
         self,
@@ -117,17 +114,14 @@ class IntakeSignal:
         self.busy_rate = busy_rate
         self.busy_duty = busy_duty
         self._writer = writer_busy(station)
-        self._station = station
         self._clock = clock
         self._lock = threading.Lock()
-        #: (when, entries journaled, write seconds since the previous commit told, a whole writer
-        #: batch) per commit
-        self._commits: deque[tuple[float, int, float, bool]] = deque()
+        #: (when, entries journaled) per commit told
+        self._commits: deque[tuple[float, int]] = deque()
         self._in_window = 0
-        self._writing_in_window = 0.0
-        self._whole_batches = 0
         self._history = getattr(station, "history", None)
-        self._written = self._write_seconds()
+        #: (when, History.write_seconds then); the first is the reference of the duty cycle
+        self._samples: deque[tuple[float, float]] = deque([(clock(), self._write_seconds())])
         if self._history is not None:
             self._history.add_journal_listener(self.journaled)
 
@@ -136,26 +130,26 @@ class IntakeSignal:
 
     def journaled(self, count: int) -> None:
         """``count`` entries were journaled (the history's listener call: cheap, any thread)."""
-        now = self._clock()
-        written = self._write_seconds()
-        writer = getattr(self._station, "writer", None)
-        whole = count >= int(getattr(writer, "batch_size", FLOOD_COMMIT))
         with self._lock:
-            took, self._written = max(0.0, written - self._written), max(written, self._written)
-            self._commits.append((now, count, took, whole))
+            now = self._clock()
+            self._commits.append((now, count))
             self._in_window += count
-            self._writing_in_window += took
-            self._whole_batches += whole
             self._trim(now)
+            self._sample(now)
 
     def _trim(self, now: float) -> None:
         while self._commits and self._commits[0][0] < now - RATE_WINDOW:
-            _, count, took, whole = self._commits.popleft()
-            self._in_window -= count
-            self._writing_in_window -= took
-            self._whole_batches -= whole
-        if not self._commits:
-            self._writing_in_window = 0.0  # no float residue left behind
+            self._in_window -= self._commits.popleft()[1]
+
+    def _sample(self, now: float) -> float:
+        """(lock held) Take a sample of the history's write time; returns the duty cycle."""
+        written = self._write_seconds()
+        samples = self._samples
+        samples.append((now, written))
+        while len(samples) > 1 and samples[1][0] <= now - RATE_WINDOW:
+            samples.popleft()  # the newest sample at least a window old stays the reference
+        then, written_then = samples[0]
+        return max(0.0, min(1.0, (written - written_then) / max(now - then, RATE_WINDOW)))
 
     def rate(self) -> float:
         """Entries journaled per second over the last ``RATE_WINDOW`` seconds."""
@@ -164,25 +158,14 @@ class IntakeSignal:
             return self._in_window / RATE_WINDOW
 
     def duty(self) -> float:
-        """The share (0–1) of the last ``RATE_WINDOW`` seconds the history spent in the write
-        transactions of the commits told in that window."""
+        """The share (0–1) of the recent time (the last ``RATE_WINDOW`` seconds, or longer after a
+        quiet spell: see the class docstring) during which a write transaction of the history was
+        open."""
         with self._lock:
-            self._trim(self._clock())
-            return min(1.0, self._writing_in_window / RATE_WINDOW)
-
-    def flooding(self) -> bool:
-        """Whether a commit in the last ``RATE_WINDOW`` seconds journaled a whole writer batch."""
-        with self._lock:
-            self._trim(self._clock())
-            return self._whole_batches > 0
+            return self._sample(self._clock())
 
     def __call__(self) -> bool:
-        return (
-            self._writer()
-            or self.flooding()
-            or self.rate() >= self.busy_rate
-            or self.duty() >= self.busy_duty
-        )
+        return self._writer() or self.rate() >= self.busy_rate or self.duty() >= self.busy_duty
 
     def close(self) -> None:
         """Stop listening to the history."""

@@ -152,7 +152,10 @@ class History:
         self._inserts = PreparedInserts(self._engine.dialect)
         self._listeners: list[Callable[[int], None]] = []
         self._listeners_lock = threading.Lock()
-        self._writing = 0.0  # wall seconds spent in write transactions (see write_seconds)
+        # wall seconds during which at least one write transaction was open (see write_seconds)
+        self._writing = 0.0
+        self._open_writes = 0
+        self._open_since = 0.0
         with self._mapped("creating or upgrading the schema"):
             self._upgrade()
 
@@ -216,9 +219,10 @@ class History:
         """One transaction: committed (durably) when the block exits, rolled back on any exception.
 
         Journal listeners (the graph writer) are told after the commit. The block's wall time,
-        committed or not, is added to :attr:`write_seconds`.
+        committed or not, counts in :attr:`write_seconds`.
         """
-        started = time.perf_counter()
+        journaled = 0
+        self._write_opened()
         try:
             with self._mapped("a write"), self._engine.connect() as conn:
                 conn.execution_options(mtrr_write=True)
@@ -226,22 +230,35 @@ class History:
                     b = HistoryBatch(conn, self.dialect, self._inserts)
                     yield b
                     b.flush()  # the collected rows, one executemany per table, inside the transaction
+                    journaled = b.journaled
         finally:
-            took = time.perf_counter() - started
-            with self._listeners_lock:
-                self._writing += took
-        if b.journaled:
-            self._tell(b.journaled)
+            self._write_closed()
+        if journaled:
+            self._tell(journaled)
+
+    def _write_opened(self) -> None:
+        with self._listeners_lock:
+            if self._open_writes == 0:
+                self._open_since = time.perf_counter()
+            self._open_writes += 1
+
+    def _write_closed(self) -> None:
+        with self._listeners_lock:
+            self._open_writes -= 1
+            if self._open_writes == 0:
+                self._writing += time.perf_counter() - self._open_since
 
     @property
     def write_seconds(self) -> float:
-        """Wall seconds this history has spent in write transactions since it was opened (building
-        the rows, waiting for the database, committing), a counter that only grows. Its rate is
-        the intake's duty cycle: near 1 when the intake commits back to back (a flood, or an
-        intake slowed by other work on its cores), low for a steady fleet (the SPARQL endpoint's
-        admission control reads it, mtrr_kg/web/admission.py)."""
+        """Wall seconds since this history was opened during which at least one of its write
+        transactions was open (building the rows, waiting for the database, committing): a
+        counter that only grows, by at most the time elapsed, however many threads write at once.
+        Its rate is the intake's duty cycle: near 1 when the intake commits back to back (a flood,
+        or an intake slowed by other work on its cores), low for a steady fleet (the SPARQL
+        endpoint's admission control reads it, mtrr_kg/web/intake_signal.py)."""
         with self._listeners_lock:
-            return self._writing
+            open_now = time.perf_counter() - self._open_since if self._open_writes else 0.0
+            return self._writing + open_now
 
     def _write(self, fn: Callable[[HistoryBatch], R]) -> R:
         with self.batch() as b:
