@@ -114,7 +114,8 @@ def test_endpoint_benchmark_runs_and_reports(tmp_path: Path) -> None:
     text = out.read_text()
     assert "analyst/where-is-everyone" in text and "analyst/vehicle-track-10min" in text
     assert "| 2 analysts, with admission control |" in text and "vs alone" in text
-    assert "analysts' share" in text
+    assert "analysts' share" in text and "history's rate" in text and "writer's stop" in text
+    assert "During the 3 bursts with admission control:" in text
     assert "bench_endpoint" in bench_main.modules()
 
 
