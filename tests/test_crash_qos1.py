@@ -63,7 +63,16 @@ def test_sigkill_loses_no_state_vector_sent_at_qos1(mosquitto: Broker, tmp_path:
         assert len(sent) > 100, "the simulator sent almost nothing"
         # What the killed manager held uncommitted, and what arrived while it was down, is delivered
         # again (or queued) by the broker: the manager stores it once it is back.
-        wait_until(lambda: sent <= history_ids(sqlite, "state_vectors")[1], 60, "every vector sent")
+        try:
+            wait_until(lambda: sent <= history_ids(sqlite, "state_vectors")[1], 60, "every vector sent")
+        except AssertionError:
+            # Say which: a lost vector, or a manager still draining the broker's queue when the wait ended.
+            missing = sent - history_ids(sqlite, "state_vectors")[1]
+            raise AssertionError(
+                f"{len(missing)} of {len(sent)} vectors sent not stored after 60 s "
+                f"(first: {sorted(missing)[:5]}); the manager alive: {serve.alive()}; its log ends: "
+                + (serve.log.read_text(errors="replace")[-1500:] if serve.log else "(no log)")
+            ) from None
     finally:
         sim.stop()
         serve.stop()
