@@ -70,8 +70,8 @@ def test_sigkill_loses_no_state_vector_sent_at_qos1(mosquitto: Broker, tmp_path:
             missing = sent - history_ids(sqlite, "state_vectors")[1]
             raise AssertionError(
                 f"{len(missing)} of {len(sent)} vectors sent not stored after 60 s "
-                f"(first: {sorted(missing)[:5]}); the manager alive: {serve.alive}; its log ends: "
-                + (serve.log.read_text(errors="replace")[-1500:] if serve.log else "(no log)")
+                f"(first: {sorted(missing)[:5]}); the manager alive: {serve.alive}; its log ends:\n"
+                + serve.tail(15)
             ) from None
     finally:
         sim.stop()
